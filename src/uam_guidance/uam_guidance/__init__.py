@@ -1,0 +1,1 @@
+"""uam_guidance package."""

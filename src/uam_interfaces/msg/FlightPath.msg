@@ -1,0 +1,11 @@
+# The path one aircraft must follow: waypoints through the pass-by regions.
+#
+# waypoints[3*j : 3*j+3] = (x, y, z) of waypoint j: first the origin (or the aircraft's position
+# when it was replanned), then one waypoint per pass-by region (its centroid, or a sub-cell
+# centroid when part of the region is closed), then the destination.
+# Frame: "airspace", ENU.
+
+uint32 aircraft_id          # [-]
+uint32 revision             # guidance revision that produced this path [-]
+int32[] region_ids          # pass-by region ids, one per intermediate waypoint [-]
+float64[] waypoints         # flattened (x, y, z), 3 * (len(region_ids) + 2) values [m]

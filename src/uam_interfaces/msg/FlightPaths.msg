@@ -1,0 +1,13 @@
+# All current paths, published by guidance at every replan. Latched (reliable, transient local,
+# keep last 1): each message is a complete snapshot, so a late subscriber needs only the last one.
+# An aircraft absent from the snapshot keeps the path it has (initially its direct route).
+
+std_msgs/Header header      # stamp = simulation time of the replan
+uint32 revision             # increases with every replan [-]
+uint64 valid_from_step      # first traffic step these paths apply to [-]
+string method               # planner method, e.g. "fast", "exhaustive", "direct", or a user's
+float64 plan_ms             # wall time of the replan [ms]
+float64 cost_s              # estimated total cost of the joint path [s]
+FlightPath[] paths
+uint32[] failed_ids         # aircraft that could not be planned (keep their previous path)
+string[] failure_reasons    # one reason per failed id

@@ -1,0 +1,26 @@
+<?xml version="1.0"?>
+<?xml-model href="http://download.ros.org/schema/package_format3.xsd" schematypelocation="http://www.w3.org/2001/XMLSchema"?>
+<package format="3">
+  <name>uam_sim</name>
+  <version>0.1.0</version>
+  <description>UAM traffic simulator: kinematics, demand, metrics and MFD, batch runner, ROS 2 simulator node, launcher, MCAP recording, replay and reports.</description>
+  <maintainer email="maintainers@uam-atm.dev">uam-atm maintainers</maintainer>
+  <license>Apache-2.0</license>
+
+  <exec_depend>rclpy</exec_depend>
+  <exec_depend>uam_interfaces</exec_depend>
+  <exec_depend>uam_guidance</exec_depend>
+  <exec_depend>uam_avoidance</exec_depend>
+  <exec_depend>rosgraph_msgs</exec_depend>
+  <exec_depend>visualization_msgs</exec_depend>
+  <exec_depend>python3-numpy</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-yaml</exec_depend>
+  <exec_depend>python3-matplotlib</exec_depend>
+  <test_depend>python3-pytest</test_depend>
+  <test_depend>python3-hypothesis</test_depend>
+
+  <export>
+    <build_type>ament_python</build_type>
+  </export>
+</package>

@@ -1,0 +1,40 @@
+"""Build script of the uam_sim ament_python package."""
+
+from glob import glob
+import re
+
+from setuptools import find_packages, setup
+
+package_name = 'uam_sim'
+# One version, read from package.xml so the two never drift.
+with open('package.xml', encoding='utf-8') as package_xml:
+    version = re.search(r'<version>(.+?)</version>', package_xml.read()).group(1)
+
+setup(
+    name=package_name,
+    version=version,
+    packages=find_packages(exclude=['test']),
+    package_data={package_name: ['py.typed']},
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/config', glob('config/*.yaml')),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='uam-atm maintainers',
+    maintainer_email='maintainers@uam-atm.dev',
+    description=open('package.xml', encoding='utf-8').read().split('<description>')[1].split('</description>')[0],
+    license='Apache-2.0',
+    tests_require=['pytest'],
+    entry_points={
+        'console_scripts': [
+            'sim_node = uam_sim.sim_node:main',
+            'recorder = uam_sim.recorder:main',
+            'replay = uam_sim.replay:main',
+            'uam = uam_sim.cli:main',
+            'smoke_talker = uam_sim.smoke:talker_main',
+            'smoke_listener = uam_sim.smoke:listener_main',
+        ],
+    },
+)

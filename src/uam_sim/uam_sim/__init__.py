@@ -1,0 +1,1 @@
+"""uam_sim package."""

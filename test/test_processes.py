@@ -1,0 +1,62 @@
+"""Real processes over DDS, started as a user would start them, and ros2-run-style lookup."""
+
+import os
+import subprocess
+import sys
+
+import pytest
+
+from uam_sim.executables import executable_path, ExecutableNotFound
+
+EXECUTABLES = [
+    ('uam_sim', 'sim_node'), ('uam_sim', 'recorder'), ('uam_sim', 'replay'), ('uam_sim', 'uam'),
+    ('uam_sim', 'smoke_talker'), ('uam_sim', 'smoke_listener'),
+    ('uam_guidance', 'guidance_node'), ('uam_avoidance', 'avoidance_host'),
+]
+
+
+@pytest.mark.parametrize('package,executable', EXECUTABLES)
+def test_executable_found_like_ros2_run(package, executable):
+    path = executable_path(package, executable)
+    assert path.endswith(os.path.join('lib', package, executable))
+    assert os.access(path, os.X_OK)
+
+
+def test_missing_executable_names_what_exists():
+    with pytest.raises(ExecutableNotFound, match='smoke_talker'):
+        executable_path('uam_sim', 'no_such_node')
+    with pytest.raises(ExecutableNotFound, match='not in the ament index'):
+        executable_path('no_such_package', 'x')
+
+
+@pytest.mark.system
+def test_publisher_and_subscriber_processes_exchange_traffic(ros_env):
+    talker = subprocess.Popen([executable_path('uam_sim', 'smoke_talker'), '--aircraft', '1000',
+                               '--period', '0.05'], env=ros_env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT)
+    try:
+        listener = subprocess.run([executable_path('uam_sim', 'smoke_listener'), '--count', '5',
+                                   '--timeout', '60'], env=ros_env, capture_output=True,
+                                  text=True, timeout=90)
+    finally:
+        talker.terminate()
+        talker.wait(timeout=10)
+    assert listener.returncode == 0, listener.stdout + listener.stderr
+    assert listener.stdout.count('1000 aircraft ok') == 5
+
+
+@pytest.mark.system
+def test_listener_fails_without_talker(ros_env):
+    listener = subprocess.run([executable_path('uam_sim', 'smoke_listener'), '--count', '1',
+                               '--timeout', '2'], env=ros_env, capture_output=True, text=True,
+                              timeout=60)
+    assert listener.returncode == 1
+    assert 'timed out' in listener.stderr
+
+
+def test_uam_cli_lists_commands():
+    out = subprocess.run([sys.executable, '-m', 'uam_sim.cli', '--help'], capture_output=True,
+                         text=True, timeout=60)
+    assert out.returncode == 0
+    for command in ('run', 'batch', 'report', 'replay'):
+        assert command in out.stdout
