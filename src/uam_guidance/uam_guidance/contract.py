@@ -1,0 +1,103 @@
+"""The ROS graph contract of uam-atm: topic names, types and QoS, in one place.
+
+Every node of this workspace, the recorder and the replay take their topics from here; a user's
+own node (any language) honours the same table, which the README reproduces. Topic names are
+absolute (``/uam/...``) because they are one shared world; per-aircraft agents are named
+``/uam/aircraft/a<id>`` (see ``agent_name``).
+
+QoS: data published once and valid until replaced (airspace, flight plans, paths, scenario) is
+RELIABLE + TRANSIENT_LOCAL + KEEP_LAST 1 on both ends, so a late joiner gets the current
+snapshot; per-step streams are RELIABLE + VOLATILE with a queue deep enough for bursts.
+"""
+
+import dataclasses
+
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+
+FRAME_ID = 'airspace'
+
+LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                     reliability=ReliabilityPolicy.RELIABLE,
+                     durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE,
+                    durability=DurabilityPolicy.VOLATILE)
+CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
+                   reliability=ReliabilityPolicy.RELIABLE,
+                   durability=DurabilityPolicy.VOLATILE)
+BEST_EFFORT_VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                              reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclasses.dataclass(frozen=True)
+class Topic:
+    """One topic of the contract."""
+
+    name: str
+    type_name: str          # 'pkg/msg/Type'
+    qos: QoSProfile
+    publisher: str          # who publishes it
+    description: str
+
+    @property
+    def latched(self):
+        return self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
+
+
+CLOCK_TOPIC = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 'sim',
+                    'simulation time; every node runs with use_sim_time')
+SCENARIO = Topic('/uam/scenario', 'std_msgs/msg/String', LATCHED, 'sim',
+                 'the scenario the simulator runs, as YAML (for late joiners and reports)')
+AIRSPACE = Topic('/uam/airspace', 'uam_interfaces/msg/Airspace', LATCHED, 'guidance',
+                 'regions, layers, tubes, capacities, closed regions and sub-cells')
+FLIGHT_PLANS = Topic('/uam/flight_plans', 'uam_interfaces/msg/FlightPlans', LATCHED, 'sim',
+                     'every flight not yet arrived: id, origin, destination, departure time')
+TRAFFIC = Topic('/uam/traffic', 'uam_interfaces/msg/Traffic', STREAM, 'sim',
+                'per step: every active aircraft id, position, velocity, region')
+PATHS = Topic('/uam/paths', 'uam_interfaces/msg/FlightPaths', LATCHED, 'guidance',
+              'every current path (snapshot per replan): waypoints, region ids, revision')
+GUIDANCE_STATUS = Topic('/uam/guidance_status', 'uam_interfaces/msg/GuidanceStatus', STREAM,
+                        'guidance', 'per traffic step: handled, latest paths revision '
+                        '(lock-step synchronisation)')
+COMMANDS = Topic('/uam/commands', 'uam_interfaces/msg/VelocityCommands', STREAM, 'avoidance',
+                 'per step and agent host: velocity commands of its aircraft')
+METRICS = Topic('/uam/metrics', 'uam_interfaces/msg/Metrics', STREAM, 'sim', 'live KPIs')
+MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', BEST_EFFORT_VIEW, 'sim',
+                'aircraft, regions coloured by accumulation, closed regions (RViz/Foxglove)')
+
+TOPICS = (CLOCK_TOPIC, SCENARIO, AIRSPACE, FLIGHT_PLANS, TRAFFIC, PATHS, GUIDANCE_STATUS,
+          COMMANDS, METRICS, MARKERS)
+
+# Services: name -> (type, server)
+SERVICES = {
+    '/uam/guidance/set_region_closed': ('uam_interfaces/srv/SetRegionClosed', 'guidance'),
+    '/uam/guidance/set_region_capacity': ('uam_interfaces/srv/SetRegionCapacity', 'guidance'),
+    '/uam/guidance/replan': ('uam_interfaces/srv/Replan', 'guidance'),
+    '/uam/sim/submit_flight': ('uam_interfaces/srv/SubmitFlight', 'sim'),
+}
+
+
+def agent_name(aircraft_id):
+    """Name of one aircraft's avoidance agent, e.g. ``/uam/aircraft/a17``."""
+    return f'/uam/aircraft/a{int(aircraft_id)}'
+
+
+def message_class(type_name):
+    """Import a message class from its ``'pkg/msg/Type'`` name."""
+    import importlib
+    package, kind, name = type_name.split('/')
+    return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def qos_to_rosbag2_yaml(qos):
+    """The ``offered_qos_profiles`` text rosbag2 stores in an MCAP channel's metadata."""
+    def duration(seconds=0, nanoseconds=0):
+        return f'    sec: {seconds}\n    nsec: {nanoseconds}\n'
+    unset = 2147483647
+    return ('- history: {h}\n  depth: {d}\n  reliability: {r}\n  durability: {u}\n'
+            '  deadline:\n{dl}  lifespan:\n{ls}  liveliness: 1\n  liveliness_lease_duration:\n{ll}'
+            '  avoid_ros_namespace_conventions: false\n').format(
+                h=int(qos.history), d=qos.depth, r=int(qos.reliability), u=int(qos.durability),
+                dl=duration(unset, 4294967295), ls=duration(unset, 4294967295),
+                ll=duration(unset, 4294967295))

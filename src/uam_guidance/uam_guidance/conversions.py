@@ -1,0 +1,168 @@
+"""Conversions between uam_interfaces messages and numpy arrays: the one place they live.
+
+Flat primitive arrays are filled from ``array.array`` (rclpy stores them that way, so no per-
+element conversion happens) and read back with ``np.frombuffer`` (no copy). Positions and
+velocities are (N, 3) float64 arrays in the ENU frame ``airspace`` [m, m/s].
+"""
+
+import array
+import dataclasses
+
+from builtin_interfaces.msg import Time
+from geometry_msgs.msg import Point
+import numpy as np
+
+from uam_guidance.contract import FRAME_ID
+from uam_interfaces.msg import (FlightPath, FlightPaths, FlightPlan, FlightPlans, Traffic,
+                                VelocityCommands)
+
+
+def _f64(values):
+    return array.array('d', np.ascontiguousarray(values, dtype=np.float64).ravel().tobytes())
+
+
+def _u32(values):
+    return array.array('I', np.ascontiguousarray(values, dtype=np.uint32).ravel().tobytes())
+
+
+def _i32(values):
+    return array.array('i', np.ascontiguousarray(values, dtype=np.int32).ravel().tobytes())
+
+
+def time_msg(time_s):
+    """builtin_interfaces/Time of a simulation time [s] (nanosecond-exact for k * dt)."""
+    ns = int(round(time_s * 1e9))
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def time_s_of(stamp):
+    """Seconds of a builtin_interfaces/Time."""
+    return stamp.sec + stamp.nanosec * 1e-9
+
+
+@dataclasses.dataclass
+class TrafficArrays:
+    """One traffic step as arrays."""
+
+    step: int
+    time_s: float
+    dt_s: float
+    ids: np.ndarray          # (N,) int64
+    positions: np.ndarray    # (N, 3) [m]
+    velocities: np.ndarray   # (N, 3) [m/s]
+    regions: np.ndarray      # (N,) int64, -1 outside
+
+
+def traffic_to_msg(step, time_s, dt_s, ids, positions, velocities, regions):
+    msg = Traffic()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.step = int(step)
+    msg.dt_s = float(dt_s)
+    msg.aircraft_ids = _u32(ids)
+    msg.positions = _f64(positions)
+    msg.velocities = _f64(velocities)
+    msg.region_ids = _i32(regions)
+    return msg
+
+
+def traffic_from_msg(msg):
+    n = len(msg.aircraft_ids)
+    return TrafficArrays(
+        step=int(msg.step), time_s=time_s_of(msg.header.stamp), dt_s=float(msg.dt_s),
+        ids=np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
+        positions=np.frombuffer(msg.positions, dtype=np.float64).reshape(n, 3),
+        velocities=np.frombuffer(msg.velocities, dtype=np.float64).reshape(n, 3),
+        regions=np.frombuffer(msg.region_ids, dtype=np.int32).astype(np.int64))
+
+
+def commands_to_msg(step, time_s, sender, ids, velocities, excluded_ids=()):
+    msg = VelocityCommands()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.step = int(step)
+    msg.sender = sender
+    msg.aircraft_ids = _u32(ids)
+    msg.velocities = _f64(velocities)
+    msg.excluded_ids = _u32(np.asarray(list(excluded_ids), dtype=np.int64))
+    return msg
+
+
+def commands_from_msg(msg):
+    """Returns (step, ids (M,) int64, velocities (M, 3) [m/s], excluded ids (K,) int64)."""
+    n = len(msg.aircraft_ids)
+    return (int(msg.step), np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
+            np.frombuffer(msg.velocities, dtype=np.float64).reshape(n, 3),
+            np.frombuffer(msg.excluded_ids, dtype=np.uint32).astype(np.int64))
+
+
+def point(xyz):
+    return Point(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
+
+
+def xyz(p):
+    return np.array([p.x, p.y, p.z], dtype=np.float64)
+
+
+@dataclasses.dataclass
+class FlightPlanArrays:
+    ids: np.ndarray             # (N,) int64
+    origins: np.ndarray         # (N, 3) [m]
+    destinations: np.ndarray    # (N, 3) [m]
+    departure_s: np.ndarray     # (N,) [s]
+    arrived_ids: np.ndarray     # (K,) int64
+
+
+def flight_plans_to_msg(time_s, ids, origins, destinations, departure_s, arrived_ids=()):
+    msg = FlightPlans()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.plans = [FlightPlan(aircraft_id=int(i), origin=point(o), destination=point(d),
+                            departure_time=time_msg(t))
+                 for i, o, d, t in zip(ids, origins, destinations, departure_s)]
+    msg.arrived_ids = _u32(np.asarray(list(arrived_ids), dtype=np.int64))
+    return msg
+
+
+def flight_plans_from_msg(msg):
+    n = len(msg.plans)
+    return FlightPlanArrays(
+        ids=np.array([p.aircraft_id for p in msg.plans], dtype=np.int64),
+        origins=np.array([xyz(p.origin) for p in msg.plans]).reshape(n, 3),
+        destinations=np.array([xyz(p.destination) for p in msg.plans]).reshape(n, 3),
+        departure_s=np.array([time_s_of(p.departure_time) for p in msg.plans], dtype=float),
+        arrived_ids=np.frombuffer(msg.arrived_ids, dtype=np.uint32).astype(np.int64))
+
+
+def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None, plan_ms=0.0,
+                 cost_s=0.0):
+    """FlightPaths from {aircraft_id: (waypoints (m+2, 3), region_ids (m,))} and failures."""
+    msg = FlightPaths()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.revision = int(revision)
+    msg.valid_from_step = int(valid_from_step)
+    msg.method = method
+    msg.plan_ms = float(plan_ms)
+    msg.cost_s = float(cost_s)
+    out = []
+    for aircraft_id in sorted(paths):
+        waypoints, region_ids = paths[aircraft_id]
+        out.append(FlightPath(aircraft_id=int(aircraft_id), revision=int(revision),
+                              region_ids=_i32(region_ids), waypoints=_f64(waypoints)))
+    msg.paths = out
+    failures = failures or {}
+    msg.failed_ids = _u32(np.array(sorted(failures), dtype=np.int64))
+    msg.failure_reasons = [failures[i] for i in sorted(failures)]
+    return msg
+
+
+def paths_from_msg(msg):
+    """Returns {aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,) int64)}."""
+    out = {}
+    for path in msg.paths:
+        waypoints = np.frombuffer(path.waypoints, dtype=np.float64).reshape(-1, 3)
+        out[int(path.aircraft_id)] = (waypoints,
+                                      np.frombuffer(path.region_ids, dtype=np.int32)
+                                      .astype(np.int64))
+    return out
