@@ -1,0 +1,206 @@
+"""Uniform-grid spatial index for the whole fleet's neighbour search (numba kernels).
+
+Cells are cubes (squares in 2D) at least as wide as the search radius, so every neighbour of a
+point lies in its own cell or one of the adjacent ones (9 in 2D, 27 in 3D). Cells are keyed
+x-fastest and the rows sorted by key, so the three cells adjacent in x form one contiguous run
+found with two binary searches; no table over empty cells is built, so a sparse fleet spread
+over a large area costs nothing extra. Building is O(N log N), a query O(log N + k).
+
+Measured against ``scipy.spatial.cKDTree`` in ``bench/benchmarks/orca_circle.py`` (see
+docs/orca.md): the grid is used because it runs inside the numba batch kernel with no Python
+round trip per agent.
+"""
+
+import math
+
+from numba import njit
+import numpy as np
+
+# At most this many cells per axis, so the int64 cell key cannot overflow (2**60 < 2**63).
+MAX_CELLS_PER_AXIS = 1 << 20
+
+
+class Grid:
+    """Python view of a built grid (see :func:`build_grid`)."""
+
+    def __init__(self, positions, valid, radius_m, dim):
+        self.positions = np.ascontiguousarray(positions, dtype=np.float64)
+        (self.order, self.sorted_keys, self.origin, self.cell_m,
+         self.shape) = build_grid(self.positions, np.ascontiguousarray(valid, dtype=np.bool_),
+                                  float(radius_m), int(dim))
+
+
+@njit(cache=True)
+def build_grid(positions, valid, radius_m, dim):
+    """Sort the valid rows of ``positions`` (N, 3) [m] into grid cells.
+
+    Args:
+        positions: (N, 3) positions [m]; rows with ``valid`` False are left out.
+        valid: (N,) bool.
+        radius_m: search radius [m] (> 0); the cell side is at least this.
+        dim: 2 (cells in x, y; z ignored) or 3.
+
+    Returns:
+        order (K,) row indices sorted by cell key, sorted_keys (K,) int64, origin (3,) [m],
+        cell side [m], shape (3,) int64 cells per axis.
+    """
+    n = positions.shape[0]
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    n_valid = 0
+    for i in range(n):
+        if valid[i]:
+            n_valid += 1
+            for c in range(dim):
+                lo[c] = min(lo[c], positions[i, c])
+                hi[c] = max(hi[c], positions[i, c])
+    shape = np.ones(3, dtype=np.int64)
+    origin = np.zeros(3)
+    cell = radius_m
+    if n_valid == 0:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), origin, cell, shape
+    extent = 0.0
+    for c in range(dim):
+        origin[c] = lo[c]
+        extent = max(extent, hi[c] - lo[c])
+    cell = max(radius_m, extent / (MAX_CELLS_PER_AXIS - 1))
+    for c in range(dim):
+        shape[c] = int(math.floor((hi[c] - lo[c]) / cell)) + 1
+    keys = np.empty(n_valid, dtype=np.int64)
+    rows = np.empty(n_valid, dtype=np.int64)
+    k = 0
+    for i in range(n):
+        if valid[i]:
+            keys[k] = cell_key(positions[i], origin, cell, shape, dim)
+            rows[k] = i
+            k += 1
+    perm = np.argsort(keys, kind='mergesort')
+    return rows[perm], keys[perm], origin, cell, shape
+
+
+@njit(cache=True)
+def cell_index(x, lo, cell, count):
+    """Cell index of coordinate x along one axis, clamped into [0, count)."""
+    idx = int(math.floor((x - lo) / cell))
+    if idx < 0:
+        return 0
+    if idx >= count:
+        return count - 1
+    return idx
+
+
+@njit(cache=True)
+def cell_key(point, origin, cell, shape, dim):
+    """Cell key (x fastest) of a point [m]."""
+    ix = cell_index(point[0], origin[0], cell, shape[0])
+    iy = cell_index(point[1], origin[1], cell, shape[1])
+    iz = 0
+    if dim == 3:
+        iz = cell_index(point[2], origin[2], cell, shape[2])
+    return ix + shape[0] * (iy + shape[1] * iz)
+
+
+@njit(cache=True)
+def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
+    """Write into ``out`` the rows in the cells around ``point``; return how many.
+
+    The rows are a superset of those within the cell side of ``point``; the caller filters by
+    distance. ``out`` must hold at least len(order) entries.
+    """
+    n_out = 0
+    if order.shape[0] == 0:
+        return 0
+    # floor without clamping: a query point outside the grid still finds its adjacent cells
+    fx = int(math.floor((point[0] - origin[0]) / cell))
+    fy = int(math.floor((point[1] - origin[1]) / cell))
+    fz = 0
+    if dim == 3:
+        fz = int(math.floor((point[2] - origin[2]) / cell))
+    x0 = max(fx - 1, 0)
+    x1 = min(fx + 1, shape[0] - 1)
+    if x0 > x1:
+        return 0
+    z_lo = 0
+    z_hi = 0
+    if dim == 3:
+        z_lo = max(fz - 1, 0)
+        z_hi = min(fz + 1, shape[2] - 1)
+    for iz in range(z_lo, z_hi + 1):
+        for iy in range(max(fy - 1, 0), min(fy + 1, shape[1] - 1) + 1):
+            base = shape[0] * (iy + shape[1] * iz)
+            start = np.searchsorted(sorted_keys, base + x0, side='left')
+            stop = np.searchsorted(sorted_keys, base + x1, side='right')
+            for s in range(start, stop):
+                out[n_out] = order[s]
+                n_out += 1
+    return n_out
+
+
+@njit(cache=True)
+def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, cell, shape):
+    n = positions.shape[0]
+    counts = np.zeros(n + 1, dtype=np.int64)
+    buf = np.empty(max(order.shape[0], 1), dtype=np.int64)
+    r_sq = radius_m * radius_m
+    # two passes (count, fill) keep memory at exactly the number of pairs
+    total = 0
+    for i in range(n):
+        if not valid[i]:
+            continue
+        m = gather_candidates(positions[i], order, sorted_keys, origin, cell, shape, dim, buf)
+        for s in range(m):
+            j = buf[s]
+            if j == i:
+                continue
+            d_sq = 0.0
+            for c in range(dim):
+                d = positions[j, c] - positions[i, c]
+                d_sq += d * d
+            if d_sq <= r_sq:
+                counts[i + 1] += 1
+        total += counts[i + 1]
+    indptr = np.cumsum(counts)
+    indices = np.empty(total, dtype=np.int64)
+    fill = indptr[:-1].copy()
+    for i in range(n):
+        if not valid[i]:
+            continue
+        m = gather_candidates(positions[i], order, sorted_keys, origin, cell, shape, dim, buf)
+        for s in range(m):
+            j = buf[s]
+            if j == i:
+                continue
+            d_sq = 0.0
+            for c in range(dim):
+                d = positions[j, c] - positions[i, c]
+                d_sq += d * d
+            if d_sq <= r_sq:
+                indices[fill[i]] = j
+                fill[i] += 1
+    return indptr, indices
+
+
+def neighbours_within(positions, radius_m, dim=3, valid=None):
+    """All neighbours of every row within ``radius_m`` (grid search).
+
+    Args:
+        positions: (N, 3) positions [m].
+        radius_m: search radius [m] (> 0); a neighbour at exactly this distance is included.
+        dim: 2 (horizontal distance) or 3.
+        valid: optional (N,) bool; invalid rows neither search nor are found.
+
+    Returns:
+        (indptr, indices): CSR lists, row i's neighbours are indices[indptr[i]:indptr[i+1]]
+        (unordered, never i itself).
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f'positions: expected shape (N, 3), got {positions.shape}')
+    if valid is None:
+        valid = np.isfinite(positions).all(axis=1)
+    if not radius_m > 0:
+        raise ValueError(f'radius_m: expected > 0, got {radius_m}')
+    grid = Grid(positions, valid, radius_m, dim)
+    return _pairs_within(positions, np.ascontiguousarray(valid, dtype=np.bool_), float(radius_m),
+                         int(dim), grid.order, grid.sorted_keys, grid.origin, grid.cell_m,
+                         grid.shape)

@@ -1,0 +1,265 @@
+"""ORCA collision avoidance in 2D and 3D (van den Berg et al. 2011), for one agent or a fleet.
+
+Optimal Reciprocal Collision Avoidance: every neighbour within the detection radius adds one
+half-plane (half-space in 3D) of velocities that keep the pair apart for the time horizon,
+each aircraft taking half of the needed change; the command is the velocity closest to the
+preferred one inside all of them and the speed circle (sphere). When no velocity satisfies them
+all, the command minimises the largest penetration. In 3D an altitude band adds hard bounds on
+v_z. The numerics live in the numba kernels of ``orca_kernels`` / ``orca_lp``; both call shapes
+here run the same kernel, so they agree exactly. Algorithm, choices and measurements:
+docs/orca.md. No rclpy here: numpy in, numpy out, SI units, ENU frame ``airspace``.
+"""
+
+from dataclasses import dataclass
+import math
+
+import numpy as np
+
+from uam_avoidance import orca_kernels
+
+__all__ = ['OrcaParams', 'OrcaBatchResult', 'orca_velocity', 'orca_batch']
+
+
+@dataclass(frozen=True)
+class OrcaParams:
+    """ORCA parameters of an agent (SI units). Validates itself: ValueError naming the field.
+
+    Attributes:
+        safety_radius_m: r_s [m]; a loss of separation is a centre distance below 2 r_s.
+        detection_radius_m: r_d [m]; neighbours further away (centre distance) are not seen.
+        max_speed_mps: speed bound v_max [m/s] (circle in 2D, sphere in 3D).
+        time_horizon_s: tau [s] of the truncated velocity obstacle. Chosen by the sweep in
+            docs/orca.md: at r_d = 200 m a head-on pair is seen only 2.5 s before contact, so
+            horizons beyond that buy little and longer ones make the dense fleets stiffer.
+        max_neighbors: at most this many nearest neighbours are used (ties by id).
+        time_step_s: control period [s]; resolves pairs that already overlap within one step,
+            and scales the altitude band into v_z bounds.
+        keep_right_mps: symmetry breaking [m/s]: when the agent has neighbours its preferred
+            velocity is shifted by this much to the right of its horizontal direction, so that
+            exactly symmetric encounters circulate instead of deadlocking (0 = plain ORCA; then
+            mirror-symmetric scenes give exactly mirrored commands).
+    """
+
+    safety_radius_m: float = 50.0
+    detection_radius_m: float = 200.0
+    max_speed_mps: float = 20.0
+    time_horizon_s: float = 3.0
+    max_neighbors: int = 32
+    time_step_s: float = 1.0
+    keep_right_mps: float = 0.5
+
+    def __post_init__(self):
+        def need(name, ok, what):
+            value = getattr(self, name)
+            if not ok(value):
+                raise ValueError(f'OrcaParams.{name}: expected {what}, got {value!r}')
+
+        def finite(x):
+            return isinstance(x, (int, float, np.floating, np.integer)) and math.isfinite(x)
+
+        need('safety_radius_m', lambda x: finite(x) and x >= 0, 'a finite radius >= 0 [m]')
+        need('detection_radius_m', lambda x: finite(x) and x > 0, 'a finite radius > 0 [m]')
+        need('max_speed_mps', lambda x: finite(x) and x > 0, 'a finite speed > 0 [m/s]')
+        need('time_horizon_s', lambda x: finite(x) and x > 0, 'a finite time > 0 [s]')
+        need('time_step_s', lambda x: finite(x) and x > 0, 'a finite time > 0 [s]')
+        need('max_neighbors',
+             lambda x: isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= 0,
+             'an integer >= 0')
+        need('keep_right_mps', lambda x: finite(x) and 0 <= x < self.max_speed_mps,
+             'a finite speed in [0, max_speed_mps) [m/s]')
+
+
+@dataclass
+class OrcaBatchResult:
+    """Result of :func:`orca_batch`.
+
+    Attributes:
+        velocities: (M, 3) velocity commands for the agents asked for [m/s]; zero rows for
+            excluded agents.
+        feasible: (M,) bool, False where the linear program was infeasible and the fallback
+            (minimal maximal penetration) was used; False for excluded agents too.
+        excluded: aircraft id -> reason, for agents that got no command.
+        n_neighbours: (M,) number of neighbours each agent used.
+    """
+
+    velocities: np.ndarray
+    feasible: np.ndarray
+    excluded: dict
+    n_neighbours: np.ndarray = None
+
+
+def _vector(value, name, who, dim):
+    arr = np.asarray(value, dtype=np.float64)
+    if arr.shape == (2,) and dim == 2:
+        arr = np.array([arr[0], arr[1], 0.0])
+    if arr.shape != (3,):
+        raise ValueError(f'{who}: {name} must have 3 components (x, y, z), got shape '
+                         f'{arr.shape}')
+    if not np.isfinite(arr).all():
+        raise ValueError(f'{who}: {name} is not finite: {arr.tolist()}')
+    return arr
+
+
+def _check_dim(dim):
+    if dim not in (2, 3):
+        raise ValueError(f'dim: expected 2 or 3, got {dim!r}')
+
+
+def _band(z_band, who):
+    lo, hi = (float(z) for z in z_band)
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise ValueError(f'{who}: z_band must be finite (z_min, z_max) with z_min <= z_max [m], '
+                         f'got {tuple(z_band)!r}')
+    return lo, hi
+
+
+def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
+                  neighbour_positions, neighbour_velocities, params, dim=2, z_band=None):
+    """Velocity command of one aircraft from its own state and the neighbour states it received.
+
+    Args:
+        aircraft_id: the aircraft's id (int).
+        position: (3,) position [m] (ENU); (2,) accepted when dim == 2.
+        velocity: (3,) current velocity [m/s].
+        preferred_velocity: (3,) velocity it would fly without traffic [m/s].
+        neighbour_ids: (K,) ids of the aircraft whose states it received.
+        neighbour_positions: (K, 3) their positions [m].
+        neighbour_velocities: (K, 3) their velocities [m/s].
+        params: OrcaParams.
+        dim: 2 (the x, y plane; distances horizontal; commands v_z = 0) or 3.
+        z_band: (z_min, z_max) [m], 3D only: the aircraft's altitude band, enforced as hard
+            bounds (z_min - z)/dt <= v_z <= (z_max - z)/dt. Ignored in 2D.
+
+    Returns:
+        (3,) velocity command [m/s]. Only neighbours within detection_radius_m are used, the
+        nearest max_neighbors first (ties by id).
+
+    Raises:
+        ValueError naming the aircraft: non-finite state, a neighbour with the aircraft's own
+        id, duplicate or non-finite neighbours, mismatched shapes.
+    """
+    return _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
+                          neighbour_positions, neighbour_velocities, params, dim, z_band)[0]
+
+
+def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
+                   neighbour_positions, neighbour_velocities, params, dim=2, z_band=None):
+    """As orca_velocity, returning (command (3,), feasible)."""
+    _check_dim(dim)
+    if not isinstance(params, OrcaParams):
+        raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
+    who = f'aircraft {aircraft_id}'
+    p = _vector(position, 'position', who, dim)
+    v = _vector(velocity, 'velocity', who, dim)
+    pref = _vector(preferred_velocity, 'preferred_velocity', who, dim)
+    nb_ids = np.asarray(neighbour_ids, dtype=np.int64).reshape(-1)
+    k = nb_ids.shape[0]
+    nb_pos = np.asarray(neighbour_positions, dtype=np.float64).reshape(-1, 3) if k else \
+        np.zeros((0, 3))
+    nb_vel = np.asarray(neighbour_velocities, dtype=np.float64).reshape(-1, 3) if k else \
+        np.zeros((0, 3))
+    if nb_pos.shape != (k, 3) or nb_vel.shape != (k, 3):
+        raise ValueError(f'{who}: {k} neighbour ids but neighbour positions/velocities of shape '
+                         f'{np.shape(neighbour_positions)} / {np.shape(neighbour_velocities)}; '
+                         f'expected ({k}, 3)')
+    if np.any(nb_ids == aircraft_id):
+        raise ValueError(f'{who}: its own id is among its neighbour ids')
+    if k and np.unique(nb_ids).shape[0] != k:
+        ids, counts = np.unique(nb_ids, return_counts=True)
+        raise ValueError(f'{who}: duplicate neighbour ids {ids[counts > 1].tolist()}')
+    bad = ~(np.isfinite(nb_pos).all(axis=1) & np.isfinite(nb_vel).all(axis=1))
+    if bad.any():
+        raise ValueError(f'{who}: non-finite state of neighbour(s) {nb_ids[bad].tolist()}')
+    has_band = dim == 3 and z_band is not None
+    z_lo, z_hi = _band(z_band, who) if has_band else (0.0, 0.0)
+    out, feasible = orca_kernels.solve_one(
+        dim, int(aircraft_id), p, v, pref, nb_ids, np.ascontiguousarray(nb_pos),
+        np.ascontiguousarray(nb_vel), float(params.safety_radius_m),
+        float(params.detection_radius_m), float(params.max_speed_mps),
+        float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
+        float(params.keep_right_mps), has_band, z_lo, z_hi)
+    return out, bool(feasible)
+
+
+def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, z_bands=None,
+               agent_index=None):
+    """Velocity commands for many agents at once; neighbours searched among all rows.
+
+    Args:
+        ids: (N,) aircraft ids.
+        positions: (N, 3) [m]. velocities: (N, 3) [m/s]. preferred_velocities: (N, 3) [m/s].
+        params: OrcaParams (shared by all agents).
+        dim: 2 or 3 (see orca_velocity).
+        z_bands: (N, 2) altitude bands (z_min, z_max) [m] or None; 3D only.
+        agent_index: (M,) row indices to compute commands for (default: all rows).
+
+    Returns:
+        OrcaBatchResult. Row r equals orca_velocity for agent agent_index[r] with the other valid
+        rows as its neighbours. Rows with non-finite position/velocity are excluded and not
+        seen by others; rows with a non-finite preferred velocity or bad band, and every row
+        whose id appears more than once, are excluded but still seen as traffic.
+    """
+    _check_dim(dim)
+    if not isinstance(params, OrcaParams):
+        raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
+    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    n = ids.shape[0]
+    pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
+    vel = np.ascontiguousarray(np.asarray(velocities, dtype=np.float64).reshape(-1, 3))
+    pref = np.ascontiguousarray(np.asarray(preferred_velocities,
+                                           dtype=np.float64).reshape(-1, 3))
+    for name, arr in (('positions', pos), ('velocities', vel), ('preferred_velocities', pref)):
+        if arr.shape != (n, 3):
+            raise ValueError(f'{name}: expected shape ({n}, 3) for {n} ids, got {arr.shape}')
+    if agent_index is None:
+        rows = np.arange(n, dtype=np.int64)
+    else:
+        rows = np.asarray(agent_index, dtype=np.int64).reshape(-1)
+        if rows.size and (rows.min() < -n or rows.max() >= n):
+            raise ValueError(f'agent_index: row indices must lie in [0, {n}), got '
+                             f'{rows[(rows < -n) | (rows >= n)][:5].tolist()}')
+        rows = np.where(rows < 0, rows + n, rows)
+    has_band = dim == 3 and z_bands is not None
+    if has_band:
+        bands = np.ascontiguousarray(np.asarray(z_bands, dtype=np.float64).reshape(-1, 2))
+        if bands.shape != (n, 2):
+            raise ValueError(f'z_bands: expected shape ({n}, 2), got {bands.shape}')
+    else:
+        bands = np.zeros((0, 2))
+    state_ok = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
+    reasons = {}
+    for i in np.flatnonzero(~state_ok):
+        what = 'position' if not np.isfinite(pos[i]).all() else 'velocity'
+        reasons[i] = f'aircraft {ids[i]}: non-finite {what}'
+    for i in np.flatnonzero(state_ok & ~np.isfinite(pref).all(axis=1)):
+        reasons[i] = f'aircraft {ids[i]}: non-finite preferred velocity'
+    if has_band:
+        band_bad = ~(np.isfinite(bands).all(axis=1) & (bands[:, 0] <= bands[:, 1]))
+        for i in np.flatnonzero(band_bad):
+            reasons.setdefault(i, f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} '
+                                  f'(expected finite z_min <= z_max [m])')
+    uniq, inverse, counts = np.unique(ids, return_inverse=True, return_counts=True)
+    for i in np.flatnonzero(counts[inverse] > 1):
+        reasons.setdefault(i, f'aircraft {ids[i]}: id appears {counts[inverse[i]]} times in '
+                              f'the batch (a neighbour with its own id)')
+    row_ok = np.array([r not in reasons for r in rows], dtype=bool)
+    run_rows = np.ascontiguousarray(rows[row_ok])
+    m = rows.shape[0]
+    out = np.zeros((run_rows.shape[0], 3))
+    feas = np.zeros(run_rows.shape[0], dtype=np.bool_)
+    used = np.zeros(run_rows.shape[0], dtype=np.int64)
+    if run_rows.shape[0]:
+        orca_kernels.solve_batch(
+            dim, ids, pos, vel, pref, state_ok, run_rows, float(params.safety_radius_m),
+            float(params.detection_radius_m), float(params.max_speed_mps),
+            float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
+            float(params.keep_right_mps), has_band, bands, out, feas, used)
+    velocities = np.zeros((m, 3))
+    feasible = np.zeros(m, dtype=bool)
+    n_neighbours = np.zeros(m, dtype=np.int64)
+    velocities[row_ok] = out
+    feasible[row_ok] = feas
+    n_neighbours[row_ok] = used
+    excluded = {int(ids[r]): reasons[r] for r in rows[~row_ok]}
+    return OrcaBatchResult(velocities=velocities, feasible=feasible, excluded=excluded,
+                           n_neighbours=n_neighbours)

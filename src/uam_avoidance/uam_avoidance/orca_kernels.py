@@ -1,0 +1,396 @@
+"""Per-agent ORCA kernel and the fleet batch kernel (numba, private).
+
+``solve_agent`` is the one routine that turns an agent's state and its candidate neighbours into
+a velocity command; the single-agent call and the batch both run it, so they agree exactly.
+"""
+
+import math
+
+from numba import njit
+import numpy as np
+
+from uam_avoidance.neighbours import build_grid, gather_candidates
+from uam_avoidance.orca_lp import lp2_2d, lp3_2d, lp3_3d, lp4_3d, penetration_2d, \
+    penetration_3d
+
+# Relative slack on the minimal maximal penetration when the goal breaks ties in the fallback:
+# the tie-break program must be feasible at the fallback's own result despite rounding.
+TIE_SLACK_REL = 1e-9
+TIE_SLACK_ABS = 1e-9
+# Band bounds on v_z are kept this far inside the speed sphere so the hard constraints always
+# leave a non-empty set (an aircraft far outside its band climbs/descends at 0.999 v_max).
+BAND_SPEED_FRACTION = 0.999
+# Below this |w| the closest-boundary direction is undefined (coincident agents with the
+# relative velocity that keeps them so); a deterministic reciprocal direction is used instead.
+DEGENERATE_W = 1e-12
+
+
+class Workspace:
+    """Preallocated buffers for ``solve_agent`` (one set per batch call)."""
+
+    def __init__(self, max_neighbors, n_rows):
+        k = max_neighbors + 2
+        self.sel_d = np.empty(max(max_neighbors, 1))
+        self.sel_id = np.empty(max(max_neighbors, 1), dtype=np.int64)
+        self.sel_j = np.empty(max(max_neighbors, 1), dtype=np.int64)
+        self.pp = np.empty((k, 3))
+        self.pn = np.empty((k, 3))
+        self.proj_p = np.empty((k, 3))
+        self.proj_n = np.empty((k, 3))
+        self.vec = np.empty((8, 3))
+        self.cand = np.empty(max(n_rows, 1), dtype=np.int64)
+
+
+@njit(cache=True)
+def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id, sel_j):
+    """Nearest ``max_nb`` candidates within r_d, ordered by (distance, id); returns the count."""
+    r_d_sq = r_d * r_d
+    n_sel = 0
+    if max_nb <= 0:
+        return 0
+    for c in range(n_cand):
+        j = cand[c]
+        if j == own_row:
+            continue
+        d_sq = 0.0
+        for k in range(dim):
+            d = nb_pos[j, k] - p[k]
+            d_sq += d * d
+        if d_sq > r_d_sq:
+            continue
+        jid = nb_ids[j]
+        if n_sel == max_nb:
+            last = n_sel - 1
+            if d_sq > sel_d[last] or (d_sq == sel_d[last] and jid >= sel_id[last]):
+                continue
+            k = last
+        else:
+            k = n_sel
+            n_sel += 1
+        # insertion: shift larger keys one place back
+        while k > 0 and (d_sq < sel_d[k - 1] or (d_sq == sel_d[k - 1] and jid < sel_id[k - 1])):
+            sel_d[k] = sel_d[k - 1]
+            sel_id[k] = sel_id[k - 1]
+            sel_j[k] = sel_j[k - 1]
+            k -= 1
+        sel_d[k] = d_sq
+        sel_id[k] = jid
+        sel_j[k] = j
+    return n_sel
+
+
+@njit(cache=True)
+def _line_2d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_d, row):
+    """ORCA half-plane of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
+    rpx = q[0] - p[0]
+    rpy = q[1] - p[1]
+    rvx = v[0] - u_vel[0]
+    rvy = v[1] - u_vel[1]
+    dist_sq = rpx * rpx + rpy * rpy
+    r_sq = combined_r * combined_r
+    if dist_sq > r_sq:
+        # no collision yet: VO truncated by the cut-off circle at the time horizon
+        wx = rvx - inv_tau * rpx
+        wy = rvy - inv_tau * rpy
+        w_sq = wx * wx + wy * wy
+        dot1 = wx * rpx + wy * rpy
+        if dot1 < 0.0 and dot1 * dot1 > r_sq * w_sq:
+            # closest boundary point is on the cut-off circle
+            w_len = math.sqrt(w_sq)
+            ux = wx / w_len
+            uy = wy / w_len
+            dx = uy
+            dy = -ux
+            s = combined_r * inv_tau - w_len
+            u0 = s * ux
+            u1 = s * uy
+        else:
+            # closest boundary point is on a leg of the cone
+            leg = math.sqrt(dist_sq - r_sq)
+            if rpx * wy - rpy * wx > 0.0:
+                dx = (rpx * leg - rpy * combined_r) / dist_sq
+                dy = (rpx * combined_r + rpy * leg) / dist_sq
+            else:
+                # right leg; also the deterministic choice for an exact head-on geometry
+                dx = -(rpx * leg + rpy * combined_r) / dist_sq
+                dy = -(-rpx * combined_r + rpy * leg) / dist_sq
+            dot2 = rvx * dx + rvy * dy
+            u0 = dot2 * dx - rvx
+            u1 = dot2 * dy - rvy
+    else:
+        # already closer than the combined radius: get out within one time step
+        wx = rvx - inv_dt * rpx
+        wy = rvy - inv_dt * rpy
+        w_len = math.sqrt(wx * wx + wy * wy)
+        if w_len < DEGENERATE_W:
+            # coincident and co-moving: separate along x, the smaller id towards +x
+            ux = 1.0 if own_id < nb_id else -1.0
+            uy = 0.0
+        else:
+            ux = wx / w_len
+            uy = wy / w_len
+        dx = uy
+        dy = -ux
+        s = combined_r * inv_dt - w_len
+        u0 = s * ux
+        u1 = s * uy
+    # equal sharing of the responsibility: half of u each
+    out_p[row, 0] = v[0] + 0.5 * u0
+    out_p[row, 1] = v[1] + 0.5 * u1
+    out_p[row, 2] = 0.0
+    out_d[row, 0] = dx
+    out_d[row, 1] = dy
+    out_d[row, 2] = 0.0
+
+
+@njit(cache=True)
+def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_n, row):
+    """ORCA half-space of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
+    rp0 = q[0] - p[0]
+    rp1 = q[1] - p[1]
+    rp2 = q[2] - p[2]
+    rv0 = v[0] - u_vel[0]
+    rv1 = v[1] - u_vel[1]
+    rv2 = v[2] - u_vel[2]
+    dist_sq = rp0 * rp0 + rp1 * rp1 + rp2 * rp2
+    r_sq = combined_r * combined_r
+    if dist_sq > r_sq:
+        w0 = rv0 - inv_tau * rp0
+        w1 = rv1 - inv_tau * rp1
+        w2 = rv2 - inv_tau * rp2
+        w_sq = w0 * w0 + w1 * w1 + w2 * w2
+        dot = w0 * rp0 + w1 * rp1 + w2 * rp2
+        if dot < 0.0 and dot * dot > r_sq * w_sq:
+            # closest boundary point on the cut-off sphere
+            w_len = math.sqrt(w_sq)
+            n0 = w0 / w_len
+            n1 = w1 / w_len
+            n2 = w2 / w_len
+            s = combined_r * inv_tau - w_len
+        else:
+            # closest boundary point on the cone: t is the time of the tangent sphere
+            a = dist_sq
+            b = rp0 * rv0 + rp1 * rv1 + rp2 * rv2
+            cx = rp1 * rv2 - rp2 * rv1
+            cy = rp2 * rv0 - rp0 * rv2
+            cz = rp0 * rv1 - rp1 * rv0
+            c = (rv0 * rv0 + rv1 * rv1 + rv2 * rv2) - (cx * cx + cy * cy + cz * cz) / (
+                dist_sq - r_sq)
+            disc = b * b - a * c
+            if disc < 0.0:
+                disc = 0.0
+            t = (b + math.sqrt(disc)) / a
+            ww0 = rv0 - t * rp0
+            ww1 = rv1 - t * rp1
+            ww2 = rv2 - t * rp2
+            ww_len = math.sqrt(ww0 * ww0 + ww1 * ww1 + ww2 * ww2)
+            if ww_len < DEGENERATE_W:
+                # relative velocity exactly on the cone axis (exact head-on): every direction
+                # normal to the axis is closest; take the horizontal one to the agent's right
+                # of the line of sight, which is reciprocal (the neighbour takes its right too)
+                h0 = rp1
+                h1 = -rp0
+                h_len = math.sqrt(h0 * h0 + h1 * h1)
+                if h_len < DEGENERATE_W:
+                    n0 = 1.0
+                    n1 = 0.0
+                else:
+                    n0 = h0 / h_len
+                    n1 = h1 / h_len
+                n2 = 0.0
+                # the right-hand choice flips sign with the line of sight; the normal points
+                # out of the cone, i.e. the direction the agent shifts its velocity
+            else:
+                n0 = ww0 / ww_len
+                n1 = ww1 / ww_len
+                n2 = ww2 / ww_len
+            s = combined_r * t - ww_len
+    else:
+        w0 = rv0 - inv_dt * rp0
+        w1 = rv1 - inv_dt * rp1
+        w2 = rv2 - inv_dt * rp2
+        w_len = math.sqrt(w0 * w0 + w1 * w1 + w2 * w2)
+        if w_len < DEGENERATE_W:
+            n0 = 1.0 if own_id < nb_id else -1.0
+            n1 = 0.0
+            n2 = 0.0
+        else:
+            n0 = w0 / w_len
+            n1 = w1 / w_len
+            n2 = w2 / w_len
+        s = combined_r * inv_dt - w_len
+    out_p[row, 0] = v[0] + 0.5 * s * n0
+    out_p[row, 1] = v[1] + 0.5 * s * n1
+    out_p[row, 2] = v[2] + 0.5 * s * n2
+    out_n[row, 0] = n0
+    out_n[row, 1] = n1
+    out_n[row, 2] = n2
+
+
+@njit(cache=True)
+def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
+                r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
+                sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
+    """Velocity command of one agent into ``out`` (3,) [m/s]; returns (feasible, n_used).
+
+    Args:
+        dim: 2 or 3. own_id: the agent's id. own_row: its row in nb_* (-1 if absent).
+        p, v, pref: (3,) position [m], velocity [m/s], preferred velocity [m/s].
+        nb_ids, nb_pos, nb_vel: candidate neighbours' ids, positions [m], velocities [m/s].
+        cand, n_cand: the rows of nb_* to consider.
+        r_s, r_d, v_max, tau, dt: safety and detection radii [m], speed bound [m/s],
+            time horizon [s], time step [s]. max_nb: neighbour cap. bias: keep-right bias [m/s].
+        has_band, z_lo, z_hi: altitude band [m] (3D only).
+        The rest are work buffers (see Workspace).
+    """
+    n_sel = _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim,
+                    sel_d, sel_id, sel_j)
+    opt = vec[0]
+    result = vec[1]
+    keep = vec[2]
+    keep2 = vec[3]
+    lpt = vec[4]
+    ldir = vec[5]
+    tie = vec[6]
+    for c in range(3):
+        opt[c] = pref[c]
+    if dim == 2:
+        opt[2] = 0.0
+    if n_sel > 0 and bias > 0.0:
+        # keep right: shift the preferred velocity to the right of its horizontal direction,
+        # so exactly symmetric encounters (rings, head-on streams) rotate instead of locking
+        h = math.sqrt(pref[0] * pref[0] + pref[1] * pref[1])
+        if h > 0.0:
+            opt[0] += bias * pref[1] / h
+            opt[1] -= bias * pref[0] / h
+    combined_r = 2.0 * r_s
+    inv_tau = 1.0 / tau
+    inv_dt = 1.0 / dt
+    feasible = True
+    if dim == 2:
+        for k in range(n_sel):
+            j = sel_j[k]
+            _line_2d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau,
+                     inv_dt, pp, pn, k)
+        n_lines = n_sel
+        failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
+        if failed < n_lines:
+            feasible = False
+            lp3_2d(pp, pn, n_lines, 0, failed, v_max, result, proj_p, proj_n, keep)
+            # goal as tie-breaker: among velocities whose max penetration does not exceed the
+            # fallback's, take the one closest to the preferred velocity
+            worst = 0.0
+            for k in range(n_lines):
+                worst = max(worst, penetration_2d(pp, pn, k, result[0], result[1]))
+            slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
+            for k in range(n_lines):
+                # moving the point by slack along the line's normal relaxes it by slack
+                proj_p[k, 0] = pp[k, 0] + slack * pn[k, 1]
+                proj_p[k, 1] = pp[k, 1] - slack * pn[k, 0]
+                proj_n[k, 0] = pn[k, 0]
+                proj_n[k, 1] = pn[k, 1]
+            if lp2_2d(proj_p, proj_n, n_lines, v_max, opt, False, tie) == n_lines:
+                result[0] = tie[0]
+                result[1] = tie[1]
+        out[0] = result[0]
+        out[1] = result[1]
+        out[2] = 0.0
+        return feasible, n_sel
+    n_hard = 0
+    if has_band:
+        lo = (z_lo - p[2]) * inv_dt
+        hi = (z_hi - p[2]) * inv_dt
+        cap = BAND_SPEED_FRACTION * v_max
+        lo = min(lo, cap)
+        hi = max(hi, -cap)
+        # v_z >= lo and v_z <= hi, as planes with normals +z and -z
+        pp[0, 0] = 0.0
+        pp[0, 1] = 0.0
+        pp[0, 2] = lo
+        pn[0, 0] = 0.0
+        pn[0, 1] = 0.0
+        pn[0, 2] = 1.0
+        pp[1, 0] = 0.0
+        pp[1, 1] = 0.0
+        pp[1, 2] = hi
+        pn[1, 0] = 0.0
+        pn[1, 1] = 0.0
+        pn[1, 2] = -1.0
+        n_hard = 2
+    for k in range(n_sel):
+        j = sel_j[k]
+        _plane_3d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau, inv_dt,
+                  pp, pn, n_hard + k)
+    n_planes = n_hard + n_sel
+    failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
+    if failed < n_planes:
+        feasible = False
+        lp4_3d(pp, pn, n_planes, n_hard, failed, v_max, result, proj_p, proj_n, lpt, ldir,
+               keep, keep2)
+        worst = 0.0
+        for k in range(n_hard, n_planes):
+            worst = max(worst, penetration_3d(pp, pn, k, result))
+        slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
+        for k in range(n_planes):
+            shift = slack if k >= n_hard else 0.0  # hard planes are never relaxed
+            for c in range(3):
+                proj_p[k, c] = pp[k, c] - shift * pn[k, c]
+                proj_n[k, c] = pn[k, c]
+        if lp3_3d(proj_p, proj_n, n_planes, v_max, opt, False, tie, lpt, ldir,
+                  keep) == n_planes:
+            for c in range(3):
+                result[c] = tie[c]
+    for c in range(3):
+        out[c] = result[c]
+    return feasible, n_sel
+
+
+@njit(cache=True)
+def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
+              max_nb, bias, has_band, z_lo, z_hi):
+    """Single-agent entry: all given neighbours are candidates. Returns (out (3,), feasible)."""
+    k = max_nb + 2
+    m = max(max_nb, 1)
+    n = nb_ids.shape[0]
+    cand = np.arange(n)
+    out = np.zeros(3)
+    feasible, _ = solve_agent(
+        dim, own_id, -1, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n, r_s, r_d, v_max, tau, dt,
+        max_nb, bias, has_band, z_lo, z_hi, np.empty(m), np.empty(m, dtype=np.int64),
+        np.empty(m, dtype=np.int64), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
+        np.empty((k, 3)), np.empty((8, 3)), out)
+    return out, feasible
+
+
+@njit(cache=True)
+def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
+                bias, has_band, bands, out, feasible, n_used):
+    """Commands for ``rows`` of the fleet; neighbours among rows with ``neighbour_ok``.
+
+    Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts.
+    """
+    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+    k = max_nb + 2
+    m = max(max_nb, 1)
+    sel_d = np.empty(m)
+    sel_id = np.empty(m, dtype=np.int64)
+    sel_j = np.empty(m, dtype=np.int64)
+    pp = np.empty((k, 3))
+    pn = np.empty((k, 3))
+    proj_p = np.empty((k, 3))
+    proj_n = np.empty((k, 3))
+    vec = np.empty((8, 3))
+    cand = np.empty(max(order.shape[0], 1), dtype=np.int64)
+    for r in range(rows.shape[0]):
+        i = rows[r]
+        n_cand = gather_candidates(pos[i], order, sorted_keys, origin, cell, shape, dim, cand)
+        z_lo = 0.0
+        z_hi = 0.0
+        if has_band:
+            z_lo = bands[i, 0]
+            z_hi = bands[i, 1]
+        f, n = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand, n_cand,
+                           r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
+                           sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out[r])
+        feasible[r] = f
+        n_used[r] = n
