@@ -1,0 +1,208 @@
+"""Run metrics (the paper's Table 3 and more), computed from global truth, step by step.
+
+Definitions (all from the per-step traffic snapshot at t_k, i.e. exactly what the simulator
+publishes as traffic, and the positions after the step at t_k + dt):
+
+- average minimum separation [m]: for each aircraft, the minimum over the steps it is active of
+  the centre distance to the nearest other active aircraft (any distance: global truth, not
+  limited to the detection radius); averaged over the aircraft that ever shared the sky with
+  another one.
+- average travel speed [m/s]: total distance flown / total time flown over all active
+  aircraft-steps (TTD/TTT, the space-mean speed). Also ``mean_trip_speed_mps``: the mean over
+  completed trips of distance flown / flight time.
+- trip completion rate [trip/s]: completed trips per second of simulated time (the MFD sense).
+- energy per trip [kWh/trip]: mean over completed trips of the energy of the trip, each step
+  costing P(v) dt with v = (p_{k+1} - p_k) / dt the mean velocity over the step and P the
+  scenario's power model (energy.py).
+- loss of separation: a pair closer than 2 r_s (centre distance). ``los_pair_steps`` counts
+  (pair, step) samples, ``los_events`` counts onsets (a pair in LoS at step k and not at k-1).
+- per-region accumulation [aircraft] at each step (region of the position at t_k).
+- measurement circle (a vertical cylinder over a plan circle): accumulation at t_k, distance flown
+  during step k by the aircraft inside at t_k [m], exits during step k (inside at t_k and outside
+  at t_k + dt, or arrived), entries.
+"""
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from uam_sim import energy
+
+
+class MetricsRecorder:
+    """Accumulates metrics over a run; ``update`` once per step, then ``summary``."""
+
+    def __init__(self, n_flights: int, dt_s: float, safety_radius_m: float, n_regions: int,
+                 circle_centre_m=(0.0, 0.0), circle_radius_m: float = 400.0,
+                 energy_model: str = 'safadi', record_trajectories: bool = True):
+        """Create an empty recorder.
+
+        Args:
+            n_flights: number of scheduled flights; aircraft ids are 0..n_flights-1.
+            dt_s: step length [s].
+            safety_radius_m: r_s [m]; a loss of separation is a distance < 2 r_s.
+            n_regions: number of airspace regions (columns of the accumulation series).
+            circle_centre_m: (x, y) of the measurement circle [m].
+            circle_radius_m: radius of the measurement circle [m].
+            energy_model: 'safadi' or 'zeng2019' (energy.py).
+            record_trajectories: keep every aircraft's position at every step.
+        """
+        energy.power_w(energy_model, np.zeros((1, 3)))   # validates the name
+        self.n_flights = int(n_flights)
+        self.dt_s = float(dt_s)
+        self.los_distance_m = 2.0 * float(safety_radius_m)
+        self.n_regions = int(n_regions)
+        self.circle_centre_m = np.asarray(circle_centre_m, dtype=float)[:2]
+        self.circle_radius_m = float(circle_radius_m)
+        self.energy_model = energy_model
+        self.record_trajectories = record_trajectories
+        self.min_separation_m = np.full(self.n_flights, np.inf)
+        self.flown_m = np.zeros(self.n_flights)
+        self.flight_s = np.zeros(self.n_flights)
+        self.energy_kwh = np.zeros(self.n_flights)
+        self.arrival_time_s = np.full(self.n_flights, np.nan)
+        self.steps = 0
+        self.los_pair_steps = 0
+        self.los_events = 0
+        self.excluded_agent_steps = 0
+        self._los_pairs_prev = np.zeros(0, dtype=np.int64)
+        self._series = {key: [] for key in (
+            'time_s', 'active', 'los_pairs', 'arrivals', 'circle_accumulation',
+            'circle_distance_m', 'circle_exits', 'circle_entries', 'region_accumulation')}
+        self._traj_step, self._traj_id, self._traj_pos = [], [], []
+
+    def update(self, time_s: float, ids: np.ndarray, positions: np.ndarray,
+               new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids=(),
+               excluded_count: int = 0) -> None:
+        """Add step k.
+
+        Args:
+            time_s: t_k [s].
+            ids: (N,) ids of the aircraft active during the step (the traffic of step k).
+            positions: (N, 3) their positions at t_k [m].
+            new_positions: (N, 3) their positions at t_k + dt [m].
+            region_ids: (N,) region of each at t_k (-1 outside).
+            arrived_ids: ids (a subset of ``ids``) that arrived at the end of the step.
+            excluded_count: agents whose command could not be computed this step.
+        """
+        ids = np.asarray(ids, dtype=np.int64)
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        new_positions = np.asarray(new_positions, dtype=float).reshape(-1, 3)
+        n = len(ids)
+        arrived = np.isin(ids, np.asarray(arrived_ids, dtype=np.int64))
+        self.steps += 1
+        self.excluded_agent_steps += int(excluded_count)
+
+        # Separation from global truth: nearest other aircraft, and pairs in LoS.
+        n_los = 0
+        if n >= 2:
+            tree = cKDTree(positions)
+            dist, _ = tree.query(positions, k=2)
+            np.minimum.at(self.min_separation_m, ids, dist[:, 1])
+            # query_pairs takes r inclusive; LoS is strictly closer than 2 r_s.
+            pairs = tree.query_pairs(np.nextafter(self.los_distance_m, 0.0), output_type='ndarray')
+            n_los = len(pairs)
+            if n_los:
+                a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
+                keys = np.minimum(a, b) * self.n_flights + np.maximum(a, b)
+                self.los_events += int(np.count_nonzero(~np.isin(keys, self._los_pairs_prev)))
+                self._los_pairs_prev = np.sort(keys)
+            else:
+                self._los_pairs_prev = np.zeros(0, dtype=np.int64)
+        else:
+            self._los_pairs_prev = np.zeros(0, dtype=np.int64)
+        self.los_pair_steps += n_los
+
+        step_vectors = new_positions - positions
+        step_m = np.linalg.norm(step_vectors, axis=1)
+        self.flown_m[ids] += step_m
+        self.flight_s[ids] += self.dt_s
+        self.energy_kwh[ids] += energy.step_energy_kwh(
+            self.energy_model, step_vectors / self.dt_s, self.dt_s)
+        self.arrival_time_s[ids[arrived]] = time_s + self.dt_s
+
+        inside = self._inside_circle(positions)
+        inside_next = self._inside_circle(new_positions) & ~arrived
+        region_ids = np.asarray(region_ids, dtype=np.int64)
+        counts = np.bincount(region_ids[region_ids >= 0], minlength=self.n_regions)
+        series = self._series
+        series['time_s'].append(time_s)
+        series['active'].append(n)
+        series['los_pairs'].append(n_los)
+        series['arrivals'].append(int(arrived.sum()))
+        series['circle_accumulation'].append(int(inside.sum()))
+        series['circle_distance_m'].append(float(step_m[inside].sum()))
+        series['circle_exits'].append(int(np.count_nonzero(inside & ~inside_next)))
+        series['circle_entries'].append(int(np.count_nonzero(~inside & inside_next)))
+        series['region_accumulation'].append(counts[:self.n_regions].astype(np.int32))
+        if self.record_trajectories:
+            self._traj_step.append(np.full(n, self.steps - 1, dtype=np.int32))
+            self._traj_id.append(ids.astype(np.int32))
+            self._traj_pos.append(positions.astype(np.float32))
+
+    def _inside_circle(self, positions: np.ndarray) -> np.ndarray:
+        offset = positions[:, :2] - self.circle_centre_m
+        return np.einsum('ij,ij->i', offset, offset) <= self.circle_radius_m ** 2
+
+    @property
+    def circle_area_m2(self) -> float:
+        """Plan area of the measurement circle [m^2]."""
+        return float(np.pi * self.circle_radius_m ** 2)
+
+    def summary(self, sim_time_s: float, wall_s: float | None = None) -> dict:
+        """The run's figures (units in the key names; definitions in the module docstring).
+
+        Args:
+            sim_time_s: simulated time covered by the run [s].
+            wall_s: wall time of the stepping loop [s], for steps per wall second.
+        """
+        completed = np.isfinite(self.arrival_time_s)
+        shared = np.isfinite(self.min_separation_m)
+        flown_total = float(self.flown_m.sum())
+        time_total = float(self.flight_s.sum())
+        n_completed = int(completed.sum())
+        trip_speeds = self.flown_m[completed] / np.maximum(self.flight_s[completed], 1e-12)
+        return {
+            'flights_scheduled': self.n_flights,
+            'flights_departed': int(np.count_nonzero(self.flight_s > 0)),
+            'trips_completed': n_completed,
+            'steps': self.steps,
+            'sim_time_s': float(sim_time_s),
+            'average_min_separation_m': (float(self.min_separation_m[shared].mean())
+                                         if shared.any() else float('nan')),
+            'average_travel_speed_mps': flown_total / time_total if time_total else float('nan'),
+            'mean_trip_speed_mps': float(trip_speeds.mean()) if n_completed else float('nan'),
+            'trip_completion_rate_per_s': n_completed / sim_time_s if sim_time_s else 0.0,
+            'energy_per_trip_kwh': (float(self.energy_kwh[completed].mean())
+                                    if n_completed else float('nan')),
+            'energy_total_kwh': float(self.energy_kwh.sum()),
+            'energy_model': self.energy_model,
+            'los_events': self.los_events,
+            'los_pair_steps': self.los_pair_steps,
+            'excluded_agent_steps': self.excluded_agent_steps,
+            'wall_s': float(wall_s) if wall_s is not None else float('nan'),
+            'steps_per_wall_s': (self.steps / wall_s) if wall_s else float('nan'),
+        }
+
+    def timeseries(self) -> dict[str, np.ndarray]:
+        """Per-step series (time_s, active, region_accumulation (K, R), circle_*, los_pairs,
+        arrivals), per-flight figures, and trajectories as flat rows (traj_step, traj_id,
+        traj_pos [m])."""
+        series = self._series
+        out = {key: np.asarray(series[key]) for key in series if key != 'region_accumulation'}
+        out['region_accumulation'] = (np.vstack(series['region_accumulation'])
+                                      if series['region_accumulation']
+                                      else np.zeros((0, self.n_regions), dtype=np.int32))
+        out['flight_min_separation_m'] = self.min_separation_m.copy()
+        out['flight_flown_m'] = self.flown_m.copy()
+        out['flight_time_s'] = self.flight_s.copy()
+        out['flight_energy_kwh'] = self.energy_kwh.copy()
+        out['flight_arrival_time_s'] = self.arrival_time_s.copy()
+        if self.record_trajectories and self._traj_step:
+            out['traj_step'] = np.concatenate(self._traj_step)
+            out['traj_id'] = np.concatenate(self._traj_id)
+            out['traj_pos'] = np.concatenate(self._traj_pos)
+        else:
+            out['traj_step'] = np.zeros(0, dtype=np.int32)
+            out['traj_id'] = np.zeros(0, dtype=np.int32)
+            out['traj_pos'] = np.zeros((0, 3), dtype=np.float32)
+        return out

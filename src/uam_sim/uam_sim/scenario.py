@@ -1,0 +1,615 @@
+"""Scenario files: the one schema (YAML), validated on load, as a frozen dataclass tree.
+
+The batch runner and the ROS simulator node load the same files through ``load_scenario``.
+Every problem is reported before anything runs, as a ScenarioError naming the file, the key as
+a dotted path (``demand.inflow[1].rate_per_s``) and what was expected. Unknown keys are errors
+too, so a typo never silently falls back to a default.
+
+Schema (units in the key names; defaults in brackets):
+
+    name: str                       # [file stem]
+    description: str                # ['']
+    seed: int                       # required; same seed -> same run, bit for bit
+    dt_s: float                     # [1.0] simulation step
+    duration_s: float               # required
+    dim: 2 | 3                      # 2: horizontal avoidance, v_z = 0; 3: full 3D + altitude bands
+    strategy: baseline | guidance | exhaustive     # ['guidance']
+    stop_when_all_arrived: bool     # [true] end early once every flight has arrived
+    record_trajectories: bool       # [true] keep per-step positions in the time series
+    energy_model: safadi | zeng2019 # ['safadi'] (energy.py)
+    airspace:                       # AirspaceConfig (uam_guidance.airspace); or preset: two_layer
+      rings, region_radius_m, layers: [{z_m, z_min_m, z_max_m}], tubes: [[a, b]],
+      critical_accumulation, max_speed_mps
+    aircraft:                       # per-aircraft parameters
+      safety_radius_m, detection_radius_m, max_speed_mps, time_horizon_s, max_neighbors
+                                    # -> OrcaParams (time_step_s is always dt_s)
+      control_gain_per_s: [5.0]  arrival_radius_m: [50.0]  waypoint_capture_radius_m: [100.0]
+    demand:
+      min_spawn_separation_m: [2 r_s]   # simultaneous spawns are sampled this far apart
+      inflow:                       # streams of flights (demand.py)
+        - name: str
+          origin / destination: {region: id | regions: [ids] | regions: all | point_m: [x,y,z],
+                                 spread_m: [0], z_m: [band-uniform in 3D, layer z in 2D],
+                                 layer: [0] (with regions: all)}
+          one of  rate_per_s: r  (constant over [start_s, end_s])
+                  profile: [[t_s, rate_per_s], ...]   (piecewise linear; Poisson arrivals)
+                  count: n  with departure_s: t | [t0, t1]  (uniform in the window)
+          start_s, end_s: [0, duration_s]   min_trip_m: [0]
+      flights:                      # explicit flights (ids follow the generated ones)
+        - {origin_m: [x,y,z], destination_m: [x,y,z], departure_s: t}
+    guidance:
+      planner: [fast]  replan_period_s: [60]  replan_on_new_flights: [true]
+      planner_params: {}            # passed to make_planner(method, airspace, **params)
+    closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
+    measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
+    metrics: {window_s: [60]}       # Edie window for the MFD samples
+"""
+
+import copy
+from dataclasses import dataclass, field
+import math
+import pathlib
+from typing import Any
+
+import numpy as np
+import yaml
+
+from uam_avoidance.orca import OrcaParams
+from uam_guidance.airspace import Airspace, AirspaceConfig, LayerConfig
+from uam_guidance.manager import Closure
+
+STRATEGIES = ('baseline', 'guidance', 'exhaustive')
+ENERGY_MODELS = ('safadi', 'zeng2019')
+
+
+class ScenarioError(ValueError):
+    """A scenario file or dictionary that cannot be run; the message names file and key."""
+
+
+@dataclass(frozen=True)
+class AircraftParams:
+    """Parameters shared by every aircraft of a scenario."""
+
+    orca: OrcaParams
+    control_gain_per_s: float = 5.0          # l of the velocity tracking [1/s]
+    arrival_radius_m: float = 50.0           # arrived within this distance of the destination
+    waypoint_capture_radius_m: float = 100.0  # advance the target waypoint within this distance
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """Where a stream's flights start or end: region(s) plus a spread, or a fixed point."""
+
+    regions: tuple[int, ...] = ()            # region ids to pick from (uniformly)
+    point_m: tuple[float, float, float] | None = None
+    spread_m: float = 0.0                    # uniform in a disc of this radius around the point
+    z_m: float | None = None                 # fixed altitude; None = uniform in the band
+
+
+@dataclass(frozen=True)
+class InflowSpec:
+    """One stream of flights (see demand.py for how departures are drawn)."""
+
+    name: str
+    origin: Endpoint
+    destination: Endpoint
+    profile: tuple[tuple[float, float], ...] = ()   # (t_s, rate_per_s) knots, piecewise linear
+    count: int | None = None                 # fixed number of flights instead of a rate
+    departure_window_s: tuple[float, float] = (0.0, 0.0)
+    min_trip_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class FlightSpec:
+    """One explicit flight."""
+
+    origin_m: tuple[float, float, float]
+    destination_m: tuple[float, float, float]
+    departure_s: float
+
+
+@dataclass(frozen=True)
+class DemandSpec:
+    inflow: tuple[InflowSpec, ...] = ()
+    flights: tuple[FlightSpec, ...] = ()
+    min_spawn_separation_m: float = 100.0
+
+
+@dataclass(frozen=True)
+class GuidanceParams:
+    planner: str = 'fast'
+    replan_period_s: float = 60.0
+    replan_on_new_flights: bool = True
+    planner_params: tuple[tuple[str, Any], ...] = ()   # frozen items of a dict
+
+    def planner_kwargs(self) -> dict:
+        return dict(self.planner_params)
+
+
+@dataclass(frozen=True)
+class MeasurementCircle:
+    centre_m: tuple[float, float] = (0.0, 0.0)
+    radius_m: float = 400.0
+
+    @property
+    def area_m2(self) -> float:
+        return math.pi * self.radius_m ** 2
+
+
+@dataclass(frozen=True)
+class Scenario:
+    name: str
+    source: str                 # file path or '<name>' it came from, for messages
+    seed: int
+    dt_s: float
+    duration_s: float
+    dim: int
+    strategy: str
+    airspace: AirspaceConfig
+    aircraft: AircraftParams
+    demand: DemandSpec
+    guidance: GuidanceParams
+    closures: tuple[Closure, ...] = ()
+    energy_model: str = 'safadi'
+    measurement: MeasurementCircle = MeasurementCircle()
+    metrics_window_s: float = 60.0
+    stop_when_all_arrived: bool = True
+    record_trajectories: bool = True
+    description: str = ''
+    raw: dict = field(default_factory=dict, compare=False, repr=False)
+
+    @property
+    def n_steps(self) -> int:
+        """Number of steps covering duration_s."""
+        return int(math.ceil(self.duration_s / self.dt_s - 1e-9))
+
+    @property
+    def uses_guidance(self) -> bool:
+        return self.strategy != 'baseline'
+
+    @property
+    def planner_method(self) -> str:
+        """Planner method for the strategy ('exhaustive' forces the exhaustive search)."""
+        return 'exhaustive' if self.strategy == 'exhaustive' else self.guidance.planner
+
+    def to_dict(self) -> dict:
+        """The (possibly overridden) source dictionary; ``scenario_from_dict`` rebuilds it."""
+        return copy.deepcopy(self.raw)
+
+
+# ---------------------------------------------------------------------------------------------
+# Reading with paths
+
+class _Node:
+    """A dict being read, with its dotted path, so errors can name the key."""
+
+    def __init__(self, value: Any, path: str, source: str):
+        self.value = value
+        self.path = path
+        self.source = source
+        self.used: set[str] = set()
+
+    def fail(self, key: str | None, expected: str, got: Any = None, show_got: bool = True):
+        where = self.child_path(key) if key is not None else (self.path or '<top level>')
+        message = f'{self.source}: {where}: expected {expected}'
+        if show_got:
+            message += f', got {got!r}'
+        raise ScenarioError(message)
+
+    def child_path(self, key) -> str:
+        if isinstance(key, int):
+            return f'{self.path}[{key}]'
+        return f'{self.path}.{key}' if self.path else str(key)
+
+    def has(self, key: str) -> bool:
+        return key in self.value
+
+    def get(self, key: str, kind: str, default: Any = ..., **limits) -> Any:
+        self.used.add(key)
+        if key not in self.value or (self.value[key] is None and default is not ...
+                                     and kind != 'null'):
+            if default is ...:
+                self.fail(key, f'{kind} (missing required key)', show_got=False)
+            return default
+        return self.check(key, self.value[key], kind, **limits)
+
+    def check(self, key, value, kind: str, minimum=None, exclusive_minimum=None,
+              choices=None) -> Any:
+        if kind == 'float':
+            if isinstance(value, bool) or not isinstance(value, (int, float)) \
+                    or not math.isfinite(value):
+                self.fail(key, 'a finite number', value)
+            value = float(value)
+        elif kind == 'int':
+            if isinstance(value, bool) or not isinstance(value, int):
+                self.fail(key, 'an integer', value)
+        elif kind == 'bool':
+            if not isinstance(value, bool):
+                self.fail(key, 'true or false', value)
+        elif kind == 'str':
+            if not isinstance(value, str):
+                self.fail(key, 'a string', value)
+        elif kind == 'list':
+            if not isinstance(value, list):
+                self.fail(key, 'a list', value)
+        elif kind == 'dict':
+            if not isinstance(value, dict):
+                self.fail(key, 'a mapping', value)
+        if choices is not None and value not in choices:
+            self.fail(key, 'one of ' + ', '.join(repr(c) for c in choices), value)
+        if minimum is not None and value < minimum:
+            self.fail(key, f'a value >= {minimum}', value)
+        if exclusive_minimum is not None and not value > exclusive_minimum:
+            self.fail(key, f'a value > {exclusive_minimum}', value)
+        return value
+
+    def child(self, key, value=None) -> '_Node':
+        if value is None:
+            value = self.value[key]
+        return _Node(value, self.child_path(key), self.source)
+
+    def sub(self, key: str, required: bool = False) -> '_Node':
+        """The mapping under key (an empty one when absent and not required)."""
+        value = self.get(key, 'dict', ... if required else {})
+        return self.child(key, value)
+
+    def items(self, key: str, required: bool = False) -> list['_Node']:
+        """The list under key, as child nodes named key[i] (mappings)."""
+        values = self.get(key, 'list', ... if required else [])
+        node = self.child(key, values)
+        out = []
+        for index, item in enumerate(values):
+            if not isinstance(item, dict):
+                node.fail(index, 'a mapping', item)
+            out.append(node.child(index, item))
+        return out
+
+    def vector(self, key: str, length: int, default: Any = ...) -> tuple[float, ...]:
+        value = self.get(key, 'list', default)
+        if value is default and default is not ...:
+            return default
+        if len(value) != length or any(isinstance(v, bool) or not isinstance(v, (int, float))
+                                       or not math.isfinite(v) for v in value):
+            self.fail(key, f'a list of {length} finite numbers', value)
+        return tuple(float(v) for v in value)
+
+    def finish(self) -> None:
+        """Reject keys nobody read: most likely a typo."""
+        unknown = sorted(set(self.value) - self.used, key=str)
+        if unknown:
+            known = ', '.join(sorted(self.used)) or '(none)'
+            self.fail(str(unknown[0]), f'a known key (one of: {known})', show_got=False)
+
+
+# ---------------------------------------------------------------------------------------------
+# Building the tree
+
+def _airspace(node: _Node) -> AirspaceConfig:
+    preset = node.get('preset', 'str', None, choices=('two_layer', 'single_layer'))
+    base = AirspaceConfig.two_layer() if preset == 'two_layer' else AirspaceConfig()
+    kwargs = {}
+    for key in ('rings',):
+        if node.has(key):
+            kwargs[key] = node.get(key, 'int', minimum=0)
+    for key in ('region_radius_m', 'max_speed_mps'):
+        if node.has(key):
+            kwargs[key] = node.get(key, 'float', exclusive_minimum=0.0)
+    if node.has('critical_accumulation'):
+        value = node.value['critical_accumulation']
+        node.used.add('critical_accumulation')
+        kwargs['critical_accumulation'] = (None if value is None else node.check(
+            'critical_accumulation', value, 'float', exclusive_minimum=0.0))
+    if node.has('layers'):
+        layers = []
+        for layer in node.items('layers'):
+            z_m = layer.get('z_m', 'float')
+            z_min = layer.get('z_min_m', 'float', z_m)
+            z_max = layer.get('z_max_m', 'float', z_m)
+            if not z_min <= z_m <= z_max:
+                layer.fail('z_m', f'z_min_m <= z_m <= z_max_m ({z_min} <= {z_m} <= {z_max})',
+                           show_got=False)
+            layer.finish()
+            layers.append(LayerConfig(z_m, z_min, z_max))
+        if not layers:
+            node.fail('layers', 'at least one layer', [])
+        kwargs['layers'] = tuple(layers)
+    if node.has('tubes'):
+        tubes_node = node.child('tubes', node.get('tubes', 'list'))
+        tubes = []
+        for index, tube in enumerate(tubes_node.value):
+            if (not isinstance(tube, list) or len(tube) != 2
+                    or not all(isinstance(t, int) and not isinstance(t, bool) for t in tube)):
+                tubes_node.fail(index, 'a pair of region ids [a, b]', tube)
+            tubes.append((tube[0], tube[1]))
+        kwargs['tubes'] = tuple(tubes)
+    node.finish()
+    fields = {k: getattr(base, k) for k in base.__dataclass_fields__}
+    fields.update(kwargs)
+    try:
+        return AirspaceConfig(**fields)
+    except (ValueError, TypeError) as error:
+        node.fail(None, f'a valid airspace ({error})', show_got=False)
+
+
+def _aircraft(node: _Node, dt_s: float) -> AircraftParams:
+    orca_kwargs = {'time_step_s': dt_s}
+    defaults = OrcaParams()
+    for key in ('safety_radius_m', 'detection_radius_m', 'max_speed_mps', 'time_horizon_s'):
+        orca_kwargs[key] = node.get(key, 'float', getattr(defaults, key), exclusive_minimum=0.0)
+    orca_kwargs['max_neighbors'] = node.get('max_neighbors', 'int', defaults.max_neighbors,
+                                            minimum=1)
+    gain = node.get('control_gain_per_s', 'float', 5.0, exclusive_minimum=0.0)
+    arrival = node.get('arrival_radius_m', 'float', 50.0, exclusive_minimum=0.0)
+    capture = node.get('waypoint_capture_radius_m', 'float', 100.0, exclusive_minimum=0.0)
+    node.finish()
+    try:
+        orca = OrcaParams(**orca_kwargs)
+    except (ValueError, TypeError) as error:
+        node.fail(None, f'valid ORCA parameters ({error})', show_got=False)
+    return AircraftParams(orca=orca, control_gain_per_s=gain, arrival_radius_m=arrival,
+                          waypoint_capture_radius_m=capture)
+
+
+def _check_point(node: _Node, key: str, point, airspace: Airspace, dim: int) -> None:
+    p = np.asarray(point, dtype=float).reshape(1, 3)
+    if not bool(airspace.is_inside(p)[0]):
+        node.fail(key, 'a point inside the airspace (horizontally inside a region and within '
+                  'a layer band)', list(point))
+    if dim == 2 and not np.isclose(p[0, 2], airspace.layer_z_min_m[0]):
+        node.fail(key, f'z = {airspace.layer_z_min_m[0]} m (the layer of a 2D scenario)',
+                  list(point))
+
+
+def _endpoint(node: _Node, airspace: Airspace, dim: int) -> Endpoint:
+    kinds = [k for k in ('region', 'regions', 'point_m') if node.has(k)]
+    if len(kinds) != 1:
+        node.fail(None, 'exactly one of region, regions, point_m', sorted(node.value))
+    spread = node.get('spread_m', 'float', 0.0, minimum=0.0)
+    z_m = node.get('z_m', 'float', None)
+    if kinds[0] == 'point_m':
+        point = node.vector('point_m', 3)
+        _check_point(node, 'point_m', point, airspace, dim)
+        node.finish()
+        return Endpoint(point_m=point, spread_m=spread, z_m=z_m)
+    n_regions = airspace.n_regions
+    if kinds[0] == 'region':
+        regions = (node.get('region', 'int'),)
+    else:
+        value = node.get('regions', 'list' if isinstance(node.value['regions'], list) else 'str')
+        if value == 'all':
+            layer = node.get('layer', 'int', 0, minimum=0)
+            if layer >= airspace.n_layers:
+                node.fail('layer', f'a layer index below {airspace.n_layers}', layer)
+            regions = tuple(int(r) for r in np.flatnonzero(airspace.region_layer == layer))
+        elif isinstance(value, str):
+            node.fail('regions', "a list of region ids or 'all'", value)
+        else:
+            regions = tuple(value)
+    if not regions:
+        node.fail(kinds[0], 'at least one region id', list(regions))
+    for region in regions:
+        if isinstance(region, bool) or not isinstance(region, int) \
+                or not 0 <= region < n_regions:
+            node.fail(kinds[0], f'region ids in 0..{n_regions - 1} (inside the airspace)',
+                      list(regions))
+    if z_m is not None:
+        for region in regions:
+            layer = int(airspace.region_layer[region])
+            if not airspace.layer_z_min_m[layer] <= z_m <= airspace.layer_z_max_m[layer]:
+                node.fail('z_m', f'an altitude in the band of region {region} '
+                          f'[{airspace.layer_z_min_m[layer]}, {airspace.layer_z_max_m[layer]}] m',
+                          z_m)
+    node.finish()
+    return Endpoint(regions=tuple(int(r) for r in regions), spread_m=spread, z_m=z_m)
+
+
+def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: float
+            ) -> InflowSpec:
+    name = node.get('name', 'str', f'inflow{index}')
+    origin = _endpoint(node.sub('origin', required=True), airspace, dim)
+    destination = _endpoint(node.sub('destination', required=True), airspace, dim)
+    min_trip = node.get('min_trip_m', 'float', 0.0, minimum=0.0)
+    modes = [k for k in ('rate_per_s', 'profile', 'count') if node.has(k)]
+    if len(modes) != 1:
+        node.fail(None, 'exactly one of rate_per_s, profile, count', sorted(node.value))
+    profile: tuple[tuple[float, float], ...] = ()
+    count = None
+    window = (0.0, 0.0)
+    if modes[0] == 'rate_per_s':
+        rate = node.get('rate_per_s', 'float', minimum=0.0)
+        start = node.get('start_s', 'float', 0.0, minimum=0.0)
+        end = node.get('end_s', 'float', duration_s)
+        if not end > start:
+            node.fail('end_s', f'a time after start_s = {start}', end)
+        profile = ((start, rate), (end, rate))
+    elif modes[0] == 'profile':
+        knots_node = node.child('profile', node.get('profile', 'list'))
+        knots = []
+        for k, knot in enumerate(knots_node.value):
+            if (not isinstance(knot, list) or len(knot) != 2
+                    or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in knot)):
+                knots_node.fail(k, 'a pair [t_s, rate_per_s]', knot)
+            if knot[0] < 0 or knot[1] < 0:
+                knots_node.fail(k, 'a time >= 0 and a rate_per_s >= 0', knot)
+            if knots and not knot[0] > knots[-1][0]:
+                knots_node.fail(k, f'a time after the previous knot ({knots[-1][0]} s)', knot)
+            knots.append((float(knot[0]), float(knot[1])))
+        if len(knots) < 2:
+            node.fail('profile', 'at least two [t_s, rate_per_s] knots', knots_node.value)
+        profile = tuple(knots)
+    else:
+        count = node.get('count', 'int', minimum=0)
+        departure = node.get('departure_s', 'list' if isinstance(
+            node.value.get('departure_s'), list) else 'float', 0.0)
+        if isinstance(departure, list):
+            window = node.vector('departure_s', 2)
+            if window[1] < window[0] or window[0] < 0:
+                node.fail('departure_s', 'a window [t0, t1] with 0 <= t0 <= t1', departure)
+        else:
+            if departure < 0:
+                node.fail('departure_s', 'a time >= 0', departure)
+            window = (departure, departure)
+    node.finish()
+    if origin.regions == destination.regions and origin.regions and len(origin.regions) == 1 \
+            and origin.spread_m == 0 and destination.spread_m == 0:
+        node.fail('destination', 'a destination different from the origin', show_got=False)
+    return InflowSpec(name=name, origin=origin, destination=destination, profile=profile,
+                      count=count, departure_window_s=window, min_trip_m=min_trip)
+
+
+def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: float
+            ) -> DemandSpec:
+    inflow = tuple(_inflow(item, i, airspace, dim, duration_s)
+                   for i, item in enumerate(node.items('inflow')))
+    flights = []
+    for item in node.items('flights'):
+        origin = item.vector('origin_m', 3)
+        destination = item.vector('destination_m', 3)
+        _check_point(item, 'origin_m', origin, airspace, dim)
+        _check_point(item, 'destination_m', destination, airspace, dim)
+        departure = item.get('departure_s', 'float', 0.0, minimum=0.0)
+        item.finish()
+        flights.append(FlightSpec(origin, destination, departure))
+    separation = node.get('min_spawn_separation_m', 'float', 2.0 * r_s, minimum=0.0)
+    node.finish()
+    if not inflow and not flights:
+        node.fail('inflow', 'at least one inflow stream or explicit flight', show_got=False)
+    return DemandSpec(inflow=inflow, flights=tuple(flights), min_spawn_separation_m=separation)
+
+
+def _guidance(node: _Node) -> GuidanceParams:
+    planner = node.get('planner', 'str', 'fast', choices=('direct', 'fast', 'exhaustive'))
+    period = node.get('replan_period_s', 'float', 60.0, exclusive_minimum=0.0)
+    on_new = node.get('replan_on_new_flights', 'bool', True)
+    params = node.get('planner_params', 'dict', {})
+    node.finish()
+    return GuidanceParams(planner=planner, replan_period_s=period, replan_on_new_flights=on_new,
+                          planner_params=tuple(sorted(params.items())))
+
+
+def _closures(nodes: list[_Node], airspace: Airspace) -> tuple[Closure, ...]:
+    out = []
+    for node in nodes:
+        regions = node.get('regions', 'list')
+        for region in regions:
+            if isinstance(region, bool) or not isinstance(region, int) \
+                    or not 0 <= region < airspace.n_regions:
+                node.fail('regions', f'region ids in 0..{airspace.n_regions - 1}', regions)
+        start = node.get('start_s', 'float', 0.0, minimum=0.0)
+        end = node.get('end_s', 'float', math.inf)
+        if not end > start:
+            node.fail('end_s', f'a time after start_s = {start}', end)
+        subcells = node.get('subcells', 'list', None)
+        if subcells is not None and any(isinstance(c, bool) or not isinstance(c, int)
+                                        or not 0 <= c <= 5 for c in subcells):
+            node.fail('subcells', 'sub-cell indices 0..5 (or null for whole hexagons)', subcells)
+        node.finish()
+        out.append(Closure(region_ids=tuple(regions), start_s=start, end_s=end,
+                           subcells=None if subcells is None else tuple(subcells)))
+    return tuple(out)
+
+
+def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
+    """Validate a scenario dictionary (the YAML's content) and build the Scenario.
+
+    Args:
+        data: the parsed mapping.
+        source: a name for error messages (the file path).
+
+    Raises:
+        ScenarioError naming ``source``, the dotted key and what was expected.
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{source}: <top level>: expected a mapping, got {type(data).__name__}')
+    raw = copy.deepcopy(data)
+    top = _Node(data, '', source)
+    default_name = pathlib.Path(source.strip('<>')).stem or 'scenario'
+    name = top.get('name', 'str', default_name)
+    description = top.get('description', 'str', '')
+    seed = top.get('seed', 'int', minimum=0)
+    dt_s = top.get('dt_s', 'float', 1.0, exclusive_minimum=0.0)
+    duration_s = top.get('duration_s', 'float', exclusive_minimum=0.0)
+    dim = top.get('dim', 'int', choices=(2, 3))
+    strategy = top.get('strategy', 'str', 'guidance', choices=STRATEGIES)
+    stop = top.get('stop_when_all_arrived', 'bool', True)
+    record = top.get('record_trajectories', 'bool', True)
+    energy_model = top.get('energy_model', 'str', 'safadi', choices=ENERGY_MODELS)
+    airspace_config = _airspace(top.sub('airspace'))
+    airspace = Airspace(airspace_config)
+    if dim == 2 and (airspace.n_layers != 1
+                     or airspace.layer_z_min_m[0] != airspace.layer_z_max_m[0]):
+        top.fail('dim', '3 for an airspace with several layers or a band of altitudes '
+                 '(dim 2 flies one flat layer)', dim)
+    aircraft = _aircraft(top.sub('aircraft'), dt_s)
+    demand = _demand(top.sub('demand', required=True), airspace, dim, duration_s,
+                     aircraft.orca.safety_radius_m)
+    guidance = _guidance(top.sub('guidance'))
+    closures = _closures(top.items('closures'), airspace)
+    measure = top.sub('measurement')
+    centre = measure.vector('centre_m', 2, (0.0, 0.0))
+    radius = measure.get('radius_m', 'float', 400.0, exclusive_minimum=0.0)
+    measure.finish()
+    metrics = top.sub('metrics')
+    window = metrics.get('window_s', 'float', 60.0, exclusive_minimum=0.0)
+    metrics.finish()
+    top.finish()
+    return Scenario(name=name, source=source, seed=seed, dt_s=dt_s, duration_s=duration_s,
+                    dim=dim, strategy=strategy, airspace=airspace_config, aircraft=aircraft,
+                    demand=demand, guidance=guidance, closures=closures,
+                    energy_model=energy_model, measurement=MeasurementCircle(centre, radius),
+                    metrics_window_s=window, stop_when_all_arrived=stop,
+                    record_trajectories=record, description=description, raw=raw)
+
+
+def load_scenario(path) -> Scenario:
+    """Read and validate a scenario YAML file.
+
+    Raises:
+        ScenarioError naming the file, the key and what was expected (also for a missing file
+        or invalid YAML).
+    """
+    path = pathlib.Path(path)
+    try:
+        text = path.read_text(encoding='utf-8')
+    except OSError as error:
+        raise ScenarioError(f'{path}: cannot read the scenario file ({error.strerror})') from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as error:
+        raise ScenarioError(f'{path}: not valid YAML: {error}') from None
+    return scenario_from_dict(data, source=str(path))
+
+
+def _set_dotted(data: dict, dotted: str, value: Any, source: str) -> None:
+    keys = dotted.split('.')
+    node = data
+    for depth, key in enumerate(keys[:-1]):
+        if isinstance(node, list):
+            try:
+                node = node[int(key)]
+                continue
+            except (ValueError, IndexError):
+                raise ScenarioError(f'{source}: override {dotted!r}: no item {key!r} in '
+                                    f'{".".join(keys[:depth]) or "<top level>"}') from None
+        node = node.setdefault(key, {})
+        if not isinstance(node, (dict, list)):
+            raise ScenarioError(f'{source}: override {dotted!r}: {key!r} is not a mapping')
+    node[keys[-1]] = value
+
+
+def with_overrides(scenario: Scenario, overrides: dict[str, Any]) -> Scenario:
+    """A copy of the scenario with keys replaced, re-validated.
+
+    Args:
+        scenario: the base scenario.
+        overrides: {dotted key: value}, e.g. {'strategy': 'baseline', 'seed': 3,
+            'guidance.replan_period_s': 30.0}. A value of None leaves the key unchanged.
+
+    Raises:
+        ScenarioError as ``scenario_from_dict``.
+    """
+    data = scenario.to_dict()
+    for dotted, value in overrides.items():
+        if value is not None:
+            _set_dotted(data, dotted, value, scenario.source)
+    return scenario_from_dict(data, source=scenario.source)

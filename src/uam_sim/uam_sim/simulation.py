@@ -1,0 +1,308 @@
+"""The simulator core: flight life cycle, the step order, exact kinematics, metrics.
+
+One step k (t_k = k dt), in this order, which the distributed ROS system reproduces:
+
+1. flights with departure_s <= t_k become active at their origin with zero velocity; their
+   initial path is the direct route [origin, destination];
+2. traffic_k = the active aircraft sorted by id (ids, positions, velocities, region ids);
+3. with guidance: GuidanceManager.update(t_k, ids, positions) may return new paths, which are
+   given to the agents (set_path) before
+4. the agents compute the velocity commands of every active aircraft from traffic_k;
+5. exact first-order kinematics over dt with those commands (kinematics.py); an aircraft without
+   a command this step keeps its last command (counted as a command miss);
+6. aircraft within arrival_radius_m of their destination become arrived and leave the traffic
+   (and guidance: remove_flights);
+7. metrics update (metrics.py), then k <- k + 1.
+
+``Simulation`` holds the world (steps 1, 2, 5, 6, 7): ``begin_step()`` runs 1-2 and returns the
+traffic, ``end_step(ids, commands)`` runs 5-7. ``InProcessController`` holds guidance and agents
+(steps 3-4) for the batch runner; the ROS simulator node drives the same ``Simulation`` with
+commands arriving over DDS instead. ``Simulation.step(controller)`` is the whole step in-process.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from uam_avoidance.agents import AvoidanceAgents
+from uam_guidance.airspace import Airspace
+from uam_sim.demand import FlightTable, generate_flights
+from uam_sim.kinematics import track_velocity
+from uam_sim.metrics import MetricsRecorder
+from uam_sim.scenario import Scenario, STRATEGIES, with_overrides
+
+SCHEDULED, ACTIVE, ARRIVED = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class Traffic:
+    """The traffic snapshot of step k: what the simulator publishes on /uam/traffic."""
+
+    step: int
+    time_s: float
+    ids: np.ndarray          # (N,) int64, sorted
+    positions: np.ndarray    # (N, 3) [m]
+    velocities: np.ndarray   # (N, 3) [m/s]
+    region_ids: np.ndarray   # (N,) int64, -1 outside
+    spawned: np.ndarray      # ids that became active at this step (subset of ids)
+
+
+class Simulation:
+    """The simulated world of one scenario and seed."""
+
+    def __init__(self, scenario: Scenario, seed: int | None = None, strategy: str | None = None,
+                 airspace: Airspace | None = None, flights: FlightTable | None = None):
+        """Set up a run (nothing is active before the first ``begin_step``).
+
+        Args:
+            scenario: the validated scenario.
+            seed: overrides scenario.seed (demand draws).
+            strategy: overrides scenario.strategy.
+            airspace: an Airspace to share with the controller (built when None).
+            flights: a ready flight table (drawn from the scenario and seed when None).
+        """
+        overrides = {}
+        if seed is not None and seed != scenario.seed:
+            overrides['seed'] = int(seed)
+        if strategy is not None and strategy != scenario.strategy:
+            if strategy not in STRATEGIES:
+                raise ValueError(f'strategy: expected one of {", ".join(STRATEGIES)}, '
+                                 f'got {strategy!r}')
+            overrides['strategy'] = strategy
+        if overrides:
+            scenario = with_overrides(scenario, overrides)
+        self.scenario = scenario
+        self.seed = scenario.seed
+        self.strategy = scenario.strategy
+        self.dt_s = scenario.dt_s
+        self.airspace = airspace if airspace is not None else Airspace(scenario.airspace)
+        self.flights = flights if flights is not None else generate_flights(
+            scenario, airspace=self.airspace)
+        n = len(self.flights)
+        self.positions = self.flights.origins.copy()
+        self.velocities = np.zeros((n, 3))
+        self.last_commands = np.zeros((n, 3))
+        self.status = np.full(n, SCHEDULED, dtype=np.int8)
+        self.gain_per_s = np.full(n, scenario.aircraft.control_gain_per_s)
+        self.step_index = 0
+        self.command_misses = 0
+        self._next_departure = 0          # flights are sorted by departure time
+        self._traffic: Traffic | None = None
+        self._arrived_last: np.ndarray = np.zeros(0, dtype=np.int64)
+        self.metrics = MetricsRecorder(
+            n_flights=n, dt_s=self.dt_s, safety_radius_m=scenario.aircraft.orca.safety_radius_m,
+            n_regions=self.airspace.n_regions, circle_centre_m=scenario.measurement.centre_m,
+            circle_radius_m=scenario.measurement.radius_m, energy_model=scenario.energy_model,
+            record_trajectories=scenario.record_trajectories)
+
+    # -- state ----------------------------------------------------------------------------------
+
+    @property
+    def time_s(self) -> float:
+        """t_k of the current (next) step [s]."""
+        return self.step_index * self.dt_s
+
+    @property
+    def active_ids(self) -> np.ndarray:
+        return np.flatnonzero(self.status == ACTIVE)
+
+    @property
+    def n_arrived(self) -> int:
+        return int(np.count_nonzero(self.status == ARRIVED))
+
+    @property
+    def done(self) -> bool:
+        """True when the duration is covered, or (stop_when_all_arrived) every flight arrived."""
+        if self.step_index >= self.scenario.n_steps:
+            return True
+        return bool(self.scenario.stop_when_all_arrived and len(self.flights)
+                    and self.n_arrived == len(self.flights))
+
+    # -- the step, piece by piece ---------------------------------------------------------------
+
+    def spawn_due(self) -> np.ndarray:
+        """Step 1: activate flights with departure_s <= t_k; returns their ids."""
+        t = self.time_s + 1e-9 * self.dt_s     # departure exactly at t_k counts
+        departures = self.flights.departure_s
+        first = self._next_departure
+        last = int(np.searchsorted(departures, t, side='right'))
+        ids = np.arange(first, last, dtype=np.int64)
+        self._next_departure = max(first, last)
+        self.status[ids] = ACTIVE
+        self.positions[ids] = self.flights.origins[ids]
+        self.velocities[ids] = 0.0
+        self.last_commands[ids] = 0.0
+        return ids
+
+    def traffic(self, spawned: np.ndarray | None = None) -> Traffic:
+        """Step 2: the snapshot of the active aircraft, sorted by id."""
+        ids = self.active_ids
+        positions = self.positions[ids].copy()
+        return Traffic(step=self.step_index, time_s=self.time_s, ids=ids, positions=positions,
+                       velocities=self.velocities[ids].copy(),
+                       region_ids=self.airspace.region_of(positions) if len(ids)
+                       else np.zeros(0, dtype=np.int64),
+                       spawned=np.zeros(0, dtype=np.int64) if spawned is None else spawned)
+
+    def begin_step(self) -> Traffic:
+        """Steps 1-2: spawn the due flights and return traffic_k."""
+        if self._traffic is not None:
+            raise RuntimeError(f'step {self.step_index}: begin_step called twice without '
+                               f'end_step')
+        spawned = self.spawn_due()
+        self._traffic = self.traffic(spawned)
+        return self._traffic
+
+    def integrate(self, ids: np.ndarray, commands: np.ndarray) -> np.ndarray:
+        """Step 5: exact kinematics of every active aircraft over dt.
+
+        Args:
+            ids: (M,) aircraft the commands are for (active ones; others raise ValueError).
+            commands: (M, 3) velocity commands [m/s]; active aircraft not in ``ids`` keep their
+                last command (a command miss). Non-finite rows are treated as misses.
+
+        Returns:
+            (N, 3) positions of the active aircraft (sorted ids) before the step [m].
+        """
+        ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+        commands = np.asarray(commands, dtype=float).reshape(-1, 3)
+        if len(ids) != len(commands):
+            raise ValueError(f'step {self.step_index}: {len(ids)} ids but {len(commands)} '
+                             f'commands')
+        active = self.active_ids
+        if len(ids):
+            bad = ids[(ids < 0) | (ids >= len(self.flights))]
+            if len(bad) == 0:
+                bad = ids[self.status[ids] != ACTIVE]
+            if len(bad):
+                raise ValueError(f'step {self.step_index}: commands for aircraft '
+                                 f'{bad[:5].tolist()} that are not active')
+        finite = np.isfinite(commands).all(axis=1)
+        self.last_commands[ids[finite]] = commands[finite]
+        commanded = np.zeros(len(self.flights), dtype=bool)
+        commanded[ids[finite]] = True
+        self.command_misses += int(np.count_nonzero(~commanded[active]))
+        before = self.positions[active].copy()
+        new_positions, new_velocities = track_velocity(
+            before, self.velocities[active], self.last_commands[active],
+            self.gain_per_s[active], self.dt_s)
+        self.positions[active] = new_positions
+        self.velocities[active] = new_velocities
+        return before
+
+    def arrivals(self) -> np.ndarray:
+        """Step 6: aircraft within the arrival radius become arrived; returns their ids."""
+        active = self.active_ids
+        offset = self.positions[active] - self.flights.destinations[active]
+        reached = np.einsum('ij,ij->i', offset, offset) <= \
+            self.scenario.aircraft.arrival_radius_m ** 2
+        ids = active[reached]
+        self.status[ids] = ARRIVED
+        self.velocities[ids] = 0.0
+        return ids
+
+    def end_step(self, ids: np.ndarray, commands: np.ndarray, excluded_count: int = 0
+                 ) -> np.ndarray:
+        """Steps 5-7 for the traffic of ``begin_step``; returns the ids that arrived."""
+        traffic = self._traffic
+        if traffic is None:
+            raise RuntimeError(f'step {self.step_index}: end_step called before begin_step')
+        self.integrate(ids, commands)
+        arrived = self.arrivals()
+        self.metrics.update(traffic.time_s, traffic.ids, traffic.positions,
+                            self.positions[traffic.ids], traffic.region_ids, arrived,
+                            excluded_count=excluded_count)
+        self._traffic = None
+        self._arrived_last = arrived
+        self.step_index += 1
+        return arrived
+
+    def step(self, controller: 'InProcessController') -> np.ndarray:
+        """One whole step in-process (1-7) with the controller's guidance and agents."""
+        traffic = self.begin_step()
+        if len(traffic.spawned):
+            spawned = traffic.spawned
+            controller.on_spawn(spawned, self.flights.origins[spawned],
+                                self.flights.destinations[spawned])
+        commands, excluded = controller.commands(traffic)
+        arrived = self.end_step(traffic.ids, commands, excluded_count=len(excluded))
+        if len(arrived):
+            controller.on_arrivals(arrived)
+        return arrived
+
+    def summary(self, wall_s: float | None = None) -> dict:
+        """Metrics summary plus the run's bookkeeping (see metrics.MetricsRecorder.summary)."""
+        out = self.metrics.summary(sim_time_s=self.step_index * self.dt_s, wall_s=wall_s)
+        out.update({
+            'scenario': self.scenario.name, 'strategy': self.strategy, 'seed': self.seed,
+            'dim': self.scenario.dim, 'dt_s': self.dt_s,
+            'flights_active_at_end': int(np.count_nonzero(self.status == ACTIVE)),
+            'flights_scheduled_not_departed': int(np.count_nonzero(self.status == SCHEDULED)),
+            'command_misses': self.command_misses,
+        })
+        return out
+
+
+class InProcessController:
+    """Steps 3-4 in-process: the guidance manager (if the strategy uses it) and the agents."""
+
+    def __init__(self, scenario: Scenario, airspace: Airspace, strategy: str | None = None):
+        strategy = strategy or scenario.strategy
+        self.scenario = scenario
+        self.airspace = airspace
+        aircraft = scenario.aircraft
+        self.agents = AvoidanceAgents(aircraft.orca, scenario.dim, airspace,
+                                      waypoint_capture_radius_m=aircraft.waypoint_capture_radius_m,
+                                      arrival_radius_m=aircraft.arrival_radius_m)
+        self.guidance = None
+        self.replans = 0
+        self.plan_ms_total = 0.0
+        self.plan_failures = 0
+        self.excluded_reasons: dict[int, str] = {}
+        if strategy != 'baseline':
+            from uam_guidance.manager import GuidanceManager
+            from uam_guidance.planner import make_planner
+            method = 'exhaustive' if strategy == 'exhaustive' else scenario.guidance.planner
+            planner = make_planner(method, airspace, **scenario.guidance.planner_kwargs())
+            self.guidance = GuidanceManager(
+                airspace, planner, replan_period_s=scenario.guidance.replan_period_s,
+                replan_on_new_flights=scenario.guidance.replan_on_new_flights,
+                closures=list(scenario.closures))
+
+    def on_spawn(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray) -> None:
+        """New flights: direct route to the agents, flight plans to guidance."""
+        for aircraft_id, origin, destination in zip(ids.tolist(), origins, destinations):
+            self.agents.set_path(aircraft_id, np.vstack([origin, destination]), revision=0)
+        if self.guidance is not None:
+            self.guidance.add_flights(ids, origins, destinations)
+
+    def commands(self, traffic: Traffic) -> tuple[np.ndarray, dict[int, str]]:
+        """Steps 3-4: replan if due, then the command of every active aircraft."""
+        if self.guidance is not None and len(traffic.ids):
+            result = self.guidance.update(traffic.time_s, traffic.ids, traffic.positions)
+            if result is not None:
+                self.replans += 1
+                self.plan_ms_total += float(result.plan_ms)
+                self.plan_failures += len(result.failures)
+                revision = int(self.guidance.revision)
+                for aircraft_id in sorted(result.paths):
+                    if self.agents.has(aircraft_id):
+                        self.agents.set_path(aircraft_id, result.paths[aircraft_id].waypoints,
+                                             revision=revision)
+        commands, excluded = self.agents.commands(traffic.ids, traffic.ids, traffic.positions,
+                                                  traffic.velocities)
+        if excluded:
+            # Keep the first few reasons for the report; the count goes into the metrics.
+            for aircraft_id, reason in list(excluded.items())[:10]:
+                self.excluded_reasons.setdefault(aircraft_id, reason)
+        return commands, excluded
+
+    def on_arrivals(self, ids: np.ndarray) -> None:
+        for aircraft_id in ids.tolist():
+            self.agents.remove(aircraft_id)
+        if self.guidance is not None:
+            self.guidance.remove_flights(ids)
+
+    def summary(self) -> dict:
+        return {'replans': self.replans, 'plan_ms_total': self.plan_ms_total,
+                'plan_failures': self.plan_failures}
