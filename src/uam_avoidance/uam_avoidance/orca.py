@@ -34,10 +34,12 @@ class OrcaParams:
         max_neighbors: at most this many nearest neighbours are used (ties by id).
         time_step_s: control period [s]; resolves pairs that already overlap within one step,
             and scales the altitude band into v_z bounds.
-        keep_right_mps: symmetry breaking [m/s]: when the agent has neighbours its preferred
-            velocity is shifted by this much to the right of its horizontal direction, so that
-            exactly symmetric encounters circulate instead of deadlocking (0 = plain ORCA; then
-            mirror-symmetric scenes give exactly mirrored commands).
+        symmetry_breaking_rad: when the agent has neighbours, its preferred velocity is
+            rotated about the vertical by a fixed angle in [-this, this) drawn from its id
+            (golden-ratio sequence; deterministic, order-independent). Exactly symmetric
+            scenes (rings) are equilibria of plain ORCA that deadlock for ever; this breaks
+            them (docs/orca.md). 0 = plain ORCA, where mirrored scenes give exactly mirrored
+            commands; otherwise commands move by at most about angle * |v_pref|.
     """
 
     safety_radius_m: float = 50.0
@@ -46,7 +48,7 @@ class OrcaParams:
     time_horizon_s: float = 3.0
     max_neighbors: int = 32
     time_step_s: float = 1.0
-    keep_right_mps: float = 0.5
+    symmetry_breaking_rad: float = 0.05
 
     def __post_init__(self):
         def need(name, ok, what):
@@ -65,8 +67,8 @@ class OrcaParams:
         need('max_neighbors',
              lambda x: isinstance(x, (int, np.integer)) and not isinstance(x, bool) and x >= 0,
              'an integer >= 0')
-        need('keep_right_mps', lambda x: finite(x) and 0 <= x < self.max_speed_mps,
-             'a finite speed in [0, max_speed_mps) [m/s]')
+        need('symmetry_breaking_rad', lambda x: finite(x) and 0 <= x <= math.pi / 4,
+             'a finite angle in [0, pi/4] [rad]')
 
 
 @dataclass
@@ -177,7 +179,7 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
         np.ascontiguousarray(nb_vel), float(params.safety_radius_m),
         float(params.detection_radius_m), float(params.max_speed_mps),
         float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-        float(params.keep_right_mps), has_band, z_lo, z_hi)
+        float(params.symmetry_breaking_rad), has_band, z_lo, z_hi)
     return out, bool(feasible)
 
 
@@ -253,7 +255,7 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
             dim, ids, pos, vel, pref, state_ok, run_rows, float(params.safety_radius_m),
             float(params.detection_radius_m), float(params.max_speed_mps),
             float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-            float(params.keep_right_mps), has_band, bands, out, feas, used)
+            float(params.symmetry_breaking_rad), has_band, bands, out, feas, used)
     velocities = np.zeros((m, 3))
     feasible = np.zeros(m, dtype=bool)
     n_neighbours = np.zeros(m, dtype=np.int64)

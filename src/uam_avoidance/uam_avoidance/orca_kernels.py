@@ -23,6 +23,8 @@ BAND_SPEED_FRACTION = 0.999
 # Below this |w| the closest-boundary direction is undefined (coincident agents with the
 # relative velocity that keeps them so); a deterministic reciprocal direction is used instead.
 DEGENERATE_W = 1e-12
+# Fractional part of id * GOLDEN spreads consecutive ids evenly over [0, 1).
+GOLDEN = 0.6180339887498949
 
 
 class Workspace:
@@ -239,7 +241,7 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         nb_ids, nb_pos, nb_vel: candidate neighbours' ids, positions [m], velocities [m/s].
         cand, n_cand: the rows of nb_* to consider.
         r_s, r_d, v_max, tau, dt: safety and detection radii [m], speed bound [m/s],
-            time horizon [s], time step [s]. max_nb: neighbour cap. bias: keep-right bias [m/s].
+            time horizon [s], time step [s]. max_nb: neighbour cap. bias: symmetry-breaking angle [rad].
         has_band, z_lo, z_hi: altitude band [m] (3D only).
         The rest are work buffers (see Workspace).
     """
@@ -256,13 +258,20 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         opt[c] = pref[c]
     if dim == 2:
         opt[2] = 0.0
-    if n_sel > 0 and bias > 0.0:
-        # keep right: shift the preferred velocity to the right of its horizontal direction,
-        # so exactly symmetric encounters (rings, head-on streams) rotate instead of locking
-        h = math.sqrt(pref[0] * pref[0] + pref[1] * pref[1])
-        if h > 0.0:
-            opt[0] += bias * pref[1] / h
-            opt[1] -= bias * pref[0] / h
+    if n_sel > 0 and bias != 0.0:
+        # symmetry breaking: rotate the preferred velocity about the vertical by an angle in
+        # [-bias, bias) fixed by the id (golden-ratio sequence: deterministic, spread evenly,
+        # independent of the order agents come in). Exactly symmetric scenes (rings) are
+        # equilibria of plain ORCA that never resolve; any asymmetry lets them.
+        g = own_id * GOLDEN
+        g -= math.floor(g)
+        angle = bias * (2.0 * g - 1.0)
+        ca = math.cos(angle)
+        sa = math.sin(angle)
+        ox = opt[0]
+        oy = opt[1]
+        opt[0] = ca * ox - sa * oy
+        opt[1] = sa * ox + ca * oy
     combined_r = 2.0 * r_s
     inv_tau = 1.0 / tau
     inv_dt = 1.0 / dt
