@@ -22,11 +22,13 @@ import dataclasses
 import functools
 import os
 import re
+import struct
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from mcap.exceptions import McapError
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, IndexType, Writer
+import zstandard
 
 from uam_guidance import contract
 
@@ -43,6 +45,11 @@ _PRIMITIVES = frozenset((
 
 class RecordingError(ValueError):
     """A recording cannot be read or written; the message names the file and what is wrong."""
+
+
+# What the mcap reader raises on a file that is not MCAP, truncated or corrupt.
+_READ_ERRORS = (McapError, EOFError, ValueError, AssertionError, KeyError, IndexError,
+                struct.error, zstandard.ZstdError)
 
 
 def _split_type(type_name):
@@ -147,9 +154,17 @@ class Ros2McapWriter:
             RecordingError: the file cannot be created (the message names the path and why).
         """
         self.path = os.fspath(path)
+        parent = os.path.dirname(os.path.abspath(self.path))
         try:
-            parent = os.path.dirname(os.path.abspath(self.path))
             os.makedirs(parent, exist_ok=True)
+        except FileExistsError as error:
+            raise RecordingError(f'cannot write recording {self.path}: {error.filename} exists '
+                                 f'and is not a directory') from error
+        except OSError as error:
+            raise RecordingError(f'cannot write recording {self.path}: cannot create its '
+                                 f'directory {error.filename or parent} '
+                                 f'({error.strerror or error})') from error
+        try:
             self._stream = open(self.path, 'wb')
         except OSError as error:
             raise RecordingError(f'cannot write recording {self.path}: {error.strerror or error}'
@@ -327,7 +342,7 @@ def recording_info(path):
             header = reader.get_header()
             summary = reader.get_summary()
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except (McapError, EOFError, ValueError, OSError, AssertionError) as error:
+        except _READ_ERRORS + (OSError,) as error:
             raise _not_mcap(path, error) from error
         if summary is not None and summary.statistics is not None:
             counts = dict(summary.statistics.channel_message_counts)
@@ -346,7 +361,7 @@ def recording_info(path):
                         start_ns, message.log_time)
                     end_ns = message.log_time if end_ns is None else max(end_ns,
                                                                          message.log_time)
-            except (McapError, EOFError, ValueError, AssertionError) as error:
+            except _READ_ERRORS as error:
                 raise _not_mcap(path, error) from error
     topics = {}
     for channel_id, channel in channels.items():
@@ -388,7 +403,7 @@ def read_messages(path, topics=None):
             for schema, channel, message in messages:
                 yield (channel.topic, schema.name if schema is not None else '',
                        message.log_time, message.data)
-        except (McapError, EOFError, AssertionError) as error:
+        except _READ_ERRORS as error:
             raise _not_mcap(path, error) from error
 
 

@@ -1,0 +1,199 @@
+"""``replay PATH``: republish an MCAP recording on its topics, with its timing, at 1x or scaled.
+
+Every recorded message is published on its topic with its type and the contract QoS (topics not
+in the contract: the QoS in the channel's ``offered_qos_profiles``, else reliable/volatile/keep
+last 100), as the raw CDR bytes of the file (nothing is decoded). The recorded inter-message
+timing (log times) is kept, scaled by 1/rate; ``/clock`` is republished like any topic, so nodes
+running with ``use_sim_time`` see simulation time advance at ``rate`` x the recorded pace.
+
+Before the first message, the replay waits (up to ``--wait-subscribers`` s) until every topic
+it publishes has a subscriber, so a listener started just before does not miss the start.
+
+Usage: ``replay PATH [--rate R] [--topics T ...] [--start-delay S] [--wait-subscribers S]
+[--ros-args ...]`` (also ``uam replay ...``). Exit status: 0 after the last message, 1 on bad
+input (missing or non-MCAP file, unknown topic, type not installed), 130 when interrupted.
+"""
+
+import argparse
+import sys
+import time
+
+import yaml
+
+from uam_guidance import contract
+from uam_sim.recording import read_messages, recording_info, RecordingError
+
+DEFAULT_DEPTH = 100
+TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
+
+
+def replay_offset_s(log_time_ns, first_log_time_ns, rate):
+    """Wall time after the start at which a message is republished [s].
+
+    Args:
+        log_time_ns: the message's recorded log time [ns].
+        first_log_time_ns: log time of the first replayed message [ns].
+        rate: replay speed factor (2 = twice as fast) [-], > 0.
+    """
+    return (log_time_ns - first_log_time_ns) * 1e-9 / rate
+
+
+def qos_from_rosbag2_yaml(text):
+    """QoSProfile from a channel's ``offered_qos_profiles`` (first profile), or None if unusable.
+
+    Only history, depth, reliability and durability are taken; system-default or unknown values
+    (0, 3) fall back to keep last / reliable / volatile.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    try:
+        profiles = yaml.safe_load(text)
+        profile = profiles[0] if isinstance(profiles, list) else profiles
+        history = int(profile.get('history', 1))
+        depth = int(profile.get('depth', DEFAULT_DEPTH)) or DEFAULT_DEPTH
+        reliability = int(profile.get('reliability', 1))
+        durability = int(profile.get('durability', 2))
+    except (yaml.YAMLError, TypeError, ValueError, AttributeError, IndexError, KeyError):
+        return None
+    return QoSProfile(
+        history=HistoryPolicy.KEEP_ALL if history == 2 else HistoryPolicy.KEEP_LAST,
+        depth=depth,
+        reliability=(ReliabilityPolicy.BEST_EFFORT if reliability == 2
+                     else ReliabilityPolicy.RELIABLE),
+        durability=(DurabilityPolicy.TRANSIENT_LOCAL if durability == 1
+                    else DurabilityPolicy.VOLATILE))
+
+
+def topic_qos(topic, type_name, offered_qos_profiles):
+    """The QoS a topic is replayed with: contract, else recorded, else reliable default."""
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
+
+    known = TOPICS_BY_NAME.get(topic)
+    if known is not None and known.type_name == type_name:
+        return known.qos
+    return (qos_from_rosbag2_yaml(offered_qos_profiles)
+            or QoSProfile(depth=DEFAULT_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
+
+
+def _parser():
+    parser = argparse.ArgumentParser(
+        prog='replay', description='Republish an MCAP recording (rosbag2 layout) on its topics '
+        'with its recorded timing; /clock included.')
+    parser.add_argument('path', help='the .mcap file')
+    parser.add_argument('--rate', type=float, default=1.0,
+                        help='speed factor: 2 = twice as fast (default 1)')
+    parser.add_argument('--topics', nargs='+', metavar='TOPIC',
+                        help='replay only these topics (default: all recorded)')
+    parser.add_argument('--start-delay', type=float, default=0.0, metavar='S',
+                        help='wait S seconds before the first message (after subscribers)')
+    parser.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
+                        help='wait up to S seconds for every topic to have a subscriber '
+                        '(default 2)')
+    parser.add_argument('--progress-period', type=float, default=5.0, metavar='S',
+                        help='progress line every S seconds, 0 = none (default 5)')
+    return parser
+
+
+def _fail(text):
+    print(f'replay: {text}', file=sys.stderr, flush=True)
+    return 1
+
+
+def main(argv=None):
+    """Replay a recording; returns the exit status. ``argv`` None means ``sys.argv[1:]``."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = []
+    if '--ros-args' in argv:
+        at = argv.index('--ros-args')
+        argv, ros_args = argv[:at], argv[at:]
+    args = _parser().parse_args(argv)
+    if not args.rate > 0:
+        return _fail(f'--rate must be > 0, got {args.rate}')
+    if args.start_delay < 0 or args.wait_subscribers < 0:
+        return _fail('--start-delay and --wait-subscribers must be >= 0')
+    try:
+        info = recording_info(args.path)
+    except (FileNotFoundError, RecordingError) as error:
+        return _fail(str(error))
+    topics = list(info.topics) if args.topics is None else list(dict.fromkeys(args.topics))
+    missing = [t for t in topics if t not in info.topics]
+    if missing:
+        return _fail(f'{args.path}: topics {missing} are not in the recording; it has '
+                     f'{sorted(info.topics)}')
+    topics = [t for t in topics if info.topics[t].message_count > 0]
+    classes = {}
+    for topic in topics:
+        type_name = info.topics[topic].type_name
+        try:
+            classes[topic] = contract.message_class(type_name)
+        except (ImportError, AttributeError, ValueError) as error:
+            return _fail(f'{args.path}: topic {topic}: message type {type_name!r} is not '
+                         f'installed ({error})')
+    return _replay(args, info, topics, classes, ros_args)
+
+
+def _replay(args, info, topics, classes, ros_args):
+    import rclpy
+    from rclpy.duration import Duration
+    from rclpy.executors import ExternalShutdownException
+
+    rclpy.init(args=['replay'] + ros_args)
+    node = rclpy.create_node('replay')
+    publishers = {
+        topic: node.create_publisher(classes[topic], topic, topic_qos(
+            topic, info.topics[topic].type_name, info.topics[topic].offered_qos_profiles))
+        for topic in topics}
+    total = sum(info.topics[t].message_count for t in topics)
+    counts = dict.fromkeys(topics, 0)
+    status = 0
+    started = time.monotonic()
+    try:
+        deadline = started + args.wait_subscribers
+        while (rclpy.ok() and time.monotonic() < deadline
+               and any(p.get_subscription_count() == 0 for p in publishers.values())):
+            time.sleep(0.05)
+        if args.start_delay:
+            time.sleep(args.start_delay)
+        print(f'replay: {args.path}: {total} messages on {len(topics)} topics, '
+              f'{info.duration_s:.1f} s recorded, rate {args.rate:g}', flush=True)
+        begin = time.monotonic()
+        next_progress = begin + args.progress_period
+        first_ns = None
+        for topic, _, log_time_ns, data in read_messages(args.path, topics):
+            if first_ns is None:
+                first_ns = log_time_ns
+            target = begin + replay_offset_s(log_time_ns, first_ns, args.rate)
+            while rclpy.ok():
+                remaining = target - time.monotonic()
+                if remaining <= 0:
+                    break
+                time.sleep(min(remaining, 0.05))
+            if not rclpy.ok():
+                raise ExternalShutdownException()
+            publishers[topic].publish(data)
+            counts[topic] += 1
+            if args.progress_period > 0 and time.monotonic() >= next_progress:
+                next_progress += args.progress_period
+                print(f'replay: {sum(counts.values())}/{total} messages, '
+                      f'{(log_time_ns - first_ns) * 1e-9:.1f} s of recording', flush=True)
+        # Reliable samples may still be in flight: let subscribers acknowledge them.
+        for publisher in publishers.values():
+            publisher.wait_for_all_acked(Duration(seconds=2))
+    except (KeyboardInterrupt, ExternalShutdownException):
+        print('replay: interrupted', file=sys.stderr, flush=True)
+        status = 130
+    except (RecordingError, FileNotFoundError) as error:
+        print(f'replay: {error}', file=sys.stderr, flush=True)
+        status = 1
+    finally:
+        published = sum(counts.values())
+        summary = ', '.join(f'{t}: {n}' for t, n in counts.items() if n) or 'none'
+        print(f'replay: published {published} of {total} messages from {args.path} in '
+              f'{time.monotonic() - started:.1f} s ({summary})', flush=True)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return status
+
+
+if __name__ == '__main__':
+    sys.exit(main())
