@@ -1,0 +1,490 @@
+"""Route guidance planners behind one interface, chosen by name (``make_planner``).
+
+Methods:
+    'direct'      baseline without guidance: origin -> destination, no waypoint.
+    'fast'        the paper's framework: candidate paths (Alg. 1), fast cost (Alg. 3),
+                  prioritised search by ascending OD distance (Alg. 4).
+    'exhaustive'  exact minimum of the Alg. 3 cost over the joint decision (branch and bound,
+                  small fleets); reports whether the search completed.
+    'predictive'  Alg. 4 with the cost of Alg. 2 (4D prediction) instead of Alg. 3; O(N^2 K)
+                  predictions, so for small fleets.
+
+Waypoint altitudes: an intermediate waypoint gets the altitude interpolated between the
+origin's and the destination's z by the fraction of horizontal path length flown up to it,
+clipped to the band of the waypoint's layer (so a 2D layer gives its z_m, a 3D band keeps the
+aircraft's altitude instead of flattening all traffic onto z_m, and tube ends sit at the band
+edge nearest the other layer).
+
+Bad input never fails the fleet: an aircraft whose origin or destination is not finite, outside
+the airspace, in a closed region or closed sub-cell, or without an open path between them is
+left out of ``paths`` and reported in ``failures`` with its id and the point.
+"""
+
+from dataclasses import dataclass, field
+import time
+from typing import Protocol
+
+import numpy as np
+
+from uam_guidance.airspace import Airspace
+from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
+from uam_guidance.cost import joint_cost, pass_by_matrix
+from uam_guidance.prediction import predict_trajectories
+from uam_guidance.search import branch_and_bound, greedy_search, priority_order
+
+
+@dataclass
+class PlannedPath:
+    """One aircraft's path.
+
+    Attributes:
+        waypoints: (m + 2, 3) origin (or current position), region waypoints, destination [m].
+        region_ids: (m,) region of each intermediate waypoint (a region crossed through its open
+            sub-cells, or a tube end, may appear on consecutive waypoints).
+    """
+
+    waypoints: np.ndarray
+    region_ids: np.ndarray
+
+
+@dataclass
+class PlanResult:
+    """Result of one plan call.
+
+    Attributes:
+        paths: aircraft id -> path, for every aircraft that could be planned.
+        failures: aircraft id -> reason naming the aircraft and the point.
+        cost_s: estimated total cost J of the chosen joint path (Alg. 3) [s].
+        plan_ms: wall time of the call [ms].
+        stats: method-specific figures (e.g. 'complete' and 'nodes' of the exhaustive search,
+            'predicted_cost_s' of the predictive planner, candidate cache hits and misses).
+    """
+
+    paths: dict
+    failures: dict
+    cost_s: float
+    plan_ms: float
+    stats: dict = field(default_factory=dict)
+
+
+class Planner(Protocol):
+    """What every planner offers."""
+
+    name: str
+
+    def plan(self, aircraft_ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+             time_s: float = 0.0) -> PlanResult:
+        """Plan every aircraft; see the module docstring."""
+
+
+def _fmt(point) -> str:
+    return '(' + ', '.join(f'{v:.1f}' for v in np.asarray(point, dtype=float)) + ')'
+
+
+def _check_arrays(aircraft_ids, origins, destinations):
+    ids = np.asarray(aircraft_ids).reshape(-1)
+    if ids.size and ids.dtype.kind not in 'iu':
+        raise ValueError(f'aircraft_ids must be integers, got dtype {ids.dtype}')
+    ids = ids.astype(np.int64)
+    o = np.asarray(origins, dtype=float)
+    d = np.asarray(destinations, dtype=float)
+    for name, arr in (('origins', o), ('destinations', d)):
+        if arr.shape != (ids.size, 3):
+            raise ValueError(f'{name} must have shape ({ids.size}, 3) to match aircraft_ids, '
+                             f'got {arr.shape}')
+    return ids, o, d
+
+
+class _BasePlanner:
+    """Validation, point location and output shared by every method."""
+
+    name = 'base'
+
+    def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
+                 allow_closed_origin: bool = False):
+        if not isinstance(airspace, Airspace):
+            raise ValueError(f'planner needs an Airspace, got {type(airspace).__name__}')
+        self.airspace = airspace
+        self.cache = CandidateCache(airspace, max_candidates, allow_closed_origin)
+        self.allow_closed_origin = bool(allow_closed_origin)
+
+    # -------------------------------------------------------------- validation
+    def _locate(self, ids, origins, destinations, failures, check_closures=True):
+        """Rows that can be planned, with their regions and routing nodes."""
+        airspace = self.airspace
+        n = ids.size
+        ok = np.ones(n, dtype=bool)
+        _, first = np.unique(ids, return_index=True)
+        dup = np.ones(n, dtype=bool)
+        dup[first] = False
+        for row in np.flatnonzero(dup):
+            failures[int(ids[row])] = (f'aircraft {ids[row]}: listed more than once in this '
+                                       f'plan request (row {row}); only its first row is planned')
+        ok &= ~dup
+        regions, subcells = {}, {}
+        for label, pts in (('origin', origins), ('destination', destinations)):
+            finite = np.isfinite(pts).all(axis=1)
+            reg = airspace.region_of(pts)
+            sub = airspace.subcell_of(pts, reg)
+            layer = airspace.layer_of(np.where(finite, pts[:, 2], np.nan))
+            for row in np.flatnonzero(ok & ~finite):
+                failures[int(ids[row])] = (f'aircraft {ids[row]}: {label} {_fmt(pts[row])} is '
+                                           'not a finite point')
+            ok &= finite
+            for row in np.flatnonzero(ok & (reg < 0)):
+                where = ('in no layer band' if layer[row] < 0 else
+                         f'outside every hexagon of layer {layer[row]}')
+                failures[int(ids[row])] = (f'aircraft {ids[row]}: {label} {_fmt(pts[row])} m is '
+                                           f'outside the airspace ({where})')
+            ok &= reg >= 0
+            if check_closures:
+                closed_r = np.zeros(n, dtype=bool)
+                closed_s = np.zeros(n, dtype=bool)
+                rows = np.flatnonzero(ok)
+                closed_r[rows] = airspace.region_blocked()[reg[rows]]
+                closed_s[rows] = airspace.closed_subcells[reg[rows], sub[rows]] & ~closed_r[rows]
+                exempt = label == 'origin' and self.allow_closed_origin
+                if not exempt:
+                    for row in np.flatnonzero(ok & closed_r):
+                        failures[int(ids[row])] = (
+                            f'aircraft {ids[row]}: {label} {_fmt(pts[row])} m lies in closed '
+                            f'region R{reg[row]}')
+                    for row in np.flatnonzero(ok & closed_s):
+                        failures[int(ids[row])] = (
+                            f'aircraft {ids[row]}: {label} {_fmt(pts[row])} m lies in closed '
+                            f'sub-cell {sub[row]} of region R{reg[row]}')
+                    ok &= ~closed_r & ~closed_s
+            regions[label], subcells[label] = reg, sub
+        return ok, regions, subcells
+
+    # -------------------------------------------------------------- candidates
+    def _candidate_table(self, ids, origins, destinations, failures):
+        """Locate, fetch candidates per OD node pair and build the search table."""
+        ok, regions, subcells = self._locate(ids, origins, destinations, failures)
+        rows = np.flatnonzero(ok)
+        graph = self.cache.graph
+        o_node = graph.node_of(regions['origin'][rows], subcells['origin'][rows])
+        d_node = graph.node_of(regions['destination'][rows], subcells['destination'][rows])
+        n_nodes = graph.node_position.shape[0]
+        pair_keys, pair_inv = np.unique(o_node * n_nodes + d_node, return_inverse=True)
+        pair_cands = [self.cache.get(int(key // n_nodes), int(key % n_nodes))
+                      for key in pair_keys]
+        empty_pair = np.array([len(c) == 0 for c in pair_cands], dtype=bool)
+        for k in np.flatnonzero(empty_pair[pair_inv]):
+            row = rows[k]
+            failures[int(ids[row])] = (
+                f'aircraft {ids[row]}: no open path from origin {_fmt(origins[row])} m '
+                f'(region R{regions["origin"][row]}) to destination {_fmt(destinations[row])} m '
+                f'(region R{regions["destination"][row]})')
+        keep = ~empty_pair[pair_inv]
+        rows, pair_inv = rows[keep], pair_inv[keep]
+        k_max = max((len(c) for c in pair_cands), default=1) or 1
+        m_max = max((c.cost_regions.size for cs in pair_cands for c in cs), default=0)
+        m_max = max(m_max, 1)
+        n_pairs = len(pair_cands)
+        t_regions = np.full((n_pairs, k_max, m_max), -1, dtype=np.int64)
+        t_dist = np.zeros((n_pairs, k_max, m_max))
+        t_ncand = np.zeros(n_pairs, dtype=np.int64)
+        t_first = np.zeros((n_pairs, k_max, 3))
+        t_last = np.zeros((n_pairs, k_max, 3))
+        t_first_flag = np.zeros((n_pairs, k_max), dtype=bool)
+        t_last_flag = np.zeros((n_pairs, k_max), dtype=bool)
+        t_last_index = np.zeros((n_pairs, k_max), dtype=np.int64)
+        for p, cands in enumerate(pair_cands):
+            t_ncand[p] = len(cands)
+            for k, c in enumerate(cands):
+                m = c.cost_regions.size
+                t_regions[p, k, :m] = c.cost_regions
+                t_dist[p, k, :m] = c.inner_distance_m
+                if m:
+                    t_first[p, k] = c.waypoints[0]
+                    t_last[p, k] = c.waypoints[-1]
+                    t_first_flag[p, k] = c.first_leg_to_cost
+                    t_last_flag[p, k] = c.last_leg_to_cost
+                    t_last_index[p, k] = m - 1
+        cand_regions = t_regions[pair_inv]
+        cand_dist = t_dist[pair_inv]
+        n_cand = t_ncand[pair_inv]
+        if rows.size:
+            o = origins[rows][:, None, :]
+            d = destinations[rows][:, None, :]
+            first_half = 0.5 * np.linalg.norm(t_first[pair_inv] - o, axis=2)
+            last_half = 0.5 * np.linalg.norm(d - t_last[pair_inv], axis=2)
+            cand_dist[:, :, 0] += np.where(t_first_flag[pair_inv], first_half, 0.0)
+            li = t_last_index[pair_inv]
+            a_idx, k_idx = np.meshgrid(np.arange(rows.size), np.arange(k_max), indexing='ij')
+            cand_dist[a_idx, k_idx, li] += np.where(t_last_flag[pair_inv], last_half, 0.0)
+        return {'rows': rows, 'pair_inv': pair_inv, 'pair_cands': pair_cands,
+                'cand_regions': cand_regions, 'cand_dist': cand_dist, 'n_cand': n_cand,
+                'regions': regions}
+
+    # -------------------------------------------------------------- output
+    def _waypoints(self, origins, destinations, xyz, wp_regions):
+        """(n, w + 2, 3) waypoints of n aircraft sharing the intermediate waypoints ``xyz``."""
+        airspace = self.airspace
+        n, w = origins.shape[0], xyz.shape[0]
+        out = np.empty((n, w + 2, 3))
+        out[:, 0] = origins
+        out[:, -1] = destinations
+        if w:
+            out[:, 1:-1] = xyz[None]
+            first = np.linalg.norm(xyz[None, 0, :2] - origins[:, :2], axis=1)
+            inner = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(xyz[:, :2], axis=0),
+                                                                   axis=1))])
+            last = np.linalg.norm(destinations[:, :2] - xyz[None, -1, :2], axis=1)
+            total = first + inner[-1] + last
+            frac = np.divide(first[:, None] + inner[None, :], total[:, None],
+                             out=np.zeros((n, w)), where=total[:, None] > 0)
+            z = origins[:, 2:3] + frac * (destinations[:, 2:3] - origins[:, 2:3])
+            layer = airspace.region_layer[wp_regions]
+            out[:, 1:-1, 2] = np.clip(z, airspace.layer_z_min_m[layer][None, :],
+                                      airspace.layer_z_max_m[layer][None, :])
+        return out
+
+    def _build_paths(self, ids, origins, destinations, table, choice, paths):
+        """Fill ``paths`` for the chosen candidates (grouped per OD pair and candidate)."""
+        rows, pair_inv = table['rows'], table['pair_inv']
+        if rows.size == 0:
+            return
+        group = pair_inv * (int(choice.max()) + 1) + choice
+        order = np.argsort(group, kind='stable')
+        bounds = np.flatnonzero(np.diff(group[order])) + 1
+        for members in np.split(order, bounds):
+            cand = table['pair_cands'][pair_inv[members[0]]][choice[members[0]]]
+            r = rows[members]
+            xyz, wp_regions = cand.waypoints, cand.waypoint_regions
+            if cand.check_direct:
+                cut = self.airspace.segment_cuts_closed(origins[r], destinations[r])
+                if cut.any():
+                    # Straight leg would cut a closed cell: go through the destination node.
+                    for sel, (x, reg) in ((~cut, (xyz, wp_regions)),
+                                          (cut, (cand.fallback_waypoint[None],
+                                                 np.array([cand.fallback_region])))):
+                        rr = r[sel]
+                        if rr.size:
+                            wps = self._waypoints(origins[rr], destinations[rr], x, reg)
+                            for k, row in enumerate(rr):
+                                paths[int(ids[row])] = PlannedPath(wps[k], reg.copy())
+                    continue
+            wps = self._waypoints(origins[r], destinations[r], xyz, wp_regions)
+            for k, row in enumerate(r):
+                paths[int(ids[row])] = PlannedPath(wps[k], wp_regions.copy())
+
+    def _cost(self, table, choice) -> float:
+        n = table['rows'].size
+        if n == 0:
+            return 0.0
+        regions = table['cand_regions'][np.arange(n), choice]
+        dist = table['cand_dist'][np.arange(n), choice]
+        return joint_cost(self.airspace, regions, dist)
+
+    def _choose(self, ids, origins, destinations, table, stats):
+        raise NotImplementedError
+
+    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0) -> PlanResult:
+        """Plan every aircraft from its origin (current position) to its destination.
+
+        Args:
+            aircraft_ids: (N,) integer ids.
+            origins: (N, 3) origins or current positions [m].
+            destinations: (N, 3) destinations [m].
+            time_s: plan time [s] (informational; the airspace status is the current one).
+
+        Returns:
+            PlanResult. Raises ValueError only for malformed arrays (shapes, dtypes).
+        """
+        started = time.perf_counter()
+        ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
+        failures, paths = {}, {}
+        hits0, misses0 = self.cache.hits, self.cache.misses
+        table = self._candidate_table(ids, o, d, failures)
+        stats = {'method': self.name, 'time_s': float(time_s)}
+        choice = self._choose(ids, o, d, table, stats)
+        self._build_paths(ids, o, d, table, choice, paths)
+        stats['cache_hits'] = self.cache.hits - hits0
+        stats['cache_misses'] = self.cache.misses - misses0
+        cost = self._cost(table, choice)
+        return PlanResult(paths=paths, failures=failures, cost_s=cost,
+                          plan_ms=(time.perf_counter() - started) * 1e3, stats=stats)
+
+
+class FastPlanner(_BasePlanner):
+    """'fast': Alg. 1 + Alg. 3 + Alg. 4 (the paper's fast approximation methods)."""
+
+    name = 'fast'
+
+    def _order(self, ids, origins, destinations, table):
+        rows = table['rows']
+        return priority_order(origins[rows], destinations[rows], ids[rows])
+
+    def _choose(self, ids, origins, destinations, table, stats):
+        if table['rows'].size == 0:
+            return np.zeros(0, dtype=np.int64)
+        order = self._order(ids, origins, destinations, table)
+        choice, _ = greedy_search(order, table['cand_regions'], table['cand_dist'],
+                                  table['n_cand'], self.airspace.critical_accumulation.copy(),
+                                  self.airspace.max_speed_mps)
+        return choice
+
+
+class ExhaustivePlanner(FastPlanner):
+    """'exhaustive': exact minimum of the Alg. 3 cost (branch and bound from Alg. 4's result).
+
+    Args:
+        max_nodes: branch budget; when it runs out the best solution found is returned and
+            stats['complete'] is False.
+        prune: False enumerates the whole joint space (for measuring the plain exhaustive
+            search; exponential).
+    """
+
+    name = 'exhaustive'
+
+    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
+                 max_nodes: int = 200_000_000, prune: bool = True):
+        super().__init__(airspace, max_candidates, allow_closed_origin)
+        self.max_nodes = int(max_nodes)
+        self.prune = bool(prune)
+
+    def _choose(self, ids, origins, destinations, table, stats):
+        if table['rows'].size == 0:
+            stats.update(complete=True, nodes=0)
+            return np.zeros(0, dtype=np.int64)
+        order = self._order(ids, origins, destinations, table)
+        ncr = self.airspace.critical_accumulation.copy()
+        vmax = self.airspace.max_speed_mps
+        greedy, greedy_cost = greedy_search(order, table['cand_regions'], table['cand_dist'],
+                                            table['n_cand'], ncr, vmax)
+        choice, _, nodes, complete = branch_and_bound(
+            order, table['cand_regions'], table['cand_dist'], table['n_cand'], ncr, vmax,
+            greedy, greedy_cost, self.max_nodes, self.prune)
+        stats.update(complete=bool(complete), nodes=int(nodes),
+                     joint_space=float(np.prod(table['n_cand'].astype(float))))
+        return choice
+
+
+class PredictivePlanner(FastPlanner):
+    """'predictive': Alg. 4's prioritised search with the Alg. 2 prediction as the cost.
+
+    Args:
+        time_step_s, horizon_s: of the prediction (Alg. 2).
+    """
+
+    name = 'predictive'
+
+    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
+                 time_step_s: float = 1.0, horizon_s: float = 3600.0):
+        super().__init__(airspace, max_candidates, allow_closed_origin)
+        self.time_step_s = float(time_step_s)
+        self.horizon_s = float(horizon_s)
+
+    def _choose(self, ids, origins, destinations, table, stats):
+        rows = table['rows']
+        choice = np.zeros(rows.size, dtype=np.int64)
+        if rows.size == 0:
+            return choice
+        order = self._order(ids, origins, destinations, table)
+        chosen = {}
+        best_cost = 0.0
+        for i in order:
+            cands = table['pair_cands'][table['pair_inv'][i]]
+            row = rows[i]
+            best_k, best_cost = 0, np.inf
+            for k, cand in enumerate(cands):
+                wps = self._waypoints(origins[row][None], destinations[row][None],
+                                      cand.waypoints, cand.waypoint_regions)[0]
+                trial = list(chosen.values()) + [wps]
+                cost = predict_trajectories(self.airspace, trial, self.time_step_s,
+                                            self.horizon_s).total_cost_s
+                if cost < best_cost:
+                    best_k, best_cost = k, cost
+            choice[i] = best_k
+            chosen[i] = self._waypoints(origins[row][None], destinations[row][None],
+                                        cands[best_k].waypoints,
+                                        cands[best_k].waypoint_regions)[0]
+        stats['predicted_cost_s'] = float(best_cost)
+        return choice
+
+
+class DirectPlanner(_BasePlanner):
+    """'direct': the baseline without guidance, origin -> destination with no waypoint.
+
+    Closures are ignored (no guidance), but points outside the airspace are still failures.
+    cost_s is the Alg. 3 cost of the regions the straight lines cross (sampled every R / 8),
+    comparable with the guided planners' cost.
+    """
+
+    name = 'direct'
+
+    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0) -> PlanResult:
+        started = time.perf_counter()
+        ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
+        failures, paths = {}, {}
+        ok, regions, _ = self._locate(ids, o, d, failures, check_closures=False)
+        rows = np.flatnonzero(ok)
+        for row in rows:
+            paths[int(ids[row])] = PlannedPath(np.stack([o[row], d[row]]),
+                                               np.zeros(0, dtype=np.int64))
+        cost = self._straight_cost(o[rows], d[rows], regions['origin'][rows],
+                                   regions['destination'][rows])
+        return PlanResult(paths=paths, failures=failures, cost_s=cost,
+                          plan_ms=(time.perf_counter() - started) * 1e3,
+                          stats={'method': self.name, 'time_s': float(time_s)})
+
+    def _straight_cost(self, o, d, r_o, r_d) -> float:
+        if o.shape[0] == 0:
+            return 0.0
+        step = self.airspace.region_radius_m / 8.0
+        length = np.linalg.norm(d - o, axis=1)
+        n_samples = int(np.ceil(length.max() / step)) + 1
+        t = (np.arange(n_samples) + 0.5) / n_samples
+        pts = o[:, None, :] + t[None, :, None] * (d - o)[:, None, :]
+        reg = self.airspace.region_of(pts.reshape(-1, 3)).reshape(o.shape[0], n_samples)
+        rows_r, rows_d = [], []
+        for i in range(o.shape[0]):
+            seq, cnt = [], []
+            for r in reg[i]:
+                if seq and seq[-1] == r:
+                    cnt[-1] += 1
+                else:
+                    seq.append(int(r))
+                    cnt.append(1)
+            dist = [c * length[i] / n_samples for c in cnt]
+            if seq and seq[0] == r_o[i]:
+                seq, dist = seq[1:], dist[1:]
+            if seq and seq[-1] == r_d[i]:
+                seq, dist = seq[:-1], dist[:-1]
+            keep = [k for k, r in enumerate(seq) if r >= 0]
+            rows_r.append([seq[k] for k in keep])
+            rows_d.append([dist[k] for k in keep])
+        regions, dist = pass_by_matrix(rows_r, rows_d)
+        return joint_cost(self.airspace, regions, dist)
+
+
+_METHODS = {'direct': DirectPlanner, 'fast': FastPlanner, 'exhaustive': ExhaustivePlanner,
+            'predictive': PredictivePlanner}
+
+
+def make_planner(method: str, airspace: Airspace, **params) -> Planner:
+    """Planner by name.
+
+    Args:
+        method: 'direct', 'fast', 'exhaustive' or 'predictive'.
+        airspace: the airspace (its status is read at every plan call).
+        **params: max_candidates (6), allow_closed_origin (False: an origin in a closed cell is
+            a failure; True: the aircraft is routed out of it); 'exhaustive': max_nodes, prune;
+            'predictive': time_step_s, horizon_s. 'direct' takes none.
+
+    Raises:
+        ValueError naming the known methods, or the unknown parameter.
+    """
+    if method not in _METHODS:
+        raise ValueError(f'unknown planner method {method!r}; known: {", ".join(_METHODS)}')
+    cls = _METHODS[method]
+    try:
+        if cls is DirectPlanner:
+            if params:
+                raise TypeError(f'unexpected parameter(s) {sorted(params)}')
+            return cls(airspace)
+        return cls(airspace, **params)
+    except TypeError as error:
+        raise ValueError(f'planner {method!r}: {error}') from None

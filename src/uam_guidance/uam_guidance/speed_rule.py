@@ -1,0 +1,32 @@
+"""Regional speed rule, paper eq. 3: V = V_max * sigmoid(N_cr - N).
+
+``V(N) = V_max * exp(N_cr - N) / (1 + exp(N_cr - N)) = V_max / (1 + exp(N - N_cr))``, which
+is strictly decreasing in the accumulation N, equals V_max / 2 at N = N_cr and tends to V_max
+for an empty region with a large N_cr. The exponent is capped at ``EXPONENT_CAP`` (speed about
+1e-217 V_max) so that the travel time L / V of hopelessly over-saturated regions stays finite.
+"""
+
+import numpy as np
+
+EXPONENT_CAP = 500.0
+
+
+def sigmoid_speed(accumulation, critical_accumulation, max_speed_mps) -> np.ndarray:
+    """Eq. 3, vectorised (broadcasting).
+
+    Args:
+        accumulation: N, aircraft in the region [aircraft].
+        critical_accumulation: N_cr of the region [aircraft].
+        max_speed_mps: V_max of the region [m/s].
+
+    Returns:
+        Speed [m/s].
+    """
+    x = np.minimum(np.asarray(accumulation, dtype=float) - critical_accumulation, EXPONENT_CAP)
+    return np.asarray(max_speed_mps, dtype=float) / (1.0 + np.exp(x))
+
+
+def inverse_sigmoid_speed(accumulation, critical_accumulation, max_speed_mps) -> np.ndarray:
+    """1 / V of eq. 3 [s/m] (no division by a tiny speed)."""
+    x = np.minimum(np.asarray(accumulation, dtype=float) - critical_accumulation, EXPONENT_CAP)
+    return (1.0 + np.exp(x)) / np.asarray(max_speed_mps, dtype=float)
