@@ -27,22 +27,6 @@ DEGENERATE_W = 1e-12
 GOLDEN = 0.6180339887498949
 
 
-class Workspace:
-    """Preallocated buffers for ``solve_agent`` (one set per batch call)."""
-
-    def __init__(self, max_neighbors, n_rows):
-        k = max_neighbors + 2
-        self.sel_d = np.empty(max(max_neighbors, 1))
-        self.sel_id = np.empty(max(max_neighbors, 1), dtype=np.int64)
-        self.sel_j = np.empty(max(max_neighbors, 1), dtype=np.int64)
-        self.pp = np.empty((k, 3))
-        self.pn = np.empty((k, 3))
-        self.proj_p = np.empty((k, 3))
-        self.proj_n = np.empty((k, 3))
-        self.vec = np.empty((8, 3))
-        self.cand = np.empty(max(n_rows, 1), dtype=np.int64)
-
-
 @njit(cache=True)
 def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id, sel_j):
     """Nearest ``max_nb`` candidates within r_d, ordered by (distance, id); returns the count."""
@@ -230,6 +214,50 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
 
 
 @njit(cache=True)
+def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s, tau, dt,
+                      v_max, has_band, z_lo, z_hi, pp, pn):
+    """ORCA lines (2D) or planes (3D) of the selected neighbours into pp/pn; returns n_hard.
+
+    3D with a band: rows 0 and 1 are the hard v_z bounds, the neighbours follow.
+    """
+    combined_r = 2.0 * r_s
+    inv_tau = 1.0 / tau
+    inv_dt = 1.0 / dt
+    if dim == 2:
+        for k in range(n_sel):
+            j = sel_j[k]
+            _line_2d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau,
+                     inv_dt, pp, pn, k)
+        return 0
+    n_hard = 0
+    if has_band:
+        lo = (z_lo - p[2]) * inv_dt
+        hi = (z_hi - p[2]) * inv_dt
+        cap = BAND_SPEED_FRACTION * v_max
+        lo = min(lo, cap)
+        hi = max(hi, -cap)
+        # v_z >= lo and v_z <= hi, as planes with normals +z and -z
+        pp[0, 0] = 0.0
+        pp[0, 1] = 0.0
+        pp[0, 2] = lo
+        pn[0, 0] = 0.0
+        pn[0, 1] = 0.0
+        pn[0, 2] = 1.0
+        pp[1, 0] = 0.0
+        pp[1, 1] = 0.0
+        pp[1, 2] = hi
+        pn[1, 0] = 0.0
+        pn[1, 1] = 0.0
+        pn[1, 2] = -1.0
+        n_hard = 2
+    for k in range(n_sel):
+        j = sel_j[k]
+        _plane_3d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau, inv_dt,
+                  pp, pn, n_hard + k)
+    return n_hard
+
+
+@njit(cache=True)
 def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
                 r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
                 sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
@@ -241,9 +269,10 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         nb_ids, nb_pos, nb_vel: candidate neighbours' ids, positions [m], velocities [m/s].
         cand, n_cand: the rows of nb_* to consider.
         r_s, r_d, v_max, tau, dt: safety and detection radii [m], speed bound [m/s],
-            time horizon [s], time step [s]. max_nb: neighbour cap. bias: symmetry-breaking angle [rad].
+            time horizon [s], time step [s]. max_nb: neighbour cap.
+        bias: symmetry-breaking angle [rad].
         has_band, z_lo, z_hi: altitude band [m] (3D only).
-        The rest are work buffers (see Workspace).
+        The rest are work buffers (see solve_one for their shapes).
     """
     n_sel = _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim,
                     sel_d, sel_id, sel_j)
@@ -272,15 +301,10 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         oy = opt[1]
         opt[0] = ca * ox - sa * oy
         opt[1] = sa * ox + ca * oy
-    combined_r = 2.0 * r_s
-    inv_tau = 1.0 / tau
-    inv_dt = 1.0 / dt
+    n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
+                               tau, dt, v_max, has_band, z_lo, z_hi, pp, pn)
     feasible = True
     if dim == 2:
-        for k in range(n_sel):
-            j = sel_j[k]
-            _line_2d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau,
-                     inv_dt, pp, pn, k)
         n_lines = n_sel
         failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
         if failed < n_lines:
@@ -305,31 +329,6 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         out[1] = result[1]
         out[2] = 0.0
         return feasible, n_sel
-    n_hard = 0
-    if has_band:
-        lo = (z_lo - p[2]) * inv_dt
-        hi = (z_hi - p[2]) * inv_dt
-        cap = BAND_SPEED_FRACTION * v_max
-        lo = min(lo, cap)
-        hi = max(hi, -cap)
-        # v_z >= lo and v_z <= hi, as planes with normals +z and -z
-        pp[0, 0] = 0.0
-        pp[0, 1] = 0.0
-        pp[0, 2] = lo
-        pn[0, 0] = 0.0
-        pn[0, 1] = 0.0
-        pn[0, 2] = 1.0
-        pp[1, 0] = 0.0
-        pp[1, 1] = 0.0
-        pp[1, 2] = hi
-        pn[1, 0] = 0.0
-        pn[1, 1] = 0.0
-        pn[1, 2] = -1.0
-        n_hard = 2
-    for k in range(n_sel):
-        j = sel_j[k]
-        _plane_3d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau, inv_dt,
-                  pp, pn, n_hard + k)
     n_planes = n_hard + n_sel
     failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
     if failed < n_planes:
@@ -403,3 +402,22 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
                            sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out[r])
         feasible[r] = f
         n_used[r] = n
+
+
+@njit(cache=True)
+def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt, max_nb,
+                    has_band, z_lo, z_hi):
+    """The constraints solve_one would use (for tests): (points, normals-or-directions, n_hard).
+
+    Rows [0, n_hard) are hard, the rest one per selected neighbour, nearest first.
+    """
+    m = max(max_nb, 1)
+    n = nb_ids.shape[0]
+    sel_j = np.empty(m, dtype=np.int64)
+    n_sel = _select(p, nb_pos, nb_ids, np.arange(n), n, -1, r_d, max_nb, dim, np.empty(m),
+                    np.empty(m, dtype=np.int64), sel_j)
+    pp = np.empty((max_nb + 2, 3))
+    pn = np.empty((max_nb + 2, 3))
+    n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
+                               tau, dt, v_max, has_band, z_lo, z_hi, pp, pn)
+    return pp[:n_hard + n_sel].copy(), pn[:n_hard + n_sel].copy(), n_hard
