@@ -28,9 +28,10 @@ class OrcaParams:
         safety_radius_m: r_s [m]; a loss of separation is a centre distance below 2 r_s.
         detection_radius_m: r_d [m]; neighbours further away (centre distance) are not seen.
         max_speed_mps: speed bound v_max [m/s] (circle in 2D, sphere in 3D).
-        time_horizon_s: tau [s] of the truncated velocity obstacle. Chosen by the sweep in
-            docs/orca.md: at r_d = 200 m a head-on pair is seen only 2.5 s before contact, so
-            horizons beyond that buy little and longer ones make the dense fleets stiffer.
+        time_horizon_s: tau [s] of the truncated velocity obstacle. 5 s, chosen by the sweep
+            (1, 2, 3, 5, 10 s) in docs/orca.md: fewer losses of separation than 1-3 s at
+            N = 1000 with the same steps to completion; 10 s cuts them further but completes
+            the circle more slowly.
         max_neighbors: at most this many nearest neighbours are used (ties by id).
         time_step_s: control period [s]; resolves pairs that already overlap within one step,
             and scales the altitude band into v_z bounds.
@@ -45,7 +46,7 @@ class OrcaParams:
     safety_radius_m: float = 50.0
     detection_radius_m: float = 200.0
     max_speed_mps: float = 20.0
-    time_horizon_s: float = 3.0
+    time_horizon_s: float = 5.0
     max_neighbors: int = 32
     time_step_s: float = 1.0
     symmetry_breaking_rad: float = 0.05
