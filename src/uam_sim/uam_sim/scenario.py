@@ -21,11 +21,13 @@ Schema (units in the key names; defaults in brackets):
       rings, region_radius_m, layers: [{z_m, z_min_m, z_max_m}], tubes: [[a, b]],
       critical_accumulation, max_speed_mps
     aircraft:                       # per-aircraft parameters
-      safety_radius_m, detection_radius_m, max_speed_mps, time_horizon_s, max_neighbors
-                                    # -> OrcaParams (time_step_s is always dt_s)
+      safety_radius_m, detection_radius_m, max_speed_mps, time_horizon_s, max_neighbors,
+      keep_right_mps                # -> OrcaParams (time_step_s is always dt_s)
       control_gain_per_s: [5.0]  arrival_radius_m: [50.0]  waypoint_capture_radius_m: [100.0]
     demand:
       min_spawn_separation_m: [2 r_s]   # simultaneous spawns are sampled this far apart
+      departure_clearance_m: [2 r_s]    # a due flight waits while an aircraft is this close
+                                        # to its origin (0 = depart regardless)
       inflow:                       # streams of flights (demand.py)
         - name: str
           origin / destination: {region: id | regions: [ids] | regions: all | point_m: [x,y,z],
@@ -113,6 +115,7 @@ class DemandSpec:
     inflow: tuple[InflowSpec, ...] = ()
     flights: tuple[FlightSpec, ...] = ()
     min_spawn_separation_m: float = 100.0
+    departure_clearance_m: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -338,6 +341,9 @@ def _aircraft(node: _Node, dt_s: float) -> AircraftParams:
         orca_kwargs[key] = node.get(key, 'float', getattr(defaults, key), exclusive_minimum=0.0)
     orca_kwargs['max_neighbors'] = node.get('max_neighbors', 'int', defaults.max_neighbors,
                                             minimum=1)
+    if hasattr(defaults, 'keep_right_mps'):
+        orca_kwargs['keep_right_mps'] = node.get('keep_right_mps', 'float',
+                                                 defaults.keep_right_mps, minimum=0.0)
     gain = node.get('control_gain_per_s', 'float', 5.0, exclusive_minimum=0.0)
     arrival = node.get('arrival_radius_m', 'float', 50.0, exclusive_minimum=0.0)
     capture = node.get('waypoint_capture_radius_m', 'float', 100.0, exclusive_minimum=0.0)
@@ -471,10 +477,12 @@ def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: f
         item.finish()
         flights.append(FlightSpec(origin, destination, departure))
     separation = node.get('min_spawn_separation_m', 'float', 2.0 * r_s, minimum=0.0)
+    clearance = node.get('departure_clearance_m', 'float', 2.0 * r_s, minimum=0.0)
     node.finish()
     if not inflow and not flights:
         node.fail('inflow', 'at least one inflow stream or explicit flight', show_got=False)
-    return DemandSpec(inflow=inflow, flights=tuple(flights), min_spawn_separation_m=separation)
+    return DemandSpec(inflow=inflow, flights=tuple(flights), min_spawn_separation_m=separation,
+                      departure_clearance_m=clearance)
 
 
 def _guidance(node: _Node) -> GuidanceParams:

@@ -2,8 +2,11 @@
 
 One step k (t_k = k dt), in this order, which the distributed ROS system reproduces:
 
-1. flights with departure_s <= t_k become active at their origin with zero velocity; their
-   initial path is the direct route [origin, destination];
+1. flights with departure_s <= t_k become active at their origin with zero velocity, in id
+   order, provided no active aircraft (including those activated just before in this step) is
+   within ``demand.departure_clearance_m`` of the origin; otherwise they wait on the ground
+   and try again at the next step (a departure queue, as in Safadi et al.'s simulator; delays
+   are reported). Their initial path is the direct route [origin, destination];
 2. traffic_k = the active aircraft sorted by id (ids, positions, velocities, region ids);
 3. with guidance: GuidanceManager.update(t_k, ids, positions) may return new paths, which are
    given to the agents (set_path) before
@@ -87,6 +90,8 @@ class Simulation:
         self.step_index = 0
         self.command_misses = 0
         self._next_departure = 0          # flights are sorted by departure time
+        self._waiting: list[int] = []     # due but held on the ground (origin not clear)
+        self.activation_time_s = np.full(n, np.nan)
         self._traffic: Traffic | None = None
         self._arrived_last: np.ndarray = np.zeros(0, dtype=np.int64)
         self.metrics = MetricsRecorder(
@@ -121,17 +126,37 @@ class Simulation:
     # -- the step, piece by piece ---------------------------------------------------------------
 
     def spawn_due(self) -> np.ndarray:
-        """Step 1: activate flights with departure_s <= t_k; returns their ids."""
+        """Step 1: activate due flights whose origin is clear; returns their ids (sorted)."""
         t = self.time_s + 1e-9 * self.dt_s     # departure exactly at t_k counts
         departures = self.flights.departure_s
         first = self._next_departure
         last = int(np.searchsorted(departures, t, side='right'))
-        ids = np.arange(first, last, dtype=np.int64)
         self._next_departure = max(first, last)
+        due = self._waiting + list(range(first, last))
+        if not due:
+            return np.zeros(0, dtype=np.int64)
+        clearance = self.scenario.demand.departure_clearance_m
+        cleared, waiting = [], []
+        if clearance > 0:
+            occupied = self.positions[self.active_ids]
+            clearance2 = clearance * clearance
+            for aircraft_id in due:
+                origin = self.flights.origins[aircraft_id]
+                offset = occupied - origin
+                if len(offset) and np.min(np.einsum('ij,ij->i', offset, offset)) < clearance2:
+                    waiting.append(aircraft_id)
+                    continue
+                cleared.append(aircraft_id)
+                occupied = np.vstack([occupied, origin])
+        else:
+            cleared = due
+        self._waiting = waiting
+        ids = np.array(sorted(cleared), dtype=np.int64)
         self.status[ids] = ACTIVE
         self.positions[ids] = self.flights.origins[ids]
         self.velocities[ids] = 0.0
         self.last_commands[ids] = 0.0
+        self.activation_time_s[ids] = self.time_s
         return ids
 
     def traffic(self, spawned: np.ndarray | None = None) -> Traffic:
@@ -239,7 +264,14 @@ class Simulation:
             'flights_active_at_end': int(np.count_nonzero(self.status == ACTIVE)),
             'flights_scheduled_not_departed': int(np.count_nonzero(self.status == SCHEDULED)),
             'command_misses': self.command_misses,
+            'flights_waiting_at_end': len(self._waiting),
         })
+        delay = self.activation_time_s - self.flights.departure_s
+        departed = np.isfinite(delay)
+        out['mean_departure_delay_s'] = float(delay[departed].mean()) if departed.any() \
+            else float('nan')
+        out['max_departure_delay_s'] = float(delay[departed].max()) if departed.any() \
+            else float('nan')
         return out
 
 
