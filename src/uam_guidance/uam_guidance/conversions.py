@@ -51,9 +51,12 @@ class TrafficArrays:
     positions: np.ndarray    # (N, 3) [m]
     velocities: np.ndarray   # (N, 3) [m/s]
     regions: np.ndarray      # (N,) int64, -1 outside
+    arrived_ids: np.ndarray = None        # (K,) int64: arrived during the previous step
+    arrived_positions: np.ndarray = None  # (K, 3) [m]
 
 
-def traffic_to_msg(step, time_s, dt_s, ids, positions, velocities, regions):
+def traffic_to_msg(step, time_s, dt_s, ids, positions, velocities, regions, arrived_ids=(),
+                   arrived_positions=()):
     msg = Traffic()
     msg.header.frame_id = FRAME_ID
     msg.header.stamp = time_msg(time_s)
@@ -63,6 +66,8 @@ def traffic_to_msg(step, time_s, dt_s, ids, positions, velocities, regions):
     msg.positions = _f64(positions)
     msg.velocities = _f64(velocities)
     msg.region_ids = _i32(regions)
+    msg.arrived_ids = _u32(np.asarray(arrived_ids, dtype=np.int64))
+    msg.arrived_positions = _f64(np.asarray(arrived_positions, dtype=np.float64).reshape(-1, 3))
     return msg
 
 
@@ -73,7 +78,9 @@ def traffic_from_msg(msg):
         ids=np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
         positions=np.frombuffer(msg.positions, dtype=np.float64).reshape(n, 3),
         velocities=np.frombuffer(msg.velocities, dtype=np.float64).reshape(n, 3),
-        regions=np.frombuffer(msg.region_ids, dtype=np.int32).astype(np.int64))
+        regions=np.frombuffer(msg.region_ids, dtype=np.int32).astype(np.int64),
+        arrived_ids=np.frombuffer(msg.arrived_ids, dtype=np.uint32).astype(np.int64),
+        arrived_positions=np.frombuffer(msg.arrived_positions, dtype=np.float64).reshape(-1, 3))
 
 
 def commands_to_msg(step, time_s, sender, ids, velocities, excluded_ids=()):
@@ -166,3 +173,28 @@ def paths_from_msg(msg):
                                       np.frombuffer(path.region_ids, dtype=np.int32)
                                       .astype(np.int64))
     return out
+
+
+def airspace_to_msg(airspace, time_s=0.0):
+    """uam_interfaces/Airspace of an ``uam_guidance.airspace.Airspace`` and its current status."""
+    from uam_interfaces.msg import Airspace as AirspaceMsg, Layer, Region, Tube
+    config = airspace.config
+    msg = AirspaceMsg()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.status_version = int(airspace.status_version)
+    msg.region_radius_m = float(config.region_radius_m)
+    msg.rings = int(config.rings)
+    msg.layers = [Layer(z_m=float(layer.z_m), z_min_m=float(layer.z_min_m),
+                        z_max_m=float(layer.z_max_m)) for layer in config.layers]
+    closed = airspace.closed_regions
+    subcells = airspace.closed_subcells
+    n_cr = airspace.critical_accumulation
+    msg.regions = [Region(id=int(r), layer=int(airspace.region_layer[r]),
+                          centre=point(airspace.centres[r]),
+                          critical_accumulation=float(n_cr[r]),
+                          max_speed_mps=float(config.max_speed_mps), closed=bool(closed[r]),
+                          closed_subcells=[bool(s) for s in subcells[r]])
+                   for r in range(airspace.n_regions)]
+    msg.tubes = [Tube(region_a=int(a), region_b=int(b)) for a, b in config.tubes]
+    return msg

@@ -13,5 +13,7 @@ uint32[] aircraft_ids       # ids of the active aircraft, ascending [-]
 float64[] positions         # (x, y, z) per aircraft, flattened, 3 * len(aircraft_ids) [m]
 float64[] velocities        # (vx, vy, vz) per aircraft, flattened [m/s]
 int32[] region_ids          # region each aircraft is in; REGION_OUTSIDE if outside the airspace [-]
+uint32[] arrived_ids        # aircraft that arrived during the previous step (left the traffic) [-]
+float64[] arrived_positions # their positions on arrival, flattened (x, y, z) [m]
 
 int32 REGION_OUTSIDE = -1   # the aircraft is outside every region (horizontally or vertically)

@@ -10,7 +10,7 @@ import sys
 
 # name -> (module, one-line help). Each module has main(argv) -> exit status.
 COMMANDS = {
-    'run': ('uam_sim.smoke_run', 'run a scenario through the distributed ROS 2 system, '
+    'run': ('uam_sim.launcher', 'run a scenario through the distributed ROS 2 system, '
                                 'recorded to MCAP, with its report'),
     'batch': ('uam_sim.batch', 'run scenarios in-process (no ROS), several seeds in parallel'),
     'report': ('uam_sim.report', 'metrics and figures from an MCAP recording or a run directory'),
