@@ -128,6 +128,11 @@ def main(args=None):
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        # A signal that shuts the context down between two waits of the executor surfaces as
+        # RCLError ('context is not valid'): that is a shutdown too; anything else is a bug.
+        if node.context.ok():
+            raise
     finally:
         node.finish()
         node.destroy_node()

@@ -185,6 +185,12 @@ def _replay(args, info, topics, classes, ros_args):
     except (RecordingError, FileNotFoundError) as error:
         print(f'replay: {error}', file=sys.stderr, flush=True)
         status = 1
+    except Exception:
+        # Publishing races a signal's context shutdown (RCLError): interrupted, not a bug.
+        if rclpy.ok():
+            raise
+        print('replay: interrupted', file=sys.stderr, flush=True)
+        status = 130
     finally:
         published = sum(counts.values())
         summary = ', '.join(f'{t}: {n}' for t, n in counts.items() if n) or 'none'
