@@ -9,9 +9,14 @@ Target waypoint (path = origin or current position, region waypoints, destinatio
 target is waypoint 1). Before each command the target advances from waypoint i to i + 1 (never
 past the destination), repeatedly, while either
 - the aircraft is within ``waypoint_capture_radius_m`` of the target, or
-- the target is behind it with respect to the next segment: (p - w_i) . (w_{i+1} - w_i) > 0,
-  i.e. the aircraft has already crossed the plane through w_i normal to the next leg (ORCA
-  pushed it past the waypoint without coming close; turning back would only add conflicts).
+- the target is behind it with respect to the next segment: (p - w_i) . n > 0 with
+  n = unit(w_i - w_{i-1}) + unit(w_{i+1} - w_i), i.e. the aircraft has crossed the plane
+  through w_i that bisects the incoming and the next leg (ORCA pushed it past the waypoint
+  without coming close; turning back would only add conflicts). On a straight path this is
+  the plane normal to the next leg. The plain test against the next leg alone,
+  (p - w_i) . (w_{i+1} - w_i) > 0, would skip every waypoint at a turn sharper than 90 degrees
+  as soon as it became the target (cutting the corner through other regions); the bisector
+  does not, and for a U-turn (n = 0) only the capture radius applies.
 
 Effective target point. In 3D with an airspace, a region waypoint stands for its region, a
 prism over its layer's band: the agent aims at the waypoint's (x, y) and at its own altitude
@@ -28,6 +33,11 @@ altitude, so that a climb or descent through a tube stays allowed.
 import numpy as np
 
 from uam_avoidance.orca import orca_batch, OrcaParams
+
+
+def _unit(vector: np.ndarray) -> np.ndarray:
+    norm = float(np.sqrt(vector @ vector))
+    return vector / norm if norm > 0.0 else np.zeros(3)
 
 
 class AvoidanceAgents:
@@ -141,11 +151,14 @@ class AvoidanceAgents:
             if offset @ offset <= capture2:
                 index += 1
                 continue
+            previous, _ = self._effective(aircraft_id, index - 1, position[2])
             following, _ = self._effective(aircraft_id, index + 1, position[2])
-            leg = following - target
+            incoming = target - previous
+            outgoing = following - target
             if self.dim == 2:
-                leg[2] = 0.0
-            if offset @ leg > 0.0:
+                incoming[2] = outgoing[2] = 0.0
+            normal = _unit(incoming) + _unit(outgoing)
+            if normal @ normal > 1e-12 and offset @ normal > 0.0:
                 index += 1
                 continue
             break

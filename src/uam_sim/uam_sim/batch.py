@@ -27,6 +27,7 @@ import multiprocessing
 import pathlib
 import sys
 import time
+import warnings
 
 import numpy as np
 import yaml
@@ -212,8 +213,10 @@ def main(argv=None) -> int:
             print(f'{row["seed"]:4d}  ' + '  '.join(f'{row[k]:28.4g}' for k in _SUMMARY_KEYS))
         if len(rows) > 1:
             for name, fn in (('mean', np.nanmean), ('std', np.nanstd)):
-                values = [fn(np.array([row[k] for row in rows], dtype=float))
-                          for k in _SUMMARY_KEYS]
+                with warnings.catch_warnings():
+                    warnings.simplefilter('ignore', RuntimeWarning)    # all-NaN columns
+                    values = [fn(np.array([row[k] for row in rows], dtype=float))
+                              for k in _SUMMARY_KEYS]
                 print(f'{name:>4s}  ' + '  '.join(f'{v:28.4g}' for v in values))
     return 0
 

@@ -1,0 +1,144 @@
+"""Simulator core: step order, conservation, determinism, command misses, guidance vs baseline."""
+
+import copy
+import pathlib
+
+import numpy as np
+import pytest
+
+from uam_sim import batch
+from uam_sim.scenario import load_scenario, scenario_from_dict
+from uam_sim.simulation import ACTIVE, ARRIVED, InProcessController, SCHEDULED, Simulation
+
+CONFIG = pathlib.Path(__file__).resolve().parents[3] / 'config' / 'scenarios'
+
+SMALL = {
+    'seed': 5, 'duration_s': 240.0, 'dim': 2, 'strategy': 'baseline',
+    'demand': {'inflow': [
+        {'name': f'R{o}_R{d}', 'origin': {'region': o, 'spread_m': 150.0},
+         'destination': {'region': d, 'spread_m': 150.0}, 'rate_per_s': 0.08, 'end_s': 120.0}
+        for o, d in ((13, 7), (7, 13), (16, 10), (10, 16))]},
+}
+
+
+def small(**changes):
+    data = copy.deepcopy(SMALL)
+    data.update(changes)
+    return scenario_from_dict(data, source='<small>')
+
+
+def test_conservation_and_arrivals_leave_the_traffic():
+    sim = Simulation(small())
+    controller = InProcessController(sim.scenario, sim.airspace)
+    n = len(sim.flights)
+    assert n > 20
+    previously_arrived = set()
+    while not sim.done:
+        traffic = sim.begin_step()
+        ids = traffic.ids
+        assert np.all(np.diff(ids) > 0)                       # sorted, no duplicates
+        assert not set(ids.tolist()) & previously_arrived     # arrived aircraft never return
+        assert np.all(sim.status[ids] == ACTIVE)
+        if len(traffic.spawned):
+            controller.on_spawn(traffic.spawned, sim.flights.origins[traffic.spawned],
+                                sim.flights.destinations[traffic.spawned])
+        commands, _ = controller.commands(traffic)
+        arrived = sim.end_step(ids, commands)
+        controller.on_arrivals(arrived)
+        assert set(arrived.tolist()) <= set(ids.tolist())
+        previously_arrived |= set(arrived.tolist())
+        counts = np.bincount(sim.status, minlength=3)
+        assert counts.sum() == n
+        assert counts[ARRIVED] == len(previously_arrived)
+        assert not any(controller.agents.has(i) for i in arrived)
+    # Departures ended at 120 s, so by 240 s nothing is still scheduled.
+    assert np.count_nonzero(sim.status == SCHEDULED) == 0
+    final = np.flatnonzero(sim.status == ARRIVED)
+    dist = np.linalg.norm(sim.positions[final] - sim.flights.destinations[final], axis=1)
+    assert np.all(dist <= sim.scenario.aircraft.arrival_radius_m)
+
+
+def test_first_step_spawns_at_origin_with_zero_velocity_and_direct_path():
+    scenario = small(demand={'flights': [
+        {'origin_m': [-600.0, 0.0, 500.0], 'destination_m': [600.0, 0.0, 500.0],
+         'departure_s': 0.0},
+        {'origin_m': [0.0, -600.0, 500.0], 'destination_m': [0.0, 600.0, 500.0],
+         'departure_s': 2.5}]})
+    sim = Simulation(scenario)
+    controller = InProcessController(scenario, sim.airspace)
+    traffic = sim.begin_step()
+    assert traffic.ids.tolist() == [0] and traffic.spawned.tolist() == [0]
+    np.testing.assert_array_equal(traffic.positions[0], [-600.0, 0.0, 500.0])
+    np.testing.assert_array_equal(traffic.velocities[0], 0.0)
+    controller.on_spawn(traffic.spawned, sim.flights.origins[:1], sim.flights.destinations[:1])
+    np.testing.assert_array_equal(controller.agents.path(0), [[-600, 0, 500], [600, 0, 500]])
+    commands, _ = controller.commands(traffic)
+    # Alone: the command is v_max toward the destination; the kinematics follow it exactly.
+    np.testing.assert_allclose(commands[0], [20.0, 0.0, 0.0], atol=1e-9)
+    sim.end_step(traffic.ids, commands)
+    expected_x = -600.0 + 20.0 * 1.0 - 20.0 * (1 - np.exp(-5.0)) / 5.0
+    assert sim.positions[0, 0] == pytest.approx(expected_x)
+    for k in (1, 2):
+        assert sim.begin_step().ids.tolist() == [0]       # the second flight departs at 2.5 s
+        sim.end_step([0], [[20.0, 0.0, 0.0]])
+    assert sim.begin_step().ids.tolist() == [0, 1]
+
+
+def test_missing_command_keeps_the_last_one_and_is_counted():
+    scenario = small(demand={'flights': [
+        {'origin_m': [-600.0, 0.0, 500.0], 'destination_m': [600.0, 0.0, 500.0]},
+        {'origin_m': [0.0, -600.0, 500.0], 'destination_m': [0.0, 600.0, 500.0]}]})
+    sim = Simulation(scenario)
+    sim.begin_step()
+    sim.end_step([0, 1], [[10.0, 0, 0], [0, 10.0, 0]])
+    sim.begin_step()
+    sim.end_step([0], [[10.0, 0, 0]])                       # aircraft 1 missed its command
+    assert sim.command_misses == 1
+    np.testing.assert_array_equal(sim.last_commands[1], [0, 10.0, 0])
+    assert sim.velocities[1, 1] > 9.9
+    sim.begin_step()
+    with pytest.raises(ValueError, match='not active'):
+        sim.end_step([0, 7], [[0, 0, 0], [0, 0, 0]])
+
+
+def test_departure_waits_while_origin_is_occupied():
+    scenario = small(demand={'departure_clearance_m': 100.0, 'flights': [
+        {'origin_m': [0.0, 0.0, 500.0], 'destination_m': [600.0, 0.0, 500.0]},
+        {'origin_m': [30.0, 0.0, 500.0], 'destination_m': [-600.0, 0.0, 500.0]}]})
+    sim = Simulation(scenario)
+    assert sim.begin_step().ids.tolist() == [0]             # 1 waits: 0 is 30 m away
+    for _ in range(20):
+        sim.end_step(sim.active_ids, np.tile([20.0, 0, 0], (len(sim.active_ids), 1)))
+        traffic = sim.begin_step()
+        if 1 in traffic.ids:
+            break
+    assert 1 in traffic.ids
+    assert np.linalg.norm(sim.positions[0] - sim.flights.origins[1]) >= 100.0
+    assert sim.summary()['mean_departure_delay_s'] > 0
+
+
+@pytest.mark.parametrize('strategy', ['baseline', 'guidance'])
+def test_same_seed_same_run_bit_for_bit(strategy):
+    a = batch.run(small(duration_s=120.0), strategy=strategy, out_dir=None, progress=False)
+    b = batch.run(small(duration_s=120.0), strategy=strategy, out_dir=None, progress=False)
+    for key in ('traj_id', 'traj_pos', 'region_accumulation', 'flight_min_separation_m'):
+        assert np.array_equal(a.timeseries[key], b.timeseries[key])
+    c = batch.run(small(duration_s=120.0), strategy=strategy, seed=6, out_dir=None,
+                  progress=False)
+    assert not np.array_equal(a.timeseries['flight_origins_m'],
+                              c.timeseries['flight_origins_m'])
+
+
+def test_guidance_beats_baseline_above_capacity_over_three_seeds():
+    scenario = load_scenario(CONFIG / 'plus_2d_over_capacity.yaml')
+    figures = {}
+    for strategy in ('baseline', 'guidance'):
+        runs = [batch.run(scenario, strategy=strategy, seed=seed, out_dir=None,
+                          progress=False).metrics for seed in (1, 2, 3)]
+        figures[strategy] = {key: np.mean([r[key] for r in runs]) for key in (
+            'average_min_separation_m', 'average_travel_speed_mps', 'los_events')}
+    assert figures['guidance']['average_min_separation_m'] > \
+        figures['baseline']['average_min_separation_m']
+    assert figures['guidance']['average_travel_speed_mps'] > \
+        figures['baseline']['average_travel_speed_mps']
+    assert figures['guidance']['los_events'] < figures['baseline']['los_events']
