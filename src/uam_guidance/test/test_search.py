@@ -10,7 +10,8 @@ from uam_guidance.airspace import Airspace, AirspaceConfig
 from uam_guidance.cost import (column_accumulation, joint_cost, mean_region_travel_distance_m,
                                pass_by_matrix)
 from uam_guidance.planner import make_planner
-from uam_guidance.search import branch_and_bound, greedy_search, priority_order
+from uam_guidance.search import (branch_and_bound, greedy_search, improve_choice,
+                                 priority_order)
 from uam_guidance.speed_rule import inverse_sigmoid_speed, sigmoid_speed
 
 
@@ -110,6 +111,11 @@ def test_greedy_is_alg4_and_exact_matches_enumeration(seed):
                                                    choice, total, 10 ** 7, False)
     assert plain_cost == pytest.approx(best, rel=1e-9)
     assert exact_cost <= total
+    # Best-response sweeps never increase J and never beat the exact optimum.
+    better, better_cost, _ = improve_choice(order, choice, regions, dist, n_cand, ncr, vmax, 5)
+    assert better_cost == pytest.approx(_cost(regions, dist, better, ncr, vmax), rel=1e-9)
+    assert better_cost <= total * (1 + 1e-12)
+    assert better_cost >= best * (1 - 1e-9)
 
 
 def test_priority_is_ascending_od_distance_then_id():

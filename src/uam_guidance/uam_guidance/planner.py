@@ -30,7 +30,7 @@ from uam_guidance.airspace import Airspace
 from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
 from uam_guidance.cost import joint_cost, pass_by_matrix
 from uam_guidance.prediction import predict_trajectories
-from uam_guidance.search import branch_and_bound, greedy_search, priority_order
+from uam_guidance.search import branch_and_bound, greedy_search, improve_choice, priority_order
 
 
 @dataclass
@@ -309,9 +309,21 @@ class _BasePlanner:
 
 
 class FastPlanner(_BasePlanner):
-    """'fast': Alg. 1 + Alg. 3 + Alg. 4 (the paper's fast approximation methods)."""
+    """'fast': Alg. 1 + Alg. 3 + Alg. 4 (the paper's fast approximation methods).
+
+    Args:
+        improvement_passes: best-response sweeps after Alg. 4 (search.improve_choice); 0, the
+            default, is the paper's method.
+    """
 
     name = 'fast'
+
+    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
+                 improvement_passes: int = 0):
+        super().__init__(airspace, max_candidates, allow_closed_origin)
+        if int(improvement_passes) < 0:
+            raise ValueError(f'improvement_passes must be >= 0, got {improvement_passes!r}')
+        self.improvement_passes = int(improvement_passes)
 
     def _order(self, ids, origins, destinations, table):
         rows = table['rows']
@@ -321,9 +333,15 @@ class FastPlanner(_BasePlanner):
         if table['rows'].size == 0:
             return np.zeros(0, dtype=np.int64)
         order = self._order(ids, origins, destinations, table)
+        ncr = self.airspace.critical_accumulation.copy()
         choice, _ = greedy_search(order, table['cand_regions'], table['cand_dist'],
-                                  table['n_cand'], self.airspace.critical_accumulation.copy(),
-                                  self.airspace.max_speed_mps)
+                                  table['n_cand'], ncr, self.airspace.max_speed_mps)
+        if self.improvement_passes:
+            choice, _, changed = improve_choice(order, choice, table['cand_regions'],
+                                                table['cand_dist'], table['n_cand'], ncr,
+                                                self.airspace.max_speed_mps,
+                                                self.improvement_passes)
+            stats['improved_assignments'] = int(changed)
         return choice
 
 

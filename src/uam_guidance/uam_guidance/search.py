@@ -96,6 +96,51 @@ def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
 
 
 @numba.njit(cache=True)
+def improve_choice(order, choice, cand_regions, cand_dist, n_cand, ncr, vmax, passes):
+    """Best-response sweeps after Alg. 4 (an extension; the paper stops at Alg. 4).
+
+    Each pass takes every aircraft out in ``order`` and puts it back on its candidate of least
+    marginal cost given all the others; it keeps its current candidate unless another is cheaper
+    by more than a relative 1e-12. J never increases. Stops early when a pass changes nothing.
+
+    Returns:
+        (choice (n,), J [s], number of changed assignments).
+    """
+    n, _, m = cand_regions.shape
+    counts = np.zeros((m, ncr.size), dtype=np.int64)
+    sums = np.zeros((m, ncr.size))
+    choice = choice.copy()
+    for i in range(n):
+        _apply(i, choice[i], 1, cand_regions, cand_dist, counts, sums)
+    changed = 0
+    for _ in range(passes):
+        changed_now = 0
+        for i in order:
+            _apply(i, choice[i], -1, cand_regions, cand_dist, counts, sums)
+            current = _marginal(i, choice[i], cand_regions, cand_dist, counts, sums, ncr, vmax)
+            best_k = choice[i]
+            best = current
+            for k in range(n_cand[i]):
+                value = _marginal(i, k, cand_regions, cand_dist, counts, sums, ncr, vmax)
+                if value < best - 1e-12 * abs(current):
+                    best = value
+                    best_k = k
+            if best_k != choice[i]:
+                changed_now += 1
+                choice[i] = best_k
+            _apply(i, choice[i], 1, cand_regions, cand_dist, counts, sums)
+        changed += changed_now
+        if changed_now == 0:
+            break
+    total = 0.0
+    for j in range(m):
+        for r in range(ncr.size):
+            if counts[j, r] > 0:
+                total += sums[j, r] * _inv_speed(counts[j, r], ncr[r], vmax[r])
+    return choice, total, changed
+
+
+@numba.njit(cache=True)
 def branch_and_bound(order, cand_regions, cand_dist, n_cand, ncr, vmax, init_choice,
                      init_cost, max_nodes, prune):
     """Exact minimum of J over the joint decision (see the module docstring).
