@@ -35,9 +35,16 @@ import numpy as np
 from uam_avoidance.orca import orca_batch, OrcaParams
 
 
-def _unit(vector: np.ndarray) -> np.ndarray:
-    norm = float(np.sqrt(vector @ vector))
-    return vector / norm if norm > 0.0 else np.zeros(3)
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Row-wise dot product of (M, 3) arrays, written out so that every row's result is the
+    same whatever the batch it is computed in (subset hosts must match the whole fleet)."""
+    return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
+
+
+def _unit_rows(vectors: np.ndarray) -> np.ndarray:
+    norm = np.sqrt(_dot(vectors, vectors))
+    safe = np.where(norm > 0.0, norm, 1.0)
+    return np.where((norm > 0.0)[:, None], vectors / safe[:, None], 0.0)
 
 
 class AvoidanceAgents:
@@ -55,7 +62,7 @@ class AvoidanceAgents:
             airspace: uam_guidance.airspace.Airspace for altitude bands (dim 3); optional.
             waypoint_capture_radius_m: distance at which a target waypoint counts as reached [m].
             arrival_radius_m: arrival distance to the destination [m] (informational: the
-                simulator decides arrival; the agent stops slowing down inside it).
+                simulator decides arrival).
         """
         if not isinstance(params, OrcaParams):
             raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
@@ -69,10 +76,51 @@ class AvoidanceAgents:
         self.airspace = airspace
         self.waypoint_capture_radius_m = float(waypoint_capture_radius_m)
         self.arrival_radius_m = float(arrival_radius_m)
+        self._clip_z = dim == 3 and airspace is not None
         self._paths: dict[int, np.ndarray] = {}
         self._bands: dict[int, np.ndarray] = {}      # (m, 2) layer band of every waypoint
         self._target: dict[int, int] = {}
         self._revision: dict[int, int] = {}
+        # Per-agent cache of the waypoints around the target (rows = slots), so that a step is
+        # a few vectorised operations; refreshed only when a target or a path changes.
+        self._slot: dict[int, int] = {}
+        self._free: list[int] = []
+        self._allocate(64)
+
+    def _allocate(self, capacity: int) -> None:
+        old = getattr(self, '_capacity', 0)
+        names = {'_prev': 3, '_tgt': 3, '_nxt': 3, '_prev_band': 2, '_tgt_band': 2,
+                 '_nxt_band': 2}
+        for name, width in names.items():
+            grown = np.zeros((capacity, width))
+            if old:
+                grown[:old] = getattr(self, name)
+            setattr(self, name, grown)
+        for name in ('_tgt_clip', '_nxt_clip', '_has_next'):
+            grown = np.zeros(capacity, dtype=bool)
+            if old:
+                grown[:old] = getattr(self, name)
+            setattr(self, name, grown)
+        self._free.extend(range(capacity - 1, old - 1, -1))
+        self._capacity = capacity
+
+    def _load(self, aircraft_id: int) -> None:
+        """Refresh the cache rows of an aircraft from its path and target index."""
+        slot = self._slot[aircraft_id]
+        path = self._paths[aircraft_id]
+        bands = self._bands[aircraft_id]
+        index = self._target[aircraft_id]
+        last = len(path) - 1
+        self._prev[slot] = path[index - 1]
+        self._prev_band[slot] = bands[index - 1]
+        self._tgt[slot] = path[index]
+        self._tgt_band[slot] = bands[index]
+        self._tgt_clip[slot] = index < last
+        self._has_next[slot] = index < last
+        if index < last:
+            self._nxt[slot] = path[index + 1]
+            self._nxt_band[slot] = bands[index + 1]
+            self._nxt_clip[slot] = index + 1 < last
 
     # -- paths ----------------------------------------------------------------------------------
 
@@ -95,20 +143,28 @@ class AvoidanceAgents:
                              f'got {path.shape}')
         if not np.isfinite(path).all():
             raise ValueError(f'aircraft {aircraft_id}: waypoints must be finite [m]')
-        if self.dim == 3 and self.airspace is not None:
+        if self._clip_z:
             bands = np.asarray(self.airspace.band_of(path), dtype=float).reshape(-1, 2)
         else:
             bands = np.column_stack([path[:, 2], path[:, 2]])
+        if aircraft_id not in self._slot:
+            if not self._free:
+                self._allocate(2 * self._capacity)
+            self._slot[aircraft_id] = self._free.pop()
         self._paths[aircraft_id] = path
         self._bands[aircraft_id] = bands
         self._target[aircraft_id] = 1
         self._revision[aircraft_id] = int(revision)
+        self._load(aircraft_id)
 
     def remove(self, aircraft_id: int) -> None:
         """Forget an aircraft (arrived or cancelled); unknown ids are ignored."""
         aircraft_id = int(aircraft_id)
         for table in (self._paths, self._bands, self._target, self._revision):
             table.pop(aircraft_id, None)
+        slot = self._slot.pop(aircraft_id, None)
+        if slot is not None:
+            self._free.append(slot)
 
     def has(self, aircraft_id: int) -> bool:
         return int(aircraft_id) in self._paths
@@ -129,59 +185,70 @@ class AvoidanceAgents:
 
     # -- commands -------------------------------------------------------------------------------
 
-    def _effective(self, aircraft_id: int, index: int, z_m: float) -> tuple[np.ndarray, tuple]:
-        """Aim point of waypoint ``index`` for an aircraft at altitude z_m, and its band."""
-        path = self._paths[aircraft_id]
-        point = path[index].copy()
-        band = self._bands[aircraft_id][index]
-        if self.dim == 3 and self.airspace is not None and index < len(path) - 1:
-            point[2] = min(max(z_m, band[0]), band[1])
-        return point, (float(band[0]), float(band[1]))
+    def _aim(self, points: np.ndarray, bands: np.ndarray, clip: np.ndarray,
+             z_m: np.ndarray) -> np.ndarray:
+        """Effective aim points: region waypoints take the own altitude clipped to their band."""
+        out = points.copy()
+        if self._clip_z:
+            out[:, 2] = np.where(clip, np.minimum(np.maximum(z_m, bands[:, 0]), bands[:, 1]),
+                                 points[:, 2])
+        return out
 
-    def _advance(self, aircraft_id: int, position: np.ndarray) -> None:
-        path = self._paths[aircraft_id]
-        last = len(path) - 1
-        index = self._target[aircraft_id]
-        capture2 = self.waypoint_capture_radius_m ** 2
-        while index < last:
-            target, _ = self._effective(aircraft_id, index, position[2])
-            offset = position - target
-            if self.dim == 2:
-                offset[2] = 0.0
-            if offset @ offset <= capture2:
-                index += 1
-                continue
-            previous, _ = self._effective(aircraft_id, index - 1, position[2])
-            following, _ = self._effective(aircraft_id, index + 1, position[2])
-            incoming = target - previous
-            outgoing = following - target
-            if self.dim == 2:
-                incoming[2] = outgoing[2] = 0.0
-            normal = _unit(incoming) + _unit(outgoing)
-            if normal @ normal > 1e-12 and offset @ normal > 0.0:
-                index += 1
-                continue
-            break
-        self._target[aircraft_id] = index
+    def _flat(self, vectors: np.ndarray) -> np.ndarray:
+        if self.dim == 2:
+            vectors[:, 2] = 0.0
+        return vectors
+
+    def _advance_check(self, aircraft_ids: list[int], positions: np.ndarray) -> np.ndarray:
+        """(M,) bool: the target of each aircraft is captured or behind (module docstring)."""
+        slots = np.array([self._slot[a] for a in aircraft_ids], dtype=np.int64)
+        z = positions[:, 2]
+        has_next = self._has_next[slots]
+        always = np.ones(len(slots), dtype=bool)
+        target = self._aim(self._tgt[slots], self._tgt_band[slots], self._tgt_clip[slots], z)
+        previous = self._aim(self._prev[slots], self._prev_band[slots], always, z)
+        following = self._aim(self._nxt[slots], self._nxt_band[slots], self._nxt_clip[slots], z)
+        offset = self._flat(positions - target)
+        captured = _dot(offset, offset) <= self.waypoint_capture_radius_m ** 2
+        normal = (_unit_rows(self._flat(target - previous))
+                  + _unit_rows(self._flat(following - target)))
+        behind = (_dot(normal, normal) > 1e-12) & (_dot(offset, normal) > 0.0)
+        return has_next & (captured | behind)
+
+    def _preferred(self, aircraft_ids: list[int], positions: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance targets, then (M, 3) preferred velocities [m/s] and (M, 2) z bands [m]."""
+        pending = list(range(len(aircraft_ids)))
+        while pending:
+            subset = [aircraft_ids[i] for i in pending]
+            advance = self._advance_check(subset, positions[pending])
+            moved = []
+            for k in np.flatnonzero(advance).tolist():
+                aircraft_id = subset[k]
+                self._target[aircraft_id] += 1
+                self._load(aircraft_id)
+                moved.append(pending[k])
+            pending = moved
+        slots = np.array([self._slot[a] for a in aircraft_ids], dtype=np.int64)
+        z = positions[:, 2]
+        target = self._aim(self._tgt[slots], self._tgt_band[slots], self._tgt_clip[slots], z)
+        offset = self._flat(target - positions)
+        distance = np.sqrt(_dot(offset, offset))
+        v_max = self.params.max_speed_mps
+        final = ~self._has_next[slots]
+        speed = np.where(final, np.minimum(v_max, distance / self.params.time_step_s), v_max)
+        scale = np.where(distance > 0.0, speed / np.where(distance > 0.0, distance, 1.0), 0.0)
+        preferred = offset * scale[:, None]
+        band = self._tgt_band[slots]
+        z_bands = np.column_stack([np.minimum(band[:, 0], z), np.maximum(band[:, 1], z)])
+        return preferred, z_bands
 
     def preferred_velocity(self, aircraft_id: int, position: np.ndarray
                            ) -> tuple[np.ndarray, tuple[float, float]]:
         """Advance the target and return the preferred velocity [m/s] and the ORCA z band [m]."""
-        aircraft_id = int(aircraft_id)
-        position = np.asarray(position, dtype=float)
-        self._advance(aircraft_id, position)
-        index = self._target[aircraft_id]
-        target, band = self._effective(aircraft_id, index, position[2])
-        offset = target - position
-        if self.dim == 2:
-            offset[2] = 0.0
-        distance = float(np.sqrt(offset @ offset))
-        speed = self.params.max_speed_mps
-        if index == len(self._paths[aircraft_id]) - 1:
-            speed = min(speed, distance / self.params.time_step_s)
-        preferred = offset * (speed / distance) if distance > 0.0 else np.zeros(3)
-        z_band = (min(band[0], position[2]), max(band[1], position[2]))
-        return preferred, z_band
+        preferred, z_bands = self._preferred([int(aircraft_id)],
+                                             np.asarray(position, dtype=float).reshape(1, 3))
+        return preferred[0], (float(z_bands[0, 0]), float(z_bands[0, 1]))
 
     def commands(self, own_ids: np.ndarray, traffic_ids: np.ndarray, positions: np.ndarray,
                  velocities: np.ndarray) -> tuple[np.ndarray, dict[int, str]]:
@@ -208,41 +275,45 @@ class AvoidanceAgents:
         m = len(own_ids)
         commands = np.zeros((m, 3))
         excluded: dict[int, str] = {}
-        sorter = np.argsort(traffic_ids, kind='stable')
-        sorted_ids = traffic_ids[sorter]
-        slot = np.minimum(np.searchsorted(sorted_ids, own_ids), max(n - 1, 0))
-        found = (n > 0) & (sorted_ids[slot] == own_ids) if n else np.zeros(m, dtype=bool)
-        rows = sorter[slot] if n else np.zeros(m, dtype=np.int64)
-
-        preferred = np.zeros((n, 3))
-        if self.dim == 3 and self.airspace is not None:
-            bands = np.asarray(self.airspace.band_of(positions), dtype=float).reshape(-1, 2) \
-                if n else np.zeros((0, 2))
+        if n:
+            sorter = np.argsort(traffic_ids, kind='stable')
+            sorted_ids = traffic_ids[sorter]
+            slot = np.minimum(np.searchsorted(sorted_ids, own_ids), n - 1)
+            found = sorted_ids[slot] == own_ids
+            rows = sorter[slot]
         else:
-            bands = None
-        run = []       # (own position r, traffic row)
+            found = np.zeros(m, dtype=bool)
+            rows = np.zeros(m, dtype=np.int64)
+        finite = np.zeros(m, dtype=bool)
+        finite[found] = (np.isfinite(positions[rows[found]]).all(axis=1)
+                         & np.isfinite(velocities[rows[found]]).all(axis=1))
+        run_r = []
         for r, aircraft_id in enumerate(own_ids.tolist()):
             if not found[r]:
                 excluded[aircraft_id] = f'aircraft {aircraft_id}: not in the traffic'
-                continue
-            if aircraft_id not in self._paths:
+            elif aircraft_id not in self._paths:
                 excluded[aircraft_id] = f'aircraft {aircraft_id}: no path (set_path never called)'
-                continue
-            row = int(rows[r])
-            if not (np.isfinite(positions[row]).all() and np.isfinite(velocities[row]).all()):
+            elif not finite[r]:
                 excluded[aircraft_id] = f'aircraft {aircraft_id}: non-finite position or velocity'
-                continue
-            pref, z_band = self.preferred_velocity(aircraft_id, positions[row])
-            preferred[row] = pref
-            if bands is not None:
-                bands[row] = z_band
-            run.append((r, row))
-        if run:
-            own_r = np.array([r for r, _ in run], dtype=np.int64)
-            agent_rows = np.array([row for _, row in run], dtype=np.int64)
-            result = orca_batch(traffic_ids, positions, velocities, preferred, self.params,
-                                dim=self.dim, z_bands=bands, agent_index=agent_rows)
-            commands[own_r] = result.velocities
-            for aircraft_id, reason in result.excluded.items():
-                excluded[int(aircraft_id)] = reason
+            else:
+                run_r.append(r)
+        if not run_r:
+            return commands, excluded
+        own_r = np.array(run_r, dtype=np.int64)
+        agent_rows = rows[own_r]
+        preferred_own, bands_own = self._preferred(own_ids[own_r].tolist(),
+                                                   positions[agent_rows])
+        preferred = np.zeros((n, 3))
+        preferred[agent_rows] = preferred_own
+        bands = None
+        if self._clip_z:
+            # Only the agents' own rows are used; the others get a harmless valid band.
+            bands = np.column_stack([positions[:, 2], positions[:, 2]])
+            bands[~np.isfinite(bands)] = 0.0
+            bands[agent_rows] = bands_own
+        result = orca_batch(traffic_ids, positions, velocities, preferred, self.params,
+                            dim=self.dim, z_bands=bands, agent_index=agent_rows)
+        commands[own_r] = result.velocities
+        for aircraft_id, reason in result.excluded.items():
+            excluded[int(aircraft_id)] = reason
         return commands, excluded
