@@ -1,4 +1,4 @@
-"""MCAP recording and replay: the rosbag2 layout, independent readers, real recorder/replay runs."""
+"""MCAP recording and replay: rosbag2 layout, independent readers, real recorder/replay runs."""
 
 import datetime
 import hashlib

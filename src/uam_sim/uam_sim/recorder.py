@@ -30,11 +30,13 @@ import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+from rclpy.qos import QoSProfile
 
 from uam_guidance import contract
 from uam_sim.recording import RecordingError, Ros2McapWriter
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
+RECORD_DEPTH = 100
 
 
 def default_output_path(now=None):
@@ -47,6 +49,17 @@ def format_counts(counts):
     """``'/uam/traffic: 12, /clock: 12'`` for the topics with messages (or 'none')."""
     text = ', '.join(f'{topic}: {n}' for topic, n in counts.items() if n)
     return text or 'none'
+
+
+def recording_qos(qos):
+    """The recorder's subscription QoS: the contract's, with a queue of at least RECORD_DEPTH.
+
+    Same reliability and durability (so it matches the publishers, and a transient-local topic
+    delivers its current sample to the recorder), but a deeper queue: a burst (e.g. a latched
+    topic republished several times in a row) waits for the recorder instead of overwriting.
+    """
+    return QoSProfile(history=qos.history, depth=max(qos.depth, RECORD_DEPTH),
+                      reliability=qos.reliability, durability=qos.durability)
 
 
 class Recorder(Node):
@@ -86,7 +99,7 @@ class Recorder(Node):
             self.writer.add_topic(topic.name, topic.type_name, topic.qos)
             self.subscriptions_by_topic[name] = self.create_subscription(
                 contract.message_class(topic.type_name), topic.name, self._callback(topic.name),
-                topic.qos, raw=True)
+                recording_qos(topic.qos), raw=True)
         self.progress_timer = None
         if progress_period_s > 0:
             self.progress_timer = self.create_timer(progress_period_s, self.print_progress)
