@@ -151,3 +151,22 @@ def test_3d_region_waypoints_keep_altitude_and_band_allows_tube_climb():
     pref, z_band = host.preferred_velocity(1, r10 + [0, -10, 0])
     assert pref[2] > 19.0 and z_band == (400.0, 600.0)
     assert commands[0, 2] > 19.0
+
+
+def test_band_corrected_for_velocity_lag_keeps_the_position_inside():
+    # Climbing at 20 m/s, 10 m below the top of [450, 550], to a destination just under it:
+    # the command (9.9 m/s) respects the band, but the first-order lag carries the aircraft to
+    # 551.9 m; with the gain the band is tightened so that the position after the step stays in.
+    band = Airspace(AirspaceConfig(layers=(LayerConfig(500.0, 450.0, 550.0),)))
+    gain, dt = 5.0, 1.0
+    host = AvoidanceAgents(PARAMS, 3, band, control_gain_per_s=gain)
+    plain = AvoidanceAgents(PARAMS, 3, band)
+    start = np.array([0.0, 0.0, 540.0])
+    for h in (host, plain):
+        h.set_path(0, np.array([start, [0.0, 0.0, 549.9]]))
+    velocity = np.array([[0.0, 0.0, 20.0]])
+    lag = (1 - np.exp(-gain * dt)) / gain
+    for h, inside in ((host, True), (plain, False)):
+        command, _ = h.commands([0], [0], start[None], velocity)
+        z_next = start[2] + command[0, 2] * dt + (velocity[0, 2] - command[0, 2]) * lag
+        assert (z_next <= 550.0 + 1e-6) == inside

@@ -27,7 +27,8 @@ destination is always aimed at exactly. In 2D (dim = 2) everything is horizontal
 Preferred velocity: v_max toward the effective target; toward the destination the speed is
 min(v_max, d / dt) so that the command does not overshoot it within one step. ORCA's altitude
 band (dim 3 with an airspace) is the target layer's band widened to include the current
-altitude, so that a climb or descent through a tube stays allowed.
+altitude, so that a climb or descent through a tube stays allowed, and (given the control gain)
+corrected for the velocity lag so that the aircraft's position after the step stays inside.
 """
 
 import numpy as np
@@ -53,7 +54,8 @@ class AvoidanceAgents:
     """
 
     def __init__(self, params: OrcaParams, dim: int, airspace=None,
-                 waypoint_capture_radius_m: float = 100.0, arrival_radius_m: float = 50.0):
+                 waypoint_capture_radius_m: float = 100.0, arrival_radius_m: float = 50.0,
+                 control_gain_per_s: float | None = None):
         """Create an empty host.
 
         Args:
@@ -63,6 +65,12 @@ class AvoidanceAgents:
             waypoint_capture_radius_m: distance at which a target waypoint counts as reached [m].
             arrival_radius_m: arrival distance to the destination [m] (informational: the
                 simulator decides arrival).
+            control_gain_per_s: the aircraft's velocity-tracking gain l [1/s]. When given (3D
+                with an airspace), the altitude band handed to ORCA is corrected for the
+                first-order lag so that the position after one step, not the command, stays in
+                the band (without it a climb at 20 m/s overshoots a band edge by about
+                v_z (1 - e^(-l dt)) / l = 4 m at l = 5). Every host of a fleet must use the
+                same value as the simulator's scenario for identical results.
         """
         if not isinstance(params, OrcaParams):
             raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
@@ -77,6 +85,15 @@ class AvoidanceAgents:
         self.waypoint_capture_radius_m = float(waypoint_capture_radius_m)
         self.arrival_radius_m = float(arrival_radius_m)
         self._clip_z = dim == 3 and airspace is not None
+        self._lag_s = None
+        if control_gain_per_s is not None:
+            if not control_gain_per_s > 0:
+                raise ValueError('control_gain_per_s: expected a gain > 0 [1/s], got '
+                                 f'{control_gain_per_s!r}')
+            dt = params.time_step_s
+            lag = -np.expm1(-control_gain_per_s * dt) / control_gain_per_s
+            if dt - lag > 1e-6 * dt:
+                self._lag_s = float(lag)
         self._paths: dict[int, np.ndarray] = {}
         self._bands: dict[int, np.ndarray] = {}      # (m, 2) layer band of every waypoint
         self._target: dict[int, int] = {}
@@ -310,6 +327,13 @@ class AvoidanceAgents:
             # Only the agents' own rows are used; the others get a harmless valid band.
             bands = np.column_stack([positions[:, 2], positions[:, 2]])
             bands[~np.isfinite(bands)] = 0.0
+            if self._lag_s is not None:
+                # z(t + dt) = z + v_c dt - (v_c - v_z) lag: bound that, not z + v_c dt.
+                dt = self.params.time_step_s
+                z = positions[agent_rows, 2]
+                drift = velocities[agent_rows, 2] * self._lag_s
+                bands_own = z[:, None] + dt * (bands_own - z[:, None] - drift[:, None]) / (
+                    dt - self._lag_s)
             bands[agent_rows] = bands_own
         result = orca_batch(traffic_ids, positions, velocities, preferred, self.params,
                             dim=self.dim, z_bands=bands, agent_index=agent_rows)

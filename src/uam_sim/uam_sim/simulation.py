@@ -285,7 +285,8 @@ class InProcessController:
         aircraft = scenario.aircraft
         self.agents = AvoidanceAgents(aircraft.orca, scenario.dim, airspace,
                                       waypoint_capture_radius_m=aircraft.waypoint_capture_radius_m,
-                                      arrival_radius_m=aircraft.arrival_radius_m)
+                                      arrival_radius_m=aircraft.arrival_radius_m,
+                                      control_gain_per_s=aircraft.control_gain_per_s)
         self.guidance = None
         self.replans = 0
         self.plan_ms_total = 0.0
