@@ -140,6 +140,26 @@ def test_topic_registered_twice_with_another_type_is_refused(tmp_path):
             writer.add_topic('/uam/traffic', 'std_msgs/msg/String', contract.STREAM)
 
 
+def test_recording_cut_short_is_reported_incomplete_and_readable_up_to_the_damage(tmp_path):
+    path = tmp_path / 'killed.mcap'
+    with recording.Ros2McapWriter(path, chunk_size=1) as writer:    # one chunk per message
+        writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.STREAM)
+        for step in range(5):
+            writer.write('/uam/traffic', serialize_message(expected_traffic(step, 4)), step)
+    with open(path, 'rb') as stream:
+        last_chunk = make_reader(stream).get_summary().chunk_indexes[-1]
+    # What a SIGKILL leaves: the last chunk half written, no summary, no footer.
+    path.write_bytes(path.read_bytes()[:last_chunk.chunk_start_offset + 20])
+
+    info = recording.recording_info(path)
+    assert not info.complete and 'no summary' in info.damage
+    assert info.topics['/uam/traffic'].message_count == 4
+    with pytest.raises(recording.RecordingError, match='incomplete'):
+        list(recording.read_messages(path))
+    steps = [msg.step for _, _, msg in recording.read_decoded(path, allow_incomplete=True)]
+    assert steps == [0, 1, 2, 3]
+
+
 @pytest.mark.parametrize('qos', [contract.LATCHED, contract.STREAM, contract.CLOCK],
                          ids=['latched', 'stream', 'clock'])
 def test_replay_reads_back_the_recorded_qos(qos):

@@ -25,8 +25,8 @@ import re
 import struct
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
-from mcap.exceptions import McapError
-from mcap.reader import make_reader
+from mcap.exceptions import EndOfFile, McapError
+from mcap.reader import make_reader, NonSeekingReader
 from mcap.writer import CompressionType, IndexType, Writer
 import zstandard
 
@@ -282,7 +282,7 @@ class TopicInfo:
 
 @dataclasses.dataclass(frozen=True)
 class RecordingInfo:
-    """What a recording holds, from its summary.
+    """What a recording holds.
 
     Attributes:
         path: the file.
@@ -290,6 +290,9 @@ class RecordingInfo:
         topics: topic -> ``TopicInfo``.
         start_ns, end_ns: log times of the first and last message [ns] (0 when empty).
         metadata: metadata record name -> its str -> str map.
+        complete: False when the file has no readable summary and footer (a recorder that was
+            killed): then the figures come from a scan of the messages before the damage.
+        damage: what was wrong with an incomplete file ('' when complete).
     """
 
     path: str
@@ -298,6 +301,8 @@ class RecordingInfo:
     start_ns: int
     end_ns: int
     metadata: dict
+    complete: bool = True
+    damage: str = ''
 
     @property
     def message_count(self):
@@ -326,43 +331,80 @@ def _not_mcap(path, error):
                           f'{error})')
 
 
+def _describe(error):
+    return f'{type(error).__name__}: {error}' if str(error) else type(error).__name__
+
+
+def _seeking_reader(path, stream):
+    """(reader, header, summary or None, damage) of an open file; RecordingError if not MCAP."""
+    try:
+        reader = make_reader(stream)
+        header = reader.get_header()
+    except _READ_ERRORS as error:
+        raise _not_mcap(path, error) from error
+    try:
+        summary = reader.get_summary()
+    except _READ_ERRORS:
+        return reader, header, None, 'no summary or footer'
+    if summary is None or summary.statistics is None:
+        return reader, header, None, 'no summary statistics'
+    return reader, header, summary, ''
+
+
+def _scan(stream):
+    """Messages in file order up to the first damage: yields (schema, channel, message).
+
+    Returns (through StopIteration.value) the damage text, '' if the file ended cleanly.
+    """
+    stream.seek(0)
+    try:
+        yield from NonSeekingReader(stream).iter_messages(log_time_order=False)
+    except EndOfFile:
+        return 'the file ends inside a record'
+    except _READ_ERRORS as error:
+        return f'damaged record ({_describe(error)})'
+    return ''
+
+
 def recording_info(path):
     """Summary of a recording: profile, topics with types and counts, time range, metadata.
 
-    Falls back to a full scan when the file has no summary (a recorder that was killed).
+    A file without a readable summary (a recorder that was killed) is scanned up to the first
+    damage instead, and reported with ``complete=False``.
 
     Raises:
         FileNotFoundError: no such file.
-        RecordingError: not an MCAP file, or unreadable (the message names the file).
+        RecordingError: not an MCAP file (the message names the file).
     """
     path = os.fspath(path)
     with _open(path) as stream:
-        try:
-            reader = make_reader(stream)
-            header = reader.get_header()
-            summary = reader.get_summary()
-            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        except _READ_ERRORS + (OSError,) as error:
-            raise _not_mcap(path, error) from error
-        if summary is not None and summary.statistics is not None:
+        reader, header, summary, damage = _seeking_reader(path, stream)
+        if summary is not None:
+            try:
+                metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            except _READ_ERRORS as error:
+                raise _not_mcap(path, error) from error
             counts = dict(summary.statistics.channel_message_counts)
             channels, schemas = summary.channels, summary.schemas
             start_ns = summary.statistics.message_start_time
             end_ns = summary.statistics.message_end_time
         else:
-            counts, channels, schemas, start_ns, end_ns = {}, {}, {}, None, None
-            try:
-                for schema, channel, message in reader.iter_messages(log_time_order=False):
-                    channels[channel.id] = channel
-                    if schema is not None:
-                        schemas[schema.id] = schema
-                    counts[channel.id] = counts.get(channel.id, 0) + 1
-                    start_ns = message.log_time if start_ns is None else min(
-                        start_ns, message.log_time)
-                    end_ns = message.log_time if end_ns is None else max(end_ns,
+            counts, channels, schemas, metadata = {}, {}, {}, {}
+            start_ns = end_ns = None
+            scan = _scan(stream)
+            while True:
+                try:
+                    schema, channel, message = next(scan)
+                except StopIteration as stop:
+                    damage = f'{damage}; {stop.value}' if stop.value else damage
+                    break
+                channels[channel.id] = channel
+                if schema is not None:
+                    schemas[schema.id] = schema
+                counts[channel.id] = counts.get(channel.id, 0) + 1
+                start_ns = message.log_time if start_ns is None else min(start_ns,
                                                                          message.log_time)
-            except _READ_ERRORS as error:
-                raise _not_mcap(path, error) from error
+                end_ns = message.log_time if end_ns is None else max(end_ns, message.log_time)
     topics = {}
     for channel_id, channel in channels.items():
         schema = schemas.get(channel.schema_id)
@@ -371,7 +413,8 @@ def recording_info(path):
             message_count=counts.get(channel_id, 0),
             offered_qos_profiles=channel.metadata.get('offered_qos_profiles', ''))
     return RecordingInfo(path=path, profile=header.profile, topics=topics,
-                         start_ns=start_ns or 0, end_ns=end_ns or 0, metadata=metadata)
+                         start_ns=start_ns or 0, end_ns=end_ns or 0, metadata=metadata,
+                         complete=summary is not None, damage=damage)
 
 
 def topic_counts(path):
@@ -379,26 +422,40 @@ def topic_counts(path):
     return {topic: info.message_count for topic, info in recording_info(path).topics.items()}
 
 
-def read_messages(path, topics=None):
+def read_messages(path, topics=None, allow_incomplete=False):
     """Messages of a recording in log-time order, undecoded.
 
     Args:
         path: the .mcap file.
         topics: topic names to read (None: all).
+        allow_incomplete: for a file without summary (a recorder that was killed), yield the
+            messages before the damage in file order (the recorder's arrival order) instead of
+            raising.
 
     Yields:
         ``(topic, type_name, log_time_ns, cdr_bytes)``.
 
     Raises:
         FileNotFoundError: no such file.
-        RecordingError: not an MCAP file or corrupt (the message names the file).
+        RecordingError: not an MCAP file, corrupt, or incomplete without ``allow_incomplete``
+            (the message names the file).
     """
     path = os.fspath(path)
+    wanted = None if topics is None else set(topics)
     with _open(path) as stream:
+        reader, _, summary, damage = _seeking_reader(path, stream)
+        if summary is None:
+            if not allow_incomplete:
+                raise RecordingError(f'recording {path}: incomplete, {damage} (was the recorder '
+                                     f'killed?); only the messages before the damage can be '
+                                     f'read (allow_incomplete=True)')
+            for schema, channel, message in _scan(stream):
+                if wanted is None or channel.topic in wanted:
+                    yield (channel.topic, schema.name if schema is not None else '',
+                           message.log_time, message.data)
+            return
         try:
-            reader = make_reader(stream)
-            reader.get_header()
-            messages = reader.iter_messages(topics=list(topics) if topics is not None else None,
+            messages = reader.iter_messages(topics=None if wanted is None else list(wanted),
                                             log_time_order=True)
             for schema, channel, message in messages:
                 yield (channel.topic, schema.name if schema is not None else '',
@@ -407,8 +464,10 @@ def read_messages(path, topics=None):
             raise _not_mcap(path, error) from error
 
 
-def read_decoded(path, topics=None):
+def read_decoded(path, topics=None, allow_incomplete=False):
     """Messages of a recording in log-time order, deserialized with rclpy.
+
+    Args: as ``read_messages``.
 
     Yields:
         ``(topic, log_time_ns, message)``; the message classes come from
@@ -417,7 +476,7 @@ def read_decoded(path, topics=None):
     from rclpy.serialization import deserialize_message
 
     classes = {}
-    for topic, type_name, log_time_ns, data in read_messages(path, topics):
+    for topic, type_name, log_time_ns, data in read_messages(path, topics, allow_incomplete):
         if type_name not in classes:
             classes[type_name] = contract.message_class(type_name)
         yield topic, log_time_ns, deserialize_message(data, classes[type_name])

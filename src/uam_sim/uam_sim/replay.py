@@ -11,7 +11,8 @@ it publishes has a subscriber, so a listener started just before does not miss t
 
 Usage: ``replay PATH [--rate R] [--topics T ...] [--start-delay S] [--wait-subscribers S]
 [--ros-args ...]`` (also ``uam replay ...``). Exit status: 0 after the last message, 1 on bad
-input (missing or non-MCAP file, unknown topic, type not installed), 130 when interrupted.
+input (missing or non-MCAP file, unknown topic, type not installed), 130 when interrupted. A
+recording without summary (its recorder was killed) is replayed up to the damage, with a warning.
 """
 
 import argparse
@@ -115,6 +116,13 @@ def main(argv=None):
         info = recording_info(args.path)
     except (FileNotFoundError, RecordingError) as error:
         return _fail(str(error))
+    if not info.complete:
+        if info.message_count == 0:
+            return _fail(f'recording {args.path}: incomplete ({info.damage}) and no message is '
+                         f'readable')
+        print(f'replay: WARNING recording {args.path} is incomplete ({info.damage}); replaying '
+              f'the {info.message_count} messages before the damage, in file order',
+              file=sys.stderr, flush=True)
     topics = list(info.topics) if args.topics is None else list(dict.fromkeys(args.topics))
     missing = [t for t in topics if t not in info.topics]
     if missing:
@@ -159,7 +167,8 @@ def _replay(args, info, topics, classes, ros_args):
         begin = time.monotonic()
         next_progress = begin + args.progress_period
         first_ns = None
-        for topic, _, log_time_ns, data in read_messages(args.path, topics):
+        for topic, _, log_time_ns, data in read_messages(args.path, topics,
+                                                            allow_incomplete=True):
             if first_ns is None:
                 first_ns = log_time_ns
             target = begin + replay_offset_s(log_time_ns, first_ns, args.rate)
