@@ -31,13 +31,19 @@ def _intermediate_regions(graph, cand):
 
 def _in_closed_interior(airspace, points, margin_m=1e-3):
     """Independent check: is each point strictly inside a closed hexagon or closed sub-cell?"""
+    z = np.asarray(points)[:, 2]
     points = np.asarray(points)[:, :2]
+    sample_layer = np.full(len(points), -1)
+    for j in range(airspace.n_layers):
+        in_band = (z >= airspace.layer_z_min_m[j] - 1e-9) & (z <= airspace.layer_z_max_m[j] + 1e-9)
+        sample_layer[in_band] = j
     normals = np.array([[math.cos(math.radians(60 * s)), math.sin(math.radians(60 * s))]
                         for s in range(6)])
     out = np.zeros(len(points), dtype=bool)
     for rid in range(airspace.n_regions):
         rel = points - airspace.centres[rid, :2]
         inside_hex = (airspace.apothem_m - rel @ normals.T).min(axis=1) > margin_m
+        inside_hex &= sample_layer == airspace.region_layer[rid]
         if airspace.closed_regions[rid]:
             out |= inside_hex
             continue
@@ -196,3 +202,34 @@ def test_planned_paths_never_cross_closed_subcells(seed):
         samples = _polyline_samples(path.waypoints)
         assert not _in_closed_interior(air, samples).any(), aid
         assert not air.segment_cuts_closed(path.waypoints[:-1], path.waypoints[1:]).any()
+
+
+@pytest.mark.parametrize('seed', range(3))
+def test_two_layer_paths_with_partial_tube_ends_stay_open(seed):
+    air = Airspace(AirspaceConfig.two_layer())
+    rng = np.random.default_rng(50 + seed)
+    air.set_subcells_closed(10, [0, 1])
+    air.set_subcells_closed(29, [3])
+    air.set_subcells_closed(35, rng.choice(6, 2, replace=False))
+    for rid in rng.choice(38, 5, replace=False):
+        air.set_subcells_closed(int(rid), rng.choice(6, 2, replace=False))
+    planner = make_planner('fast', air)
+    n = 30
+    pts = []
+    while len(pts) < 2 * n:
+        p = np.c_[rng.uniform(-1100, 1100, (200, 2)), rng.choice([400.0, 600.0], 200)]
+        p = p[air.is_inside(p) & ~air.is_blocked(p)]
+        pts.extend(p.tolist())
+    pts = np.array(pts[:2 * n])
+    o, d = pts[:n], pts[n:]
+    d[:, 2] = np.where(o[:, 2] == 400.0, 600.0, 400.0)      # every flight changes layer
+    result = planner.plan(np.arange(n), o, d)
+    assert len(result.paths) >= n // 2
+    # Only points in closed cells, or cut off by closed sub-cells around them, may fail.
+    assert all('closed sub-cell' in why or 'no open path' in why
+               for why in result.failures.values())
+    for aid, path in result.paths.items():
+        samples = _polyline_samples(path.waypoints)
+        assert not _in_closed_interior(air, samples).any(), aid
+        tubes = {10, 29, 16, 35}
+        assert tubes & set(path.region_ids.tolist())

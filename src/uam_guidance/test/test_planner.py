@@ -155,3 +155,30 @@ def test_cache_reused_until_status_changes(air):
     third = planner.plan(np.array([0, 1]), o, d)
     assert third.stats['cache_misses'] == 2
     assert 0 not in third.paths[0].region_ids.tolist()
+
+
+def test_origin_inside_a_tube_completes_the_vertical_move():
+    air = Airspace(AirspaceConfig.two_layer())
+    o = np.array([[*air.centres[10, :2] + [5.0, -3.0], 520.0],
+                  [*air.centres[16, :2], 430.0],
+                  [*air.centres[0, :2], 500.0]])          # between bands, not in a tube
+    d = np.array([air.centres[26], air.centres[14], air.centres[20]])
+    result = make_planner('fast', air).plan(np.array([1, 2, 3]), o, d)
+    assert set(result.paths) == {1, 2} and 'in no layer band' in result.failures[3]
+    up = result.paths[1]
+    np.testing.assert_allclose(up.waypoints[1], [*o[0, :2], 600.0])
+    assert up.region_ids[0] == 29 and 29 not in up.region_ids[1:].tolist()
+    down = result.paths[2]
+    np.testing.assert_allclose(down.waypoints[1], [*o[1, :2], 400.0])
+    assert down.region_ids[0] == 16
+    assert down.waypoints.shape[0] == down.region_ids.size + 2
+
+
+def test_two_layer_prediction_arrives_through_tubes():
+    from uam_guidance.prediction import predict_trajectories
+    air = Airspace(AirspaceConfig.two_layer())
+    o = air.centres[[13, 7, 12]]
+    d = air.centres[[26, 32, 19 + 18]]
+    result = make_planner('fast', air).plan(np.arange(3), o, d)
+    pred = predict_trajectories(air, [result.paths[i].waypoints for i in range(3)])
+    assert pred.arrived.all()

@@ -126,6 +126,15 @@ class _BasePlanner:
             finite = np.isfinite(pts).all(axis=1)
             reg = airspace.region_of(pts)
             sub = airspace.subcell_of(pts, reg)
+            if label == 'origin':
+                tube_end = self._tube_origin(pts, destinations, reg)
+                in_tube = np.flatnonzero(tube_end >= 0)
+                if in_tube.size:
+                    reg[in_tube] = tube_end[in_tube]
+                    level = pts[in_tube].copy()
+                    level[:, 2] = airspace.centres[tube_end[in_tube], 2]
+                    sub[in_tube] = airspace.subcell_of(level, tube_end[in_tube])
+                regions['tube_origin'] = tube_end
             layer = airspace.layer_of(np.where(finite, pts[:, 2], np.nan))
             for row in np.flatnonzero(ok & ~finite):
                 failures[int(ids[row])] = (f'aircraft {ids[row]}: {label} {_fmt(pts[row])} is '
@@ -156,6 +165,40 @@ class _BasePlanner:
                     ok &= ~closed_r & ~closed_s
             regions[label], subcells[label] = reg, sub
         return ok, regions, subcells
+
+    def _tube_origin(self, origins, destinations, regions):
+        """Tube end assigned to origins that lie inside a vertical tube between two bands.
+
+        An aircraft caught by a replan while climbing or descending in a tube (outside every
+        band, inside the tube's hexagon footprint) is planned from the tube end whose layer is
+        nearer the destination's layer (ties: nearer in z); its path first completes the
+        vertical move to that end's band. Returns (N,) region ids, -1 for the other rows.
+        """
+        airspace = self.airspace
+        out = np.full(origins.shape[0], -1, dtype=np.int64)
+        if airspace.tube_pairs.shape[0] == 0:
+            return out
+        z = origins[:, 2]
+        dest_layer = airspace.layer_of(destinations[:, 2])
+        for a, b in airspace.tube_pairs:
+            la, lb = int(airspace.region_layer[a]), int(airspace.region_layer[b])
+            lo, hi = min(la, lb), max(la, lb)
+            with np.errstate(invalid='ignore'):
+                between = (z > airspace.layer_z_max_m[lo]) & (z < airspace.layer_z_min_m[hi])
+            rel = origins[:, :2] - airspace.centres[a, :2]
+            with np.errstate(invalid='ignore'):
+                footprint = (np.abs(rel @ airspace.direction_unit[:3].T).max(axis=1)
+                             <= airspace.apothem_m)
+            hit = between & footprint & (regions < 0) & (out < 0)
+            if not hit.any():
+                continue
+            da = np.abs(la - dest_layer)
+            db = np.abs(lb - dest_layer)
+            za = np.abs(z - airspace.layer_z_m[la])
+            zb = np.abs(z - airspace.layer_z_m[lb])
+            pick_a = np.where((dest_layer >= 0) & (da != db), da < db, za <= zb)
+            out[hit] = np.where(pick_a, a, b)[hit]
+        return out
 
     # -------------------------------------------------------------- candidates
     def _candidate_table(self, ids, origins, destinations, failures):
@@ -215,6 +258,7 @@ class _BasePlanner:
             a_idx, k_idx = np.meshgrid(np.arange(rows.size), np.arange(k_max), indexing='ij')
             cand_dist[a_idx, k_idx, li] += np.where(t_last_flag[pair_inv], last_half, 0.0)
         return {'rows': rows, 'pair_inv': pair_inv, 'pair_cands': pair_cands,
+                'tube_origin': regions['tube_origin'],
                 'cand_regions': cand_regions, 'cand_dist': cand_dist, 'n_cand': n_cand,
                 'regions': regions}
 
@@ -269,6 +313,22 @@ class _BasePlanner:
             wps = self._waypoints(origins[r], destinations[r], xyz, wp_regions)
             for k, row in enumerate(r):
                 paths[int(ids[row])] = PlannedPath(wps[k], wp_regions.copy())
+        self._complete_tube_moves(ids, origins, table['tube_origin'], paths)
+
+    def _complete_tube_moves(self, ids, origins, tube_origin, paths):
+        """Aircraft planned from inside a tube first finish the vertical move (see above)."""
+        for row in np.flatnonzero(tube_origin >= 0):
+            path = paths.get(int(ids[row]))
+            if path is None:
+                continue
+            end = int(tube_origin[row])
+            layer = self.airspace.region_layer[end]
+            point = origins[row].copy()
+            point[2] = np.clip(point[2], self.airspace.layer_z_min_m[layer],
+                               self.airspace.layer_z_max_m[layer])
+            paths[int(ids[row])] = PlannedPath(
+                np.insert(path.waypoints, 1, point, axis=0),
+                np.insert(path.region_ids, 0, end))
 
     def _cost(self, table, choice) -> float:
         n = table['rows'].size
