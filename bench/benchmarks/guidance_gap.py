@@ -37,6 +37,7 @@ def run(quick):
     import numpy as np
     from uam_guidance.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
+    from uam_guidance.prediction import predict_trajectories
 
     sizes = range(2, 7) if quick else range(2, 11)
     n_sets = 6 if quick else 20
@@ -47,12 +48,12 @@ def run(quick):
     enumerate_all = make_planner('exhaustive', airspace, prune=False)
     rng = np.random.default_rng(2025)
     warm_o, warm_d = _random_points(airspace, rng, 3), _random_points(airspace, rng, 3)
-    for planner in (fast, improved, exact, enumerate_all):           # numba kernels loaded before timing
+    for planner in (fast, improved, exact, enumerate_all):   # load numba kernels before timing
         planner.plan(np.arange(3), warm_o, warm_d)
     records = []
     for n in sizes:
         exact_ms, approx_ms, enum_ms, gaps, nodes, spaces, differ = [], [], [], [], [], [], []
-        improved_ms, improved_gaps = [], []
+        improved_ms, improved_gaps, predicted_gaps = [], [], []
         slowest = 0.0
         for _ in range(n_sets):
             ids = np.arange(n)
@@ -69,6 +70,10 @@ def run(quick):
             approx_ms.append(a.plan_ms)
             exact_ms.append(e.plan_ms)
             gaps.append(100.0 * (a.cost_s - e.cost_s) / e.cost_s if e.cost_s > 0 else 0.0)
+            # The same two joint paths under the 4D prediction (Alg. 2).
+            pa, pe = (predict_trajectories(airspace, [r.paths[i].waypoints for i in ids],
+                                           horizon_s=1e5).total_cost_s for r in (a, e))
+            predicted_gaps.append(100.0 * (pa - pe) / pe)
             improved_ms.append(b.plan_ms)
             improved_gaps.append(100.0 * (b.cost_s - e.cost_s) / e.cost_s if e.cost_s > 0
                                  else 0.0)
@@ -84,12 +89,14 @@ def run(quick):
                   'gap_mean_pct': statistics.mean(gaps), 'gap_max_pct': max(gaps),
                   'share_with_gap_pct': 100.0 * sum(g > 1e-9 for g in gaps) / len(gaps),
                   'aircraft_differing_mean': statistics.mean(differ),
+                  'predicted_gap_mean_pct': statistics.mean(predicted_gaps),
                   'improved_ms': statistics.mean(improved_ms),
                   'improved_gap_mean_pct': statistics.mean(improved_gaps),
                   'improved_gap_max_pct': max(improved_gaps),
                   'bnb_nodes_mean': statistics.mean(nodes),
                   'joint_space_mean': statistics.mean(spaces),
-                  'enumerate_ms': statistics.mean(enum_ms) if len(enum_ms) == n_sets else '',
+                  'enumerate_ms': (statistics.mean(enum_ms) if len(enum_ms) == n_sets
+                                   else ''),
                   }
         print(f'{NAME}: {record}', file=sys.stderr)
         records.append(record)
