@@ -22,9 +22,10 @@ default) of Q(K_cr).
 """
 
 from dataclasses import dataclass
+import warnings
 
 import numpy as np
-from scipy.optimize import brentq, curve_fit
+from scipy.optimize import brentq, curve_fit, OptimizeWarning
 
 
 @dataclass(frozen=True)
@@ -136,8 +137,13 @@ def fit_mfd(x: np.ndarray, y: np.ndarray, p0: tuple[float, float, float] | None 
         alpha0 = max(float(y[peak] / x_cr0) * np.e, 1e-9)
         p0 = (alpha0, 1.0, float(x_cr0))
     try:
-        params, _ = curve_fit(mfd_curve, x, y, p0=p0,
-                              bounds=([0.0, 0.05, 1e-9], [np.inf, 20.0, np.inf]), maxfev=20000)
+        with warnings.catch_warnings():
+            # An unidentifiable covariance (e.g. no descending branch) is not an error here:
+            # the fit's rmse is reported and callers judge it.
+            warnings.simplefilter('ignore', OptimizeWarning)
+            params, _ = curve_fit(mfd_curve, x, y, p0=p0,
+                                  bounds=([0.0, 0.05, 1e-9], [np.inf, 20.0, np.inf]),
+                                  maxfev=20000)
     except (RuntimeError, ValueError) as error:
         raise ValueError(f'MFD fit failed: {error}') from error
     alpha, beta, x_cr = (float(v) for v in params)
