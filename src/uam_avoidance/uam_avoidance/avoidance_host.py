@@ -43,7 +43,8 @@ ORCA_DESCRIPTIONS = {
     'orca.time_horizon_s': 'ORCA time horizon tau [s]',
     'orca.max_neighbors': 'at most this many nearest neighbours per agent',
     'orca.time_step_s': 'simulation time step (used for already-colliding pairs) [s]',
-    'orca.keep_right_mps': 'deterministic symmetry-breaking bias (see docs/orca.md) [m/s]',
+    'orca.symmetry_breaking_rad': 'deterministic id-based rotation of the preferred velocity '
+                                  'that breaks exact symmetry (see docs/orca.md) [rad]',
 }
 
 
@@ -60,6 +61,8 @@ class AgentGroup(Node):
             waypoint_capture_radius_m=settings['waypoint_capture_radius_m'],
             arrival_radius_m=settings['arrival_radius_m'])
         self.plans = {}                 # id -> (origin, destination) of flights we may host
+        self.flying = set()             # hosted ids in the last traffic
+        self.done = set()               # hosted ids that arrived (never hosted again)
         self.paths_revision = -1
         self.acks = {}                  # step -> paths revision guidance had published
         self.pending = collections.deque()
@@ -79,13 +82,13 @@ class AgentGroup(Node):
     def on_plans(self, msg):
         plans = flight_plans_from_msg(msg)
         for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
-            if self.select(int(i)):
+            if self.select(int(i)) and int(i) not in self.done:
                 self.plans[int(i)] = (origin, destination)
         self.try_process()
 
     def on_paths(self, msg):
         for aircraft_id, (waypoints, _regions) in paths_from_msg(msg).items():
-            if self.select(aircraft_id):
+            if self.select(aircraft_id) and aircraft_id not in self.done:
                 self.agents.set_path(aircraft_id, np.array(waypoints), int(msg.revision))
         self.paths_revision = max(self.paths_revision, int(msg.revision))
         self.try_process()
@@ -120,10 +123,12 @@ class AgentGroup(Node):
 
     def compute(self, traffic, own_ids):
         present = set(int(i) for i in own_ids)
-        for aircraft_id in list(self.plans):
-            if aircraft_id not in present and self.agents.has(aircraft_id):
-                self.agents.remove(aircraft_id)      # arrived: it left the traffic
-                del self.plans[aircraft_id]
+        for aircraft_id in self.flying - present:    # arrived: it left the traffic
+            if self.agents.has(aircraft_id):
+                self.agents.remove(aircraft_id)
+            self.plans.pop(aircraft_id, None)
+            self.done.add(aircraft_id)
+        self.flying = present
         for aircraft_id in own_ids:
             aircraft_id = int(aircraft_id)
             if not self.agents.has(aircraft_id):     # no guidance path yet: its direct route
