@@ -1,7 +1,8 @@
 # Generated scenario (see docs/simulator.md for the schema and the demand profiles).
 name: no_fly_zone
 description: 'Dynamic no-fly zone (paper 3.2.3): regions R0, R1 and R4 closed during [2400,
-  3000] s; uniform OD over the layer at 0.12/s over [0, 3300] s'
+  3000] s; OD uniform over the other 16 regions (150 m around their centroids) at 0.12/s over
+  [0, 3300] s'
 seed: 1
 dt_s: 1.0
 duration_s: 3600.0
@@ -23,8 +24,12 @@ metrics: {window_s: 60.0}
 demand:
   inflow:
   - name: uniform
-    origin: {regions: all, spread_m: 216.0}
-    destination: {regions: all, spread_m: 216.0}
+    origin:
+      regions: [2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18]
+      spread_m: 150.0
+    destination:
+      regions: [2, 3, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15, 16, 17, 18]
+      spread_m: 150.0
     rate_per_s: 0.12
     end_s: 3300.0
     min_trip_m: 800.0

@@ -142,3 +142,19 @@ def test_guidance_beats_baseline_above_capacity_over_three_seeds():
     assert figures['guidance']['average_travel_speed_mps'] > \
         figures['baseline']['average_travel_speed_mps']
     assert figures['guidance']['los_events'] < figures['baseline']['los_events']
+
+
+def test_scheduled_no_fly_zone_empties_the_closed_regions():
+    scenario = load_scenario(CONFIG / 'no_fly_zone.yaml')
+    data = scenario.to_dict()
+    data['duration_s'] = 600.0
+    data['demand']['inflow'][0]['end_s'] = 600.0
+    data['closures'] = [{'regions': [0, 1, 4], 'start_s': 250.0, 'end_s': 600.0}]
+    result = batch.run(scenario_from_dict(data, source='<nfz>'), out_dir=None, progress=False)
+    series = result.timeseries
+    closed = series['region_accumulation'][:, [0, 1, 4]].sum(axis=1)
+    time_s = series['time_s']
+    before = closed[(time_s >= 100) & (time_s < 250)].mean()
+    during = closed[(time_s >= 330) & (time_s < 600)].mean()
+    assert before > 0.5
+    assert during < 0.1 * before
