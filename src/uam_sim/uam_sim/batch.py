@@ -15,7 +15,8 @@ writes ``<out>/<scenario>/<strategy>/seed<k>/``:
 Several seeds write ``<out>/<scenario>/<strategy>/summary.csv`` (one row per seed). ``main`` is
 the command line (the ``uam batch`` CLI calls it):
 
-    python -m uam_sim.batch config/scenarios/plus_2d.yaml --strategy baseline --seeds 1 2 3 --jobs 2
+    python -m uam_sim.batch config/scenarios/plus_2d.yaml --strategy baseline \
+        --seeds 1 2 3 --jobs 2
 """
 
 import argparse

@@ -528,7 +528,8 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
         ScenarioError naming ``source``, the dotted key and what was expected.
     """
     if not isinstance(data, dict):
-        raise ScenarioError(f'{source}: <top level>: expected a mapping, got {type(data).__name__}')
+        raise ScenarioError(f'{source}: <top level>: expected a mapping, '
+                            f'got {type(data).__name__}')
     raw = copy.deepcopy(data)
     top = _Node(data, '', source)
     default_name = pathlib.Path(source.strip('<>')).stem or 'scenario'
