@@ -4,7 +4,7 @@ description: 'Small "+" 2D demo: 0.08/s per stream over [0, 100] s (about 30 air
   + ORCA; finishes in about 3 minutes of simulated time'
 seed: 1
 dt_s: 1.0
-duration_s: 200.0
+duration_s: 300.0
 dim: 2
 strategy: guidance
 energy_model: safadi
