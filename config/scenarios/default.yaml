@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: default
 description: 'Small "+" 2D demo: 0.08/s per stream over [0, 100] s (about 30 aircraft), guidance
   + ORCA; finishes in about 3 minutes of simulated time'

@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: directional_od_20
 description: 'Motivating example (paper Fig. 1b): 20 aircraft, 5 from each end of the "+" corridors
   to the opposite end, all departing at t = 0, ORCA only'

@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: hash_3d_200
 description: '"#": two oblique corridors at 60 degrees, SW-NE (R15-R9) and SE-NW (R17-R11),
   crossing over R0; z in [400, 600] m; ramped inflow per stream 0 -> 0.36/s over [0, 1200] s,

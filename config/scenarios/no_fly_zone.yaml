@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: no_fly_zone
 description: 'Dynamic no-fly zone (paper 3.2.3): regions R0, R1 and R4 closed during [2400,
   3000] s; OD uniform over the other 16 regions (150 m around their centroids) at 0.12/s over

@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: plus_2d_near_critical
 description: '"+" 2D at a fixed demand near the critical flow: 0.04/s per stream, 0.16/s in
   total, over [0, 1500] s (Table 3)'

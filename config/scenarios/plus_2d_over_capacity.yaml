@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: plus_2d_over_capacity
 description: '"+" 2D above capacity: 0.1/s per stream (0.4/s in total, about 2.5x the critical
   inflow) over [0, 240] s; short, for tests and quick comparisons'

@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: plus_3d_200
 description: '"+": two orthogonal corridors, W-E (R13-R7) and S-N (R16-R10), crossing over R0;
   z in [400, 600] m; ramped inflow per stream 0 -> 0.36/s over [0, 1200] s, held to 1500 s,

@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: star_2d
 description: '"*": three corridors at 60 degrees, W-E (R13-R7), SW-NE (R15-R9) and SE-NW (R17-R11),
   crossing over R0; z = 500 m; ramped inflow per stream 0 -> 0.08/s over [0, 1200] s, held to

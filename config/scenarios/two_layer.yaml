@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: two_layer
 description: 'Two-layer network (z = 400 and 600 m, tubes R10-R29 and R16-R35): OD between R10
   and R16 in the lower layer, 0.15/s each way over [0, 1200] s (above one layer''s capacity)'

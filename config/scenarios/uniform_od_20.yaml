@@ -1,4 +1,4 @@
-# Generated scenario (see docs/simulator.md for the schema and the demand profiles).
+# uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: uniform_od_20
 description: 'Motivating example (paper Fig. 1a): 20 aircraft with origins and destinations
   uniform over the layer, all departing at t = 0, ORCA only'
