@@ -50,7 +50,8 @@ class RunResult:
 
 
 def _mfd_section(scenario: Scenario, series: dict) -> dict:
-    """Edie samples of the measurement circle and, when possible, the G(N) fit."""
+    """Edie samples of the measurement circle and, when they allow it, the G(N) fit and the
+    flow-density capacity figures (K_jam, K_cr, Q(K_cr)) of this one run."""
     samples = mfd.edie_samples(scenario.dt_s, series['circle_accumulation'],
                                series['circle_distance_m'], series['circle_exits'],
                                scenario.metrics_window_s, scenario.measurement.area_m2)
@@ -66,6 +67,13 @@ def _mfd_section(scenario: Scenario, series: dict) -> dict:
                       'g_cr_per_s': fit.critical_y, 'rmse_per_s': fit.rmse}
     except ValueError as error:
         out['fit'] = {'error': str(error)}
+    try:
+        cap = mfd.capacity(samples.density_per_km2, samples.flow_per_s_km)
+        out['capacity'] = {'k_jam_per_km2': cap.k_jam_per_km2, 'k_cr_per_km2': cap.k_cr_per_km2,
+                           'q_cr_per_s_km': cap.q_cr_per_s_km, 'beta': cap.fit.beta,
+                           'rmse_per_s_km': cap.fit.rmse}
+    except ValueError as error:
+        out['capacity'] = {'error': str(error)}
     return out
 
 
