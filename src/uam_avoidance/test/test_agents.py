@@ -170,3 +170,16 @@ def test_band_corrected_for_velocity_lag_keeps_the_position_inside():
         command, _ = h.commands([0], [0], start[None], velocity)
         z_next = start[2] + command[0, 2] * dt + (velocity[0, 2] - command[0, 2]) * lag
         assert (z_next <= 550.0 + 1e-6) == inside
+
+
+def test_outside_the_target_layer_the_vertical_part_comes_first():
+    two = Airspace(AirspaceConfig.two_layer())
+    host = agents(dim=3, airspace=two)
+    target = two.centres[2]                                    # lower layer, z = 400 m
+    host.set_path(0, np.array([[295.0, 768.0, 429.0], target, two.centres[6]]))
+    pref, z_band = host.preferred_velocity(0, np.array([295.0, 768.0, 429.0]))
+    np.testing.assert_allclose(pref, [0.0, 0.0, -20.0], atol=1e-9)   # 29 m: all vertical
+    assert z_band == (400.0, 429.0)
+    pref, _ = host.preferred_velocity(0, np.array([295.0, 768.0, 409.0]))
+    assert pref[2] == pytest.approx(-9.0)
+    assert np.hypot(pref[0], pref[1]) == pytest.approx(np.sqrt(400.0 - 81.0))

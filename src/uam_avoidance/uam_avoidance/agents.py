@@ -21,7 +21,11 @@ past the destination), repeatedly, while either
 Effective target point. In 3D with an airspace, a region waypoint stands for its region, a
 prism over its layer's band: the agent aims at the waypoint's (x, y) and at its own altitude
 clipped into that layer's band (so traffic spreads over a thick band instead of being pulled to
-the centroid altitude, and moves vertically only to change layer through a tube). The
+the centroid altitude, and moves vertically only to change layer through a tube). While the
+aircraft is outside the band of its target's layer, the vertical part of the preferred velocity
+comes first (up to v_max, at most the remaining height per step) and the horizontal part gets
+the rest of v_max (at most the remaining horizontal distance per step): a layer change climbs
+in the tube instead of drifting diagonally between the layers, outside every band. The
 destination is always aimed at exactly. In 2D (dim = 2) everything is horizontal.
 
 Preferred velocity: v_max toward the effective target; toward the destination the speed is
@@ -257,6 +261,21 @@ class AvoidanceAgents:
         scale = np.where(distance > 0.0, speed / np.where(distance > 0.0, distance, 1.0), 0.0)
         preferred = offset * scale[:, None]
         band = self._tgt_band[slots]
+        if self._clip_z:
+            # Outside the target layer's band (a layer change, or left between layers by a
+            # replan): the vertical part first, at up to v_max, the horizontal one gets the rest.
+            climb = np.minimum(np.maximum(z, band[:, 0]), band[:, 1]) - z
+            level = ~final & (climb != 0.0)
+            if level.any():
+                dt = self.params.time_step_s
+                v_z = np.sign(climb) * np.minimum(v_max, np.abs(climb) / dt)
+                horizontal = offset[:, :2]
+                h_norm = np.sqrt(horizontal[:, 0] ** 2 + horizontal[:, 1] ** 2)
+                h_speed = np.minimum(np.sqrt(np.maximum(v_max ** 2 - v_z ** 2, 0.0)), h_norm / dt)
+                h_scale = np.where(h_norm > 0.0, h_speed / np.where(h_norm > 0.0, h_norm, 1.0),
+                                   0.0)
+                preferred[level, :2] = horizontal[level] * h_scale[level, None]
+                preferred[level, 2] = v_z[level]
         z_bands = np.column_stack([np.minimum(band[:, 0], z), np.maximum(band[:, 1], z)])
         return preferred, z_bands
 
