@@ -188,7 +188,7 @@ class AvoidanceHost(Node):
         if self.count < 1 or not 0 <= self.index < self.count:
             raise SystemExit(f'avoidance_host: host_index={self.index} must be in '
                              f'[0, host_count={self.count})')
-        self.executor = executor
+        self.spin_executor = executor
         self.context_ = context
         self.sync = bool(get('guidance_sync'))
         self.per_aircraft = int(get('agents_per_node')) == 1
@@ -216,10 +216,10 @@ class AvoidanceHost(Node):
             group = AgentGroup('avoidance', name, lambda i, a=aircraft_id: i == a,
                                self.settings, self.sync, name, context=self.context_)
             self.groups[aircraft_id] = group
-            self.executor.add_node(group)
+            self.spin_executor.add_node(group)
         for aircraft_id in [a for a in self.groups if a not in live]:
             group = self.groups.pop(aircraft_id)
-            self.executor.remove_node(group)
+            self.spin_executor.remove_node(group)
             group.destroy_node()
 
 

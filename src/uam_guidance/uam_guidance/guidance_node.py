@@ -94,9 +94,9 @@ class GuidanceNode(Node):
             if any(i not in self.plans for i in new):
                 return          # a flight plan is still on its way
             self.pending.popleft()
-            self.handle(traffic, new)
+            self.handle_step(traffic, new)
 
-    def handle(self, traffic, new):
+    def handle_step(self, traffic, new):
         active = set(int(i) for i in traffic.ids)
         gone = sorted(i for i in self.known if i not in active)
         if gone:
@@ -109,7 +109,9 @@ class GuidanceNode(Node):
             self.known.update(new)
         self.last_time_s = traffic.time_s
         version = self.airspace.status_version
-        result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+        # As in the in-process runner: guidance is consulted only when aircraft are flying.
+        result = (self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+                  if len(traffic.ids) else None)
         if self.airspace.status_version != version:    # a scheduled closure started or ended
             self.publish_airspace()
         if result is not None:

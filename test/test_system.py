@@ -1,0 +1,232 @@
+"""The distributed system end to end: separate processes over real DDS, against the batch runner.
+
+Every test starts the launcher as a user would (``uam run``): recorder, guidance (ours, a
+user's, or none), two avoidance host processes and the simulator, each its own OS process.
+"""
+
+import pathlib
+import re
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from uam_guidance.conversions import paths_from_msg, traffic_from_msg
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+SCENARIO = ROOT / 'config' / 'scenarios' / 'default.yaml'
+
+pytestmark = pytest.mark.system
+
+
+def launch(env, out_dir, *args, timeout=300):
+    """Run ``uam run`` to completion; returns the CompletedProcess (output captured)."""
+    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(out_dir),
+               '--timeout', str(timeout - 30), *args]
+    done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=timeout)
+    assert done.returncode == 0, f'launcher failed:\n{done.stdout[-6000:]}\n{done.stderr[-3000:]}'
+    return done
+
+
+def batch_run(strategy):
+    from uam_sim import batch
+    return batch.run(str(SCENARIO), strategy=strategy, out_dir=None, progress=False)
+
+
+def sorted_trajectories(series):
+    order = np.lexsort((series['traj_id'], series['traj_step']))
+    return (series['traj_step'][order], series['traj_id'][order],
+            np.asarray(series['traj_pos'], dtype=np.float64)[order])
+
+
+def recorded(path, topic):
+    from uam_sim.recording import read_decoded
+    return [msg for _topic, _t, msg in read_decoded(path, topics=[topic])]
+
+
+@pytest.fixture(scope='module')
+def lockstep_runs(tmp_path_factory):
+    """One distributed lock-step run per strategy (shared by the tests below)."""
+    import os
+    runs = {}
+    for index, strategy in enumerate(('baseline', 'guidance')):
+        env = dict(os.environ, ROS_DOMAIN_ID=str(150 + (os.getpid() + index) % 60),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        out = tmp_path_factory.mktemp(f'run-{strategy}')
+        runs[strategy] = (out, launch(env, out, '--strategy', strategy, '--hosts', '2'))
+    return runs
+
+
+@pytest.mark.parametrize('strategy', ['baseline', 'guidance'])
+def test_lockstep_run_equals_batch_runner(lockstep_runs, strategy):
+    out, done = lockstep_runs[strategy]
+    assert 'recording vs simulator summary: identical' in done.stdout
+    distributed = np.load(out / 'timeseries.npz')
+    reference = batch_run(strategy)
+    d_steps, d_ids, d_pos = sorted_trajectories(distributed)
+    r_steps, r_ids, r_pos = sorted_trajectories(reference.timeseries)
+    assert len(r_ids) > 1000, 'the scenario must exercise many aircraft-steps'
+    np.testing.assert_array_equal(d_steps, r_steps)
+    np.testing.assert_array_equal(d_ids, r_ids)
+    np.testing.assert_allclose(d_pos, r_pos, rtol=0, atol=1e-6)
+    # The recording alone (float64 traffic) gives the batch runner's figures.
+    import json
+    from_recording = json.loads((out / 'metrics.json').read_text())
+    for key in ('average_min_separation_m', 'average_travel_speed_mps', 'trips_completed',
+                'energy_per_trip_kwh', 'los_events', 'los_pair_steps'):
+        assert from_recording[key] == pytest.approx(reference.metrics[key], rel=1e-9), key
+    summary = json.loads((out / 'summary.json').read_text())
+    assert summary['deadline_misses'] == 0
+
+
+def test_guidance_changes_the_trajectories(lockstep_runs):
+    """Guard against a vacuous equality: the guided run really followed guidance's paths."""
+    base = sorted_trajectories(np.load(lockstep_runs['baseline'][0] / 'timeseries.npz'))
+    guided = sorted_trajectories(np.load(lockstep_runs['guidance'][0] / 'timeseries.npz'))
+    assert len(base[0]) != len(guided[0]) or not np.allclose(base[2], guided[2])
+    paths = recorded(lockstep_runs['guidance'][0] / 'run.mcap', '/uam/paths')
+    assert paths and paths[-1].method == 'fast'
+    assert any(len(p.region_ids) > 0 for msg in paths for p in msg.paths)
+
+
+def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import get_typestore, Stores
+    out, done = lockstep_runs['guidance']
+    line = re.search(r'recorder: wrote (\d+) messages to \S+ \((.*)\)', done.stdout)
+    assert line, done.stdout[-2000:]
+    printed = {t: int(n) for t, n in re.findall(r'(/[\w/]+): (\d+)', line.group(2))}
+    counts = {}
+    with AnyReader([out / 'run.mcap'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
+            as reader:
+        for connection, _timestamp, raw in reader.messages():
+            reader.deserialize(raw, connection.msgtype)       # every message decodes
+            counts[connection.topic] = counts.get(connection.topic, 0) + 1
+    assert counts == printed
+    assert sum(counts.values()) == int(line.group(1))
+    for topic in ('/clock', '/uam/scenario', '/uam/flight_plans', '/uam/traffic', '/uam/paths',
+                  '/uam/guidance_status', '/uam/commands', '/uam/metrics', '/uam/markers',
+                  '/uam/airspace'):
+        assert counts.get(topic, 0) > 0, topic
+    import json
+    summary = json.loads((out / 'summary.json').read_text())
+    # one traffic message per step, plus the state after the last step
+    assert counts['/uam/traffic'] == summary['steps'] + 1
+    assert counts['/clock'] == summary['steps'] + 1
+
+
+def test_replay_republishes_the_same_traffic(lockstep_runs, ros_env, tmp_path):
+    from uam_sim.executables import executable_path
+    from uam_sim.recording import read_messages
+    source = lockstep_runs['baseline'][0] / 'run.mcap'
+    copy = tmp_path / 'replayed.mcap'
+    recorder = subprocess.Popen(
+        [executable_path('uam_sim', 'recorder'), '--ros-args', '-p', f'output:={copy}',
+         '-p', 'topics:=["/uam/traffic"]'], env=ros_env, stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT, text=True)
+    try:
+        time.sleep(2.0)
+        replay = subprocess.run([executable_path('uam_sim', 'replay'), str(source), '--rate',
+                                 '20', '--topics', '/uam/traffic', '--wait-subscribers', '10'],
+                                env=ros_env, capture_output=True, text=True, timeout=120)
+        assert replay.returncode == 0, replay.stdout + replay.stderr
+        time.sleep(1.0)
+    finally:
+        recorder.send_signal(2)
+        recorder.communicate(timeout=30)
+    original = [data for _t, _ty, _l, data in read_messages(source, topics=['/uam/traffic'])]
+    again = [data for _t, _ty, _l, data in read_messages(copy, topics=['/uam/traffic'])]
+    assert len(original) > 100
+    assert again == original
+
+
+def test_external_guidance_drives_the_run_without_ours(ros_env, tmp_path):
+    done = launch(ros_env, tmp_path, '--strategy', 'guidance', '--guidance-cmd',
+                  f'{sys.executable} {ROOT / "examples" / "external_guidance.py"}')
+    assert 'guidance_node' not in done.stdout          # ours was never started
+    assert 'example guidance: detour' in done.stdout
+    import json
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['trips_completed'] == summary['flights_scheduled'] > 10
+    paths = recorded(tmp_path / 'run.mcap', '/uam/paths')
+    assert paths and all(msg.method == 'example-detour' for msg in paths)
+    # the aircraft flew the user's detours: every trajectory passes its detour waypoint
+    last = paths_from_msg(paths[-1])
+    series = np.load(tmp_path / 'timeseries.npz')
+    for aircraft_id, (waypoints, _regions) in list(last.items())[:10]:
+        track = series['traj_pos'][series['traj_id'] == aircraft_id]
+        closest = np.linalg.norm(track[:, :2] - waypoints[1, :2], axis=1).min()
+        assert closest < 150.0, (aircraft_id, closest)
+
+
+def test_closing_a_region_through_the_service(ros_env, tmp_path):
+    """Close the centre region mid-run: after the replan that follows, nobody enters it."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.node import Node
+    from uam_guidance import contract
+    from uam_interfaces.msg import Traffic
+    from uam_interfaces.srv import SetRegionClosed
+
+    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
+               '--mode', 'realtime', '--rate', '10', '--timeout', '200']
+    launcher = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    node = Node('test_client', context=context)
+    steps = []
+    node.create_subscription(Traffic, contract.TRAFFIC.name, lambda m: steps.append(m.step),
+                             contract.TRAFFIC.qos)
+    client = node.create_client(SetRegionClosed, '/uam/guidance/set_region_closed')
+    from rclpy.executors import SingleThreadedExecutor
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    try:
+        deadline = time.monotonic() + 120
+        while (not steps or steps[-1] < 40) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.1)
+        assert steps and steps[-1] >= 40, 'the run did not start'
+        assert client.wait_for_service(timeout_sec=10)
+        future = client.call_async(SetRegionClosed.Request(region_ids=[0], closed=True))
+        executor.spin_until_future_complete(future, timeout_sec=10)
+        response = future.result()
+        assert response is not None and response.success, response
+        closed_at_step = steps[-1]
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.shutdown(context=context)
+    output, _ = launcher.communicate(timeout=300)
+    assert launcher.returncode == 0, output[-4000:]
+
+    from uam_guidance.conversions import time_s_of
+    airspace = recorded(tmp_path / 'run.mcap', '/uam/airspace')
+    closing = [m for m in airspace if m.regions[0].closed]
+    assert closing, 'guidance never published R0 closed'
+    # guidance's last handled step when the service closed R0
+    handled_step = round(time_s_of(closing[0].header.stamp) / 1.0)
+    assert handled_step >= closed_at_step - 5
+    paths = recorded(tmp_path / 'run.mcap', '/uam/paths')
+    replans = [m for m in paths if m.valid_from_step > handled_step]
+    assert replans, 'no replan after the closure'
+    replan = replans[0]
+    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path / 'run.mcap',
+                                                             '/uam/traffic')}
+    at_replan = traffic[replan.valid_from_step]
+    inside_at_replan = set(at_replan.ids[at_replan.regions == 0].tolist())
+    for aircraft_id, (_waypoints, regions) in paths_from_msg(replan).items():
+        route = regions.tolist()
+        if aircraft_id in inside_at_replan:     # may only leave: R0 first, never again
+            route = route[1:] if route[:1] == [0] else route
+        assert 0 not in route, f'aircraft {aircraft_id} still routed through R0: {regions}'
+    entered = set()
+    for step in sorted(traffic):
+        if step <= replan.valid_from_step:
+            continue
+        now = traffic[step]
+        entered |= set(now.ids[now.regions == 0].tolist()) - inside_at_replan
+    assert not entered, f'aircraft {sorted(entered)} entered R0 after the replan'
+    assert airspace[-1].regions[0].closed
