@@ -230,3 +230,28 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
         entered |= set(now.ids[now.regions == 0].tolist()) - inside_at_replan
     assert not entered, f'aircraft {sorted(entered)} entered R0 after the replan'
     assert airspace[-1].regions[0].closed
+
+
+@pytest.mark.parametrize('scenario,args', [
+    ('uniform_od_20.yaml', ['--strategy', 'guidance', '--agents-per-node', '1']),
+    ('plus_3d_100.yaml', ['--strategy', 'guidance', '--duration', '400', '--hosts', '3']),
+])
+def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenario, args):
+    """One rclpy Node per aircraft, and a 3D band with three hosts: still the batch result."""
+    path = ROOT / 'config' / 'scenarios' / scenario
+    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(path), '--out', str(tmp_path),
+               '--timeout', '250', *args]
+    done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-5000:]
+    from uam_sim import batch
+    duration = float(args[args.index('--duration') + 1]) if '--duration' in args else None
+    reference = batch.run(str(path), strategy='guidance', out_dir=None, progress=False,
+                          duration_s=duration)
+    d_steps, d_ids, d_pos = sorted_trajectories(np.load(tmp_path / 'timeseries.npz'))
+    r_steps, r_ids, r_pos = sorted_trajectories(reference.timeseries)
+    assert len(r_ids) > 200
+    np.testing.assert_array_equal(d_ids, r_ids)
+    np.testing.assert_array_equal(d_steps, r_steps)
+    np.testing.assert_allclose(d_pos, r_pos, rtol=0, atol=1e-6)
+    if 'plus_3d' in scenario:
+        assert np.ptp(r_pos[:, 2]) > 20.0, 'a 3D run must use the altitude band'

@@ -59,7 +59,8 @@ class AgentGroup(Node):
         self.agents = AvoidanceAgents(
             settings['orca'], settings['dim'], airspace=Airspace(settings['airspace']),
             waypoint_capture_radius_m=settings['waypoint_capture_radius_m'],
-            arrival_radius_m=settings['arrival_radius_m'])
+            arrival_radius_m=settings['arrival_radius_m'],
+            control_gain_per_s=settings['control_gain_per_s'])
         self.plans = {}                 # id -> (origin, destination) of flights we may host
         self.flying = set()             # hosted ids in the last traffic
         self.done = set()               # hosted ids that arrived (never hosted again)
@@ -153,6 +154,8 @@ PARAMETERS = {
     'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands'),
     'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]'),
     'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]'),
+    'control_gain_per_s': (5.0, 'velocity tracking gain l of the aircraft [1/s] (the agents '
+                                'correct the altitude band for the velocity lag)'),
     'host_index': (0, 'this host serves the aircraft with id % host_count == host_index'),
     'host_count': (1, 'number of avoidance host processes sharing the fleet'),
     'agents_per_node': (0, 'hosting granularity: 0 = all agents of this host behind one Node; '
@@ -181,7 +184,8 @@ class AvoidanceHost(Node):
                                                                           'orca'),
                 'airspace': airspace_config_from_parameters(values),
                 'waypoint_capture_radius_m': float(get('waypoint_capture_radius_m')),
-                'arrival_radius_m': float(get('arrival_radius_m'))}
+                'arrival_radius_m': float(get('arrival_radius_m')),
+                'control_gain_per_s': float(get('control_gain_per_s'))}
         except ValueError as exc:
             raise SystemExit(f'avoidance_host: bad parameter: {exc}') from None
         self.index, self.count = int(get('host_index')), int(get('host_count'))

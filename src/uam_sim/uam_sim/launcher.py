@@ -49,12 +49,22 @@ def node_parameters(scenario, args, run_dir, scenario_path):
             'guidance_sync': bool(args.guidance_sync),
             'waypoint_capture_radius_m': float(aircraft.waypoint_capture_radius_m),
             'arrival_radius_m': float(aircraft.arrival_radius_m),
+            'control_gain_per_s': float(aircraft.control_gain_per_s),
             **dataclass_parameters(aircraft.orca, 'orca'), **airspace}
-    n_subscribers = args.hosts + (1 if not args.no_record else 0) + \
+    extra = (1 if not args.no_record else 0) + \
         (1 if scenario.uses_guidance and not args.guidance_cmd else 0)
+    lookahead_s = 30.0
+    if args.agents_per_node == 1:
+        # One Node per aircraft: each subscribes to the traffic itself. Publish every flight
+        # plan at the start so all agent Nodes exist, and are matched, before step 0.
+        from uam_sim.demand import generate_flights
+        n_subscribers = len(generate_flights(scenario)) + extra
+        lookahead_s = float(scenario.duration_s) + 1.0
+    else:
+        n_subscribers = args.hosts + extra
     sim = {'scenario': scenario_path, 'mode': args.mode, 'rate': float(args.rate),
            'command_deadline_s': float(args.deadline),
-           'wait_for_subscribers': int(n_subscribers),
+           'wait_for_subscribers': int(n_subscribers), 'plan_lookahead_s': lookahead_s,
            'closures_via_service': bool(scenario.uses_guidance and scenario.closures),
            'output_dir': str(run_dir), 'strategy': scenario.strategy}
     recorder = {'use_sim_time': False}
