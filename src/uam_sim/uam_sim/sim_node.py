@@ -112,6 +112,9 @@ class SimNode(Node):
         self.traffic = None
         self.collected = {}
         self.excluded_now = 0
+        self.step_latencies_ms = []     # traffic published -> last command of the step in
+        self.step_published = 0.0
+        self.latency_open = False
         self.last_arrived = np.zeros(0, dtype=np.int64)
         self.awaiting_closures = 0
         self.step_started = None
@@ -196,6 +199,8 @@ class SimNode(Node):
         self.clock_pub.publish(Clock(clock=time_msg(traffic.time_s)))
         self.publish_plans()
         self.publish_traffic(traffic)
+        self.step_published = time.monotonic()
+        self.latency_open = len(traffic.ids) > 0
         if self.lockstep:
             if len(traffic.ids) == 0:
                 self.finish_step()
@@ -216,9 +221,13 @@ class SimNode(Node):
         for aircraft_id, velocity in zip(ids.tolist(), velocities):
             self.collected[aircraft_id] = velocity
         self.excluded_now += len(excluded)
-        if self.lockstep and len(self.collected) >= len(self.traffic.ids) and all(
+        if len(self.collected) >= len(self.traffic.ids) and all(
                 int(i) in self.collected for i in self.traffic.ids):
-            self.finish_step()
+            if self.latency_open:      # every command of this step is here
+                self.latency_open = False
+                self.step_latencies_ms.append((time.monotonic() - self.step_published) * 1e3)
+            if self.lockstep:
+                self.finish_step()
 
     def on_deadline(self):
         missing = [int(i) for i in self.traffic.ids if int(i) not in self.collected]
@@ -360,8 +369,15 @@ class SimNode(Node):
             self.step_timer = None
         wall_s = time.monotonic() - self.wall_started
         summary = self.sim.summary(wall_s=wall_s)
-        summary.update({'mode': self.p['mode'], 'deadline_misses': int(self.sim.command_misses),
-                        'source': 'sim_node'})
+        latencies = np.array(self.step_latencies_ms)
+        summary.update({
+            'mode': self.p['mode'], 'deadline_misses': int(self.sim.command_misses),
+            'source': 'sim_node', 'steps_with_all_commands': int(len(latencies)),
+            'step_latency_p50_ms': float(np.percentile(latencies, 50)) if len(latencies)
+            else float('nan'),
+            'step_latency_p99_ms': float(np.percentile(latencies, 99)) if len(latencies)
+            else float('nan'),
+            'step_latency_max_ms': float(latencies.max()) if len(latencies) else float('nan')})
         final = self.sim.traffic()      # the state after the last step, for reports
         self.clock_pub.publish(Clock(clock=time_msg(final.time_s)))
         self.publish_traffic(final)

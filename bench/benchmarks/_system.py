@@ -1,0 +1,88 @@
+"""Shared by system-lockstep and system-realtime: run the launcher, sample each process's RSS."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+
+import yaml
+
+from benchmarks.sim_batch import scenario_dict
+
+ROLES = (('sim', 'sim_node'), ('guidance', 'guidance_node'), ('host', 'avoidance_host'),
+         ('recorder', 'uam_sim/recorder'))
+
+
+def _children(pid):
+    out, frontier = [], [pid]
+    while frontier:
+        parent = frontier.pop()
+        try:
+            kids = pathlib.Path(f'/proc/{parent}/task/{parent}/children').read_text().split()
+        except OSError:
+            continue
+        for kid in kids:
+            out.append(int(kid))
+            frontier.append(int(kid))
+    return out
+
+
+def _sample(pid, peaks, stop):
+    """Peak VmRSS [MB] per role over the launcher's process tree."""
+    while not stop.is_set():
+        for child in _children(pid):
+            try:
+                cmdline = pathlib.Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ')
+                status = pathlib.Path(f'/proc/{child}/status').read_text()
+            except OSError:
+                continue
+            rss = [line for line in status.splitlines() if line.startswith('VmRSS:')]
+            if not rss:
+                continue
+            mb = int(rss[0].split()[1]) / 1024
+            for role, needle in ROLES:
+                if needle.encode() in cmdline:
+                    key = (role, child)
+                    peaks[key] = max(peaks.get(key, 0.0), mb)
+        stop.wait(0.5)
+
+
+def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
+    """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes})."""
+    with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp:
+        scenario = pathlib.Path(tmp) / 'scenario.yaml'
+        scenario.write_text(yaml.safe_dump(scenario_dict(n_aircraft, strategy, steps)))
+        out = pathlib.Path(tmp) / 'run'
+        env = dict(os.environ, ROS_DOMAIN_ID=str(170 + os.getpid() % 50))
+        command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(scenario), '--out', str(out),
+                   '--hosts', str(hosts), '--mode', mode, '--no-report', *extra_args]
+        launcher = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT, text=True)
+        peaks, stop = {}, threading.Event()
+        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop), daemon=True)
+        sampler.start()
+        lines = []
+        for line in launcher.stdout:
+            lines.append(line)
+            if 'steps/s' in line and '[sim]' in line:
+                print('  ' + line.rstrip()[-110:], file=sys.stderr)
+        launcher.wait()
+        stop.set()
+        sampler.join()
+        if launcher.returncode != 0:
+            raise RuntimeError(f'launcher failed ({launcher.returncode}):\n' +
+                               ''.join(lines[-40:]))
+        summary = json.loads((out / 'summary.json').read_text())
+    rss = {}
+    for (role, _pid), mb in peaks.items():
+        rss[role] = max(rss.get(role, 0.0), mb)
+    return summary, rss
+
+
+def warm_up():
+    """numba compiles once into its on-disk cache; keep that out of the figures."""
+    run_system(250, 'guidance', 3, 1, 'lockstep', ('--no-record',))
