@@ -60,3 +60,38 @@ def test_uam_cli_lists_commands():
     assert out.returncode == 0
     for command in ('run', 'batch', 'report', 'replay'):
         assert command in out.stdout
+
+
+def test_ros_params_file_is_accepted_by_rcl():
+    import pathlib
+    import rclpy
+    from rclpy.context import Context
+    path = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'ros_params.yaml'
+    context = Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context)
+    try:
+        from rclpy.node import Node
+        node = Node('guidance', namespace='/uam', context=context)
+        assert node.declare_parameter('planner', 'x').value == 'fast'
+        node.destroy_node()
+    finally:
+        rclpy.shutdown(context=context)
+
+
+def test_sim_node_without_scenario_fails_clearly(ros_env):
+    done = subprocess.run([executable_path('uam_sim', 'sim_node')], env=ros_env,
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert 'parameter "scenario"' in done.stderr
+
+
+def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path, ros_env):
+    bad = tmp_path / 'bad.yaml'
+    bad.write_text('name: bad\nseed: 1\ndt_s: 1.0\nduration_s: 10\ndim: 2\n'
+                   'strategy: teleport\ndemand: {inflow: []}\n')
+    done = subprocess.run([sys.executable, '-m', 'uam_sim.cli', 'run', str(bad), '--out',
+                           str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True,
+                          timeout=60)
+    assert done.returncode == 2
+    assert 'bad.yaml' in done.stderr and 'strategy' in done.stderr
+    assert not (tmp_path / 'run').exists()
