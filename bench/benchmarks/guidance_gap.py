@@ -39,7 +39,7 @@ def run(quick):
     from uam_guidance.planner import make_planner
     from uam_guidance.prediction import predict_trajectories
 
-    sizes = range(2, 7) if quick else range(2, 11)
+    sizes = list(range(2, 7)) if quick else list(range(2, 11)) + [12, 15, 20]
     n_sets = 6 if quick else 20
     airspace = Airspace(AirspaceConfig())
     fast = make_planner('fast', airspace)
