@@ -187,3 +187,31 @@ def test_layer_and_from_dict_validation():
     assert Airspace(cfg).n_regions == 14
     with pytest.raises(ValueError, match='unknown key'):
         AirspaceConfig.from_dict({'radius': 3})
+
+
+def test_region_of_matches_brute_force_nearest_centre_and_polygon(air):
+    rng = np.random.default_rng(11)
+    pts = np.c_[rng.uniform(-1300, 1300, (4000, 2)), np.full(4000, 500.0)]
+    got = air.region_of(pts)
+    dist = np.linalg.norm(pts[:, None, :2] - air.centres[None, :, :2], axis=2)
+    nearest = dist.argmin(axis=1)
+    # Inside the network iff the point lies in the hexagon polygon of its nearest centre.
+    inside = np.zeros(len(pts), dtype=bool)
+    for k, (p, r) in enumerate(zip(pts, nearest)):
+        v = air.hexagon_vertices(r)[:, :2]
+        e = np.roll(v, -1, axis=0) - v
+        w = p[:2] - v
+        inside[k] = np.all(e[:, 0] * w[:, 1] - e[:, 1] * w[:, 0] >= 0)
+    np.testing.assert_array_equal(got, np.where(inside, nearest, -1))
+    assert 0.3 < inside.mean() < 0.9
+
+
+def test_three_rings_numbering():
+    big = Airspace(AirspaceConfig(rings=3))
+    assert big.n_regions == 37
+    np.testing.assert_allclose(big.centres[19, :2], [3 * D, 0], atol=1e-9)
+    ring3 = big.centres[19:37, :2]
+    np.testing.assert_allclose(np.linalg.norm(ring3, axis=1).max(), 3 * D)
+    bearings = np.degrees(np.arctan2(ring3[:, 1], ring3[:, 0])) % 360
+    assert np.all(np.diff(bearings) > 0)
+    assert big.graph.number_of_edges() == (6 + 6 * 6 + 12 * 6 + 6 * 3 + 12 * 4) // 2
