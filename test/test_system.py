@@ -195,12 +195,31 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
         response = future.result()
         assert response is not None and response.success, response
         closed_at_step = steps[-1]
+        # Submitting flights during the run: one inside the airspace, one outside it.
+        from geometry_msgs.msg import Point
+        from uam_interfaces.msg import FlightPlan
+        from uam_interfaces.srv import SubmitFlight
+        submit = node.create_client(SubmitFlight, '/uam/sim/submit_flight')
+        assert submit.wait_for_service(timeout_sec=10)
+        answers = []
+        for destination in (Point(x=-800.0, y=400.0, z=500.0), Point(x=9000.0, y=0.0, z=500.0)):
+            plan = FlightPlan(origin=Point(x=800.0, y=-400.0, z=500.0), destination=destination)
+            future = submit.call_async(SubmitFlight.Request(plan=plan))
+            executor.spin_until_future_complete(future, timeout_sec=10)
+            answers.append(future.result())
     finally:
         executor.shutdown()
         node.destroy_node()
         rclpy.shutdown(context=context)
     output, _ = launcher.communicate(timeout=300)
     assert launcher.returncode == 0, output[-4000:]
+    good, outside = answers
+    assert good.accepted, good.message
+    assert not outside.accepted and '9000.0' in outside.message and 'outside' in outside.message
+    import json
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert good.aircraft_id == summary['flights_scheduled'] - 1
+    assert summary['trips_completed'] == summary['flights_scheduled']   # the submitted one too
 
     from uam_guidance.conversions import time_s_of
     airspace = recorded(tmp_path / 'run.mcap', '/uam/airspace')

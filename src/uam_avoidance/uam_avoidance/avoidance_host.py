@@ -209,7 +209,8 @@ class AvoidanceHost(Node):
             self.groups['all'] = group
             executor.add_node(group)
         self.get_logger().info(
-            f'host {self.index}/{self.count}: {"one Node per aircraft" if self.per_aircraft else "one Node"}'
+            f'host {self.index}/{self.count}: '
+            f'{"one Node per aircraft" if self.per_aircraft else "one Node"}'
             f', guidance_sync={self.sync}, dim={self.settings["dim"]}')
 
     def on_plans(self, msg):

@@ -16,6 +16,7 @@ import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
+import yaml
 
 from uam_guidance import contract
 from uam_guidance.airspace import Airspace, AirspaceConfig
@@ -34,6 +35,8 @@ PARAMETERS = {
                         "small fleets), 'direct' (no guidance: direct routes)"),
     'replan_period_s': (60.0, 'replan at least this often [s of simulation time]'),
     'replan_on_new_flights': (True, 'replan when new flights become active'),
+    'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
+                             "'{improvement_passes: 3, allow_closed_origin: true}'"),
 }
 
 
@@ -46,8 +49,12 @@ class GuidanceNode(Node):
                                          AIRSPACE_DESCRIPTIONS))
         self.airspace = Airspace(airspace_config_from_parameters(values))
         self.method = values['planner']
+        planner_params = yaml.safe_load(values['planner_params']) or {}
+        if not isinstance(planner_params, dict):
+            raise ValueError(f'parameter planner_params: expected a YAML mapping, got '
+                             f"{values['planner_params']!r}")
         self.manager = GuidanceManager(
-            self.airspace, make_planner(self.method, self.airspace),
+            self.airspace, make_planner(self.method, self.airspace, **planner_params),
             replan_period_s=float(values['replan_period_s']),
             replan_on_new_flights=bool(values['replan_on_new_flights']))
         self.plans = {}            # id -> (origin, destination)

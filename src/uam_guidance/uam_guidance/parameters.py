@@ -18,8 +18,8 @@ AIRSPACE_DESCRIPTIONS = {
     'airspace.layer_z_min_m': 'lower band edge of each layer [m]',
     'airspace.layer_z_max_m': 'upper band edge of each layer [m]',
     'airspace.tubes': 'vertical tubes as flattened region id pairs [a0, b0, a1, b1, ...]',
-    'airspace.critical_accumulation': 'N_cr per region [aircraft]; negative = derived from the '
-                                      "paper's Table 2 by band height",
+    'airspace.critical_accumulation': ('N_cr per region [aircraft]; negative = derived from '
+                                       "the paper's Table 2 by band height"),
     'airspace.max_speed_mps': 'V_max of the speed rule [m/s]',
 }
 
@@ -40,7 +40,7 @@ def airspace_parameters(config):
 
 
 def airspace_config_from_parameters(values):
-    """AirspaceConfig from the flat ``airspace.*`` parameter values (ValueError if inconsistent)."""
+    """AirspaceConfig from the flat ``airspace.*`` parameters (ValueError if inconsistent)."""
     z, lo, hi = (list(values[k]) for k in ('airspace.layer_z_m', 'airspace.layer_z_min_m',
                                              'airspace.layer_z_max_m'))
     if not len(z) == len(lo) == len(hi):

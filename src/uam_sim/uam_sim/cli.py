@@ -26,7 +26,8 @@ def main(argv=None):
             prog='uam', description='uam-atm: UAM traffic simulation and management on ROS 2.',
             formatter_class=argparse.RawDescriptionHelpFormatter,
             epilog='commands:\n' + '\n'.join(f'  {n:8s} {h}' for n, (_, h) in COMMANDS.items())
-            + '\n\n"uam COMMAND --help" for the options of one command; "./uam test" runs the tests.')
+            + '\n\n"uam COMMAND --help" for the options of one command; '
+            '"./uam test" runs the tests.')
         parser.add_argument('command', choices=sorted(COMMANDS), nargs='?')
         if argv and argv[0] not in ('-h', '--help'):
             parser.print_usage(sys.stderr)

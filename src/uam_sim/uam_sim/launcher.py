@@ -43,6 +43,8 @@ def node_parameters(scenario, args, run_dir, scenario_path):
     guidance = {'use_sim_time': True, 'planner': scenario.planner_method,
                 'replan_period_s': float(scenario.guidance.replan_period_s),
                 'replan_on_new_flights': bool(scenario.guidance.replan_on_new_flights),
+                'planner_params': yaml.safe_dump(scenario.guidance.planner_kwargs(),
+                                                 default_flow_style=True).strip(),
                 **airspace}
     host = {'use_sim_time': True, 'dim': int(scenario.dim), 'host_count': int(args.hosts),
             'agents_per_node': int(args.agents_per_node),

@@ -70,6 +70,16 @@ class MetricsRecorder:
             'circle_distance_m', 'circle_exits', 'circle_entries', 'region_accumulation')}
         self._traj_step, self._traj_id, self._traj_pos = [], [], []
 
+    def add_flights(self, count: int) -> None:
+        """Room for ``count`` more flights (submitted during the run), ids continuing on."""
+        count = int(count)
+        self.n_flights += count
+        self.min_separation_m = np.concatenate([self.min_separation_m, np.full(count, np.inf)])
+        self.flown_m = np.concatenate([self.flown_m, np.zeros(count)])
+        self.flight_s = np.concatenate([self.flight_s, np.zeros(count)])
+        self.energy_kwh = np.concatenate([self.energy_kwh, np.zeros(count)])
+        self.arrival_time_s = np.concatenate([self.arrival_time_s, np.full(count, np.nan)])
+
     def update(self, time_s: float, ids: np.ndarray, positions: np.ndarray,
                new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids=(),
                excluded_count: int = 0) -> None:
@@ -103,7 +113,8 @@ class MetricsRecorder:
             n_los = len(pairs)
             if n_los:
                 a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
-                keys = np.minimum(a, b) * self.n_flights + np.maximum(a, b)
+                # pair key independent of the flight count (flights may be added mid-run)
+                keys = np.minimum(a, b).astype(np.int64) * (1 << 32) + np.maximum(a, b)
                 self.los_events += int(np.count_nonzero(~np.isin(keys, self._los_pairs_prev)))
                 self._los_pairs_prev = np.sort(keys)
             else:

@@ -97,12 +97,14 @@ def metrics_from_recording(path):
 
 
 def _flight_count(scenario, traffic):
-    """Number of flight ids (ids are 0..F-1): from the scenario's demand, else the traffic."""
+    """Number of flight ids (ids are 0..F-1): the scenario's demand plus any submitted."""
+    seen = 1 + max((int(t.ids.max()) for t in traffic if len(t.ids)), default=-1)
     try:
         from uam_sim.demand import generate_flights
-        return len(generate_flights(scenario))
-    except Exception:  # noqa: BLE001 - fall back to what the traffic shows
-        return 1 + max((int(t.ids.max()) for t in traffic if len(t.ids)), default=0)
+        drawn = len(generate_flights(scenario))
+    except Exception:  # noqa: BLE001 - the traffic tells at least the flown ones
+        drawn = 0
+    return max(drawn, seen)     # flights submitted during the run continue the ids
 
 
 def _fmt(value):
@@ -152,7 +154,8 @@ def plot_accumulation(timeseries, scenario, out_path):
     fig, ax = plt.subplots(figsize=(9, 4))
     if acc.size:
         image = ax.imshow(acc.T, aspect='auto', origin='lower', cmap='magma_r',
-                          extent=(timeseries['time_s'][0], timeseries['time_s'][-1] + scenario.dt_s,
+                          extent=(timeseries['time_s'][0],
+                                  timeseries['time_s'][-1] + scenario.dt_s,
                                   -0.5, acc.shape[1] - 0.5), interpolation='nearest')
         fig.colorbar(image, ax=ax, label='aircraft in region')
     ax.set_xlabel('simulation time [s]')

@@ -36,10 +36,10 @@ from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA, String
 from uam_guidance import contract
 from uam_guidance.conversions import (commands_from_msg, flight_plans_to_msg, time_msg,
-                                      traffic_to_msg)
+                                      time_s_of, traffic_to_msg, xyz)
 from uam_guidance.parameters import declare_parameters
 from uam_interfaces.msg import Airspace as AirspaceMsg, Metrics, VelocityCommands
-from uam_interfaces.srv import SetRegionClosed
+from uam_interfaces.srv import SetRegionClosed, SubmitFlight
 from uam_sim.scenario import load_scenario
 from uam_sim.simulation import ARRIVED, Simulation
 from visualization_msgs.msg import Marker, MarkerArray
@@ -102,12 +102,13 @@ class SimNode(Node):
         self.closure_client = (self.create_client(SetRegionClosed,
                                                   '/uam/guidance/set_region_closed')
                                if self.p['closures_via_service'] else None)
+        self.create_service(SubmitFlight, '/uam/sim/submit_flight', self.on_submit)
         self.closed_regions = np.zeros(self.sim.airspace.n_regions, dtype=bool)
         self.closure_applied = [False] * len(self.scenario.closures)
 
         self.scenario_pub.publish(String(data=yaml.safe_dump(self.scenario.to_dict(),
                                                              sort_keys=False)))
-        self.plans_published_upto = -1
+        self.plans_published = 0
         self.publish_plans()
         self.traffic = None
         self.collected = {}
@@ -129,6 +130,30 @@ class SimNode(Node):
             f'scenario {self.scenario.name!r} seed {self.sim.seed} strategy '
             f'{self.sim.strategy!r}: {len(self.sim.flights)} flights, {self.scenario.n_steps} '
             f'steps of {self.sim.dt_s} s, mode {self.p["mode"]}')
+
+    def on_submit(self, request, response):
+        """A new flight during the run; it departs at the next step (or at its time)."""
+        plan = request.plan
+        if plan.aircraft_id != 0:
+            response.accepted = False
+            response.message = (f'aircraft_id {plan.aircraft_id}: ids are assigned by the '
+                                'simulator; submit with aircraft_id 0')
+            return response
+        departure_s = time_s_of(plan.departure_time)
+        try:
+            new_id = self.sim.submit_flight(xyz(plan.origin), xyz(plan.destination),
+                                            departure_s if departure_s > 0 else None)
+        except ValueError as exc:
+            response.accepted = False
+            response.message = f'flight refused: {exc}'
+            self.get_logger().warning(response.message)
+            return response
+        response.accepted = True
+        response.aircraft_id = int(new_id)
+        response.message = (f'aircraft {new_id} departs at t = '
+                            f'{self.sim.flights.departure_s[new_id]:.0f} s')
+        self.get_logger().info(f'submitted flight: {response.message}')
+        return response
 
     # -- start-up ------------------------------------------------------------------------------
     def try_start(self):
@@ -260,14 +285,15 @@ class SimNode(Node):
 
     # -- outputs -------------------------------------------------------------------------------
     def publish_plans(self):
+        """Flight plans of the flights departing within the look-ahead, when new ones enter it."""
         flights = self.sim.flights
         horizon = self.sim.time_s + float(self.p['plan_lookahead_s'])
-        upto = int(np.searchsorted(flights.departure_s, horizon, side='right')) - 1
-        if upto <= self.plans_published_upto:
+        in_window = flights.departure_s <= horizon
+        count = int(np.count_nonzero(in_window))
+        if count <= self.plans_published:
             return
-        self.plans_published_upto = upto
-        rows = np.arange(upto + 1)
-        rows = rows[self.sim.status[rows] != ARRIVED]
+        self.plans_published = count
+        rows = np.flatnonzero(in_window & (self.sim.status != ARRIVED))
         arrived = np.flatnonzero(self.sim.status == ARRIVED)
         self.plans_pub.publish(flight_plans_to_msg(
             self.sim.time_s, flights.ids[rows], flights.origins[rows],

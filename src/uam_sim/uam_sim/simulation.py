@@ -23,7 +23,7 @@ traffic, ``end_step(ids, commands)`` runs 5-7. ``InProcessController`` holds gui
 commands arriving over DDS instead. ``Simulation.step(controller)`` is the whole step in-process.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -90,6 +90,8 @@ class Simulation:
         self.step_index = 0
         self.command_misses = 0
         self._next_departure = 0          # flights are sorted by departure time
+        self._n_table = n                 # rows of the drawn table; later rows were submitted
+        self._submitted: list[int] = []   # submitted flights not yet due
         self._waiting: list[int] = []     # due but held on the ground (origin not clear)
         self.activation_time_s = np.full(n, np.nan)
         self._traffic: Traffic | None = None
@@ -130,9 +132,11 @@ class Simulation:
         t = self.time_s + 1e-9 * self.dt_s     # departure exactly at t_k counts
         departures = self.flights.departure_s
         first = self._next_departure
-        last = int(np.searchsorted(departures, t, side='right'))
+        last = int(np.searchsorted(departures[:self._n_table], t, side='right'))
         self._next_departure = max(first, last)
-        due = self._waiting + list(range(first, last))
+        submitted_due = [i for i in self._submitted if departures[i] <= t]
+        self._submitted = [i for i in self._submitted if departures[i] > t]
+        due = self._waiting + list(range(first, last)) + submitted_due
         if not due:
             return np.zeros(0, dtype=np.int64)
         clearance = self.scenario.demand.departure_clearance_m
@@ -158,6 +162,45 @@ class Simulation:
         self.last_commands[ids] = 0.0
         self.activation_time_s[ids] = self.time_s
         return ids
+
+    def submit_flight(self, origin, destination, departure_s: float | None = None) -> int:
+        """Add a flight during the run (the simulator's SubmitFlight service).
+
+        Args:
+            origin, destination: (3,) points inside the airspace [m].
+            departure_s: departure time [s]; None or a past time means at the next step.
+
+        Returns:
+            The new flight's aircraft id (ids continue after the scenario's flights).
+
+        Raises:
+            ValueError: a point that is not finite or lies outside the airspace (named).
+        """
+        points = {'origin': np.asarray(origin, dtype=float).reshape(-1),
+                  'destination': np.asarray(destination, dtype=float).reshape(-1)}
+        for name, point in points.items():
+            if point.shape != (3,) or not np.isfinite(point).all():
+                raise ValueError(f'{name} must be 3 finite coordinates [m], got {point.tolist()}')
+            if not bool(self.airspace.is_inside(point[None, :])[0]):
+                raise ValueError(f'{name} {point.tolist()} is outside the airspace')
+        departure = max(self.time_s, float(departure_s) if departure_s is not None else 0.0)
+        new_id = len(self.flights)
+        flights = self.flights
+        self.flights = replace(
+            flights, ids=np.append(flights.ids, new_id),
+            origins=np.vstack([flights.origins, points['origin']]),
+            destinations=np.vstack([flights.destinations, points['destination']]),
+            departure_s=np.append(flights.departure_s, departure),
+            stream=np.append(flights.stream, -1))
+        self.positions = np.vstack([self.positions, points['origin']])
+        self.velocities = np.vstack([self.velocities, np.zeros(3)])
+        self.last_commands = np.vstack([self.last_commands, np.zeros(3)])
+        self.status = np.append(self.status, np.int8(SCHEDULED))
+        self.gain_per_s = np.append(self.gain_per_s, self.scenario.aircraft.control_gain_per_s)
+        self.activation_time_s = np.append(self.activation_time_s, np.nan)
+        self.metrics.add_flights(1)
+        self._submitted.append(new_id)
+        return new_id
 
     def traffic(self, spawned: np.ndarray | None = None) -> Traffic:
         """Step 2: the snapshot of the active aircraft, sorted by id."""

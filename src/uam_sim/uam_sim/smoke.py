@@ -22,7 +22,7 @@ QOS = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 def expected_traffic(step, n_aircraft):
-    """Content the talker publishes at ``step``: aircraft i at (i, k, 500) m, velocity (1, 0, 0)."""
+    """What the talker publishes at ``step``: aircraft i at (i, k, 500) m, velocity (1, 0, 0)."""
     msg = Traffic()
     msg.header.frame_id = 'airspace'
     msg.step = step
