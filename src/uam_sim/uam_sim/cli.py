@@ -15,6 +15,8 @@ COMMANDS = {
     'batch': ('uam_sim.batch', 'run scenarios in-process (no ROS), several seeds in parallel'),
     'report': ('uam_sim.report', 'metrics and figures from an MCAP recording or a run directory'),
     'replay': ('uam_sim.replay', 'republish an MCAP recording with /clock'),
+    'reproduce': ('uam_sim.reproduce', "run the paper's experiments and write the report "
+                                       '(figures and tables beside the paper\'s)'),
     'smoke': ('uam_sim.smoke_run', 'two processes exchanging uam_interfaces messages over DDS'),
 }
 
