@@ -104,7 +104,8 @@ def build_parser():
                         help="run this command as the guidance node instead of ours (it must "
                              "honour the topic contract in the README)")
     parser.add_argument('--guidance-sync', dest='guidance_sync', action='store_true',
-                        default=None, help='hosts wait for /uam/guidance_status each step')
+                        default=None, help='hosts wait for /uam/guidance_status each step '
+                        '(default: in lock-step mode with our guidance)')
     parser.add_argument('--no-guidance-sync', dest='guidance_sync', action='store_false')
     parser.add_argument('--out', metavar='DIR', help='run directory (default runs/<name>-<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record to MCAP')
@@ -133,7 +134,9 @@ def main(argv=None):
     external = bool(args.guidance_cmd)
     use_guidance = scenario.uses_guidance or external
     if args.guidance_sync is None:
-        args.guidance_sync = use_guidance and not external
+        # Lock-step waits for guidance at every step (determinism); in real time the agents
+        # never block on the planner: they fly their current path until a new one arrives.
+        args.guidance_sync = use_guidance and not external and args.mode == 'lockstep'
     stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
     root = pathlib.Path(os.environ.get('UAM_ROOT', '.'))
     run_dir = pathlib.Path(args.out or root / 'runs' /
