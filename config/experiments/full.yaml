@@ -11,6 +11,6 @@ motivating_count: 20
 gap:
   sizes: [2, 3, 4, 5, 6, 7, 8, 9, 10]
   sets_per_size: 20
-  enumerate_max_space: 2000000.0
+  enumerate_max_space: 20000000.0
   exact_budget_s: 300.0
   picture_size: 10

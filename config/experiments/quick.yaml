@@ -12,6 +12,6 @@ motivating_count: 20
 gap:
   sizes: [2, 3, 4, 5, 6, 7, 8, 9, 10]
   sets_per_size: 8
-  enumerate_max_space: 200000.0
+  enumerate_max_space: 2000000.0
   exact_budget_s: 60.0
   picture_size: 10

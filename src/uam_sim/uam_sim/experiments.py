@@ -37,6 +37,8 @@ import numpy as np
 import yaml
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[3]
+if not (REPO_ROOT / 'config' / 'scenarios').is_dir():     # an installed copy: use the cwd
+    REPO_ROOT = pathlib.Path.cwd()
 SCENARIO_DIR = REPO_ROOT / 'config' / 'scenarios'
 PROFILE_DIR = REPO_ROOT / 'config' / 'experiments'
 
@@ -269,11 +271,14 @@ def scale_times(data: dict, factor: float) -> dict:
 
 def _prepare(data: dict, profile: Profile, scaled: bool, keep_trajectories: bool = True) -> dict:
     data = scale_times(data, profile.time_scale if scaled else 1.0)
-    if profile.duration_cap_s is not None:
-        data['duration_s'] = min(float(data['duration_s']), profile.duration_cap_s)
+    if profile.duration_cap_s is not None and float(data['duration_s']) > profile.duration_cap_s:
+        # Truncate the run; closure windows are compressed into it instead (a closure after
+        # the cap would otherwise never happen).
+        shrink = profile.duration_cap_s / float(data['duration_s'])
+        data['duration_s'] = profile.duration_cap_s
         for closure in data.get('closures') or []:
-            closure['end_s'] = min(float(closure['end_s']), data['duration_s'])
-            closure['start_s'] = min(float(closure['start_s']), closure['end_s'] - 1.0)
+            closure['start_s'] = float(closure['start_s']) * shrink
+            closure['end_s'] = float(closure['end_s']) * shrink
     data.setdefault('metrics', {})['window_s'] = profile.metrics_window_s
     data['record_trajectories'] = bool(keep_trajectories)
     return data

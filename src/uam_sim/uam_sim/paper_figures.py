@@ -109,6 +109,8 @@ def heatmap_rows(airspace, rows, times_s, window_s, out_path, title) -> pathlib.
             image = draw_regions(ax, airspace, means[j], vmin=0.0, vmax=vmax, labels=False)
             ax.set_xticks([])
             ax.set_yticks([])
+            for spine in ax.spines.values():
+                spine.set_visible(False)
             if i == 0 or len(rows) <= 2:
                 ax.set_title(f't = {times_s[j] - window_s:.0f}-{times_s[j]:.0f} s', fontsize=7)
             if j == 0:
@@ -134,14 +136,20 @@ def mfd_panels(panels, out_path, title, xlabel='accumulation N [aircraft]',
             style = STRATEGY_STYLE.get(item.get('style'), {'color': item.get('style', 'k'),
                                                             'marker': 'o'})
             x, y = np.asarray(item['x']), np.asarray(item['y'])
-            ax.scatter(x, y, s=9, alpha=0.45, color=style['color'], marker=style['marker'],
-                       label=label, edgecolors='none')
+            if len(x):
+                    ax.scatter(x, y, s=9, alpha=0.45, color=style['color'],
+                           marker=style['marker'], label=label, edgecolors='none')
             fit = item.get('fit')
-            if fit is not None and len(x):
-                grid = np.linspace(0, max(float(np.nanmax(x)), fit.critical_x) * 1.05, 200)
-                ax.plot(grid, fit(grid), color=style['color'], lw=1.5)
-                ax.plot([fit.critical_x], [fit.critical_y], marker='^', ms=10,
-                        color=style['color'], markeredgecolor='k')
+            x_max = item.get('x_max', float(np.nanmax(x)) if len(x) else 0.0)
+            if fit is not None and x_max > 0:
+                # The curve over the observed range only; the critical point is drawn when it
+                # lies within it (a fit without a descending branch puts it far beyond).
+                grid = np.linspace(0, x_max * 1.02, 200)
+                ax.plot(grid, fit(grid), color=style['color'], lw=1.5,
+                        label=None if len(x) else label)
+                if fit.critical_x <= x_max * 1.02:
+                    ax.plot([fit.critical_x], [fit.critical_y], marker='^', ms=10,
+                            color=style['color'], markeredgecolor='k')
         ax.set_title(panel_title, fontsize=9)
         ax.set_xlabel(xlabel)
         ax.set_ylabel(ylabel)
@@ -165,12 +173,15 @@ def trajectory_panels(airspace, panels, out_path, title, z_range=None, closed_re
         closed_subcells: (region, subcell) pairs shaded red.
         max_tracks: draw at most this many tracks per panel (evenly sampled ids).
     """
-    fig, axes = plt.subplots(1, len(panels), figsize=(5.2 * len(panels) *
-                                                      (1.9 if airspace.n_layers > 1 else 1),
-                                                      5.0), squeeze=False)
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels) *
+                                                      (1.9 if airspace.n_layers > 1 else 1)
+                                                      + 1.0, 5.0), squeeze=False,
+                             layout='constrained')
     all_z = np.concatenate([p[2][:, 2] for p in panels if len(p[2])] or [np.zeros(1)])
     z_lo, z_hi = z_range if z_range is not None else (float(all_z.min()), float(all_z.max()))
-    if z_hi <= z_lo:
+    flat = z_hi - z_lo < 1.0          # one altitude: no colour scale to show
+    if flat:
+        title = f'{title} (z = {z_lo:.0f} m)'
         z_lo, z_hi = z_lo - 1.0, z_hi + 1.0
     offsets = layer_offsets(airspace)
     norm = plt.Normalize(z_lo, z_hi)
@@ -212,7 +223,7 @@ def trajectory_panels(airspace, panels, out_path, title, z_range=None, closed_re
         ax.set_xlabel('x east [m]')
         ax.set_ylabel('y north [m]')
         ax.autoscale_view()
-    if lines is not None:
+    if lines is not None and not flat:
         fig.colorbar(lines, ax=axes[0].tolist(), label='altitude z [m]', shrink=0.8)
     fig.suptitle(title, fontsize=10)
     return _save(fig, out_path)
@@ -230,8 +241,11 @@ def gap_plots(sizes, times_ms, gaps_pct, out_path) -> pathlib.Path:
     for label, (mean, std) in times_ms.items():
         mean, std = np.asarray(mean, dtype=float), np.asarray(std, dtype=float)
         ok = np.isfinite(mean)
-        ax1.errorbar(np.asarray(sizes)[ok], mean[ok], yerr=std[ok], marker='o', capsize=3,
-                     label=label)
+        # Log axis: the lower bar is capped at 90 % of the mean (a spread larger than the mean
+        # would reach zero).
+        lower = np.minimum(std[ok], 0.9 * mean[ok])
+        ax1.errorbar(np.asarray(sizes)[ok], mean[ok], yerr=[lower, std[ok]], marker='o',
+                     capsize=3, label=f'{label} (mean ± std)')
     ax1.set_yscale('log')
     ax1.set_xlabel('problem size N [aircraft]')
     ax1.set_ylabel('computational time [ms]')

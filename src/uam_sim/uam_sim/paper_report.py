@@ -20,6 +20,7 @@ import math
 import pathlib
 import re
 import time
+import warnings
 
 import numpy as np
 
@@ -177,7 +178,9 @@ def _pooled_samples(runs, xkey, ykey):
 def _fit(x, y):
     from uam_sim import mfd
     try:
-        return mfd.fit_mfd(x, y)
+        with warnings.catch_warnings():     # degenerate tiny samples: scipy's step warnings
+            warnings.simplefilter('ignore', RuntimeWarning)
+            return mfd.fit_mfd(x, y)
     except ValueError:
         return None
 
@@ -185,7 +188,9 @@ def _fit(x, y):
 def _capacity(k, q):
     from uam_sim import mfd
     try:
-        return mfd.capacity(k, q)
+        with warnings.catch_warnings():
+            warnings.simplefilter('ignore', RuntimeWarning)
+            return mfd.capacity(k, q)
     except ValueError:
         return None
 
@@ -216,6 +221,13 @@ def _inside_counts(airspace, run, regions, start_s, end_s):
     for k, i in zip(steps[mask][inside], ids[mask][inside]):
         per_step.setdefault(int(k), set()).add(int(i))
     return per_step
+
+
+def _depth_m(airspace, positions, regions) -> np.ndarray:
+    """Distance of each point inside its region's hexagon from the hexagon's boundary [m]."""
+    pts = np.atleast_2d(positions)
+    rel = pts[:, :2] - airspace.centres[regions, :2]
+    return airspace.apothem_m - np.max(np.abs(rel @ airspace.direction_unit[:3].T), axis=1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -383,7 +395,8 @@ def section_intersections(out, fig_dir, profile):
     cap = Table('table2_capacity', 'Airspace capacity per altitude band from the aggregated '
                 f'flow-density MFD (paper {paper["cite"]}); Q in aircraft/(s km) (see note)',
                 ['altitude band', 'quantity', 'ours: mean ± std over seeds',
-                 'ours: all seeds pooled', 'paper', 'ours / paper', 'agreement'])
+                 'ours: all seeds pooled', 'paper', 'ours / paper',
+                 'relative to z = 500 m: ours / paper', 'agreement'])
     panels = []
     band_values = {}
     row_keys = []
@@ -408,7 +421,7 @@ def section_intersections(out, fig_dir, profile):
             row_keys.append((band, key))
             cap.add(ex.BAND_LABELS[band], label, fmt_ms(stats),
                     fmt(getattr(pooled, key)) if pooled is not None else 'n/a',
-                    fmt(paper[band][key]), fmt(ratio, 3), '')
+                    fmt(paper[band][key]), fmt(ratio, 3), '', '')
         series = {}
         for strategy in ('baseline', 'guidance'):
             sub = [r for r in group if r.strategy == strategy]
@@ -416,6 +429,7 @@ def section_intersections(out, fig_dir, profile):
             series[STRATEGY_NAMES[strategy]] = {'x': kk, 'y': qq, 'fit': None,
                                                 'style': strategy}
         series['fit, both pooled'] = {'x': np.zeros(0), 'y': np.zeros(0),
+                                      'x_max': float(np.nanmax(k)) if len(k) else 0.0,
                                       'fit': pooled.fit if pooled is not None else None,
                                       'style': 'k'}
         panels.append((ex.BAND_LABELS[band], series))
@@ -428,7 +442,10 @@ def section_intersections(out, fig_dir, profile):
         except ValueError:
             ratio = math.nan
         size = math.isfinite(ratio) and 1 / SIZE_FACTOR <= ratio <= SIZE_FACTOR
-        row[6] = (f'grows with band: {"yes" if grows else "NO"}, size '
+        if '2d' in band_values:
+            ours_rel = band_values[band][key] / band_values['2d'][key]
+            row[6] = f'{ours_rel:.2f} / {paper[band][key] / paper["2d"][key]:.2f}'
+        row[7] = (f'grows with band: {"yes" if grows else "NO"}, size '
                   f'{"yes" if size else "no"}') if math.isfinite(ratio) else 'n/a'
     tables.append(cap)
     if panels:
@@ -447,10 +464,8 @@ def section_intersections(out, fig_dir, profile):
         for run in star:
             s = run.series
             t0, t1 = _plateau(run)
-            mask = (s['traj_step'] >= t0) & (s['traj_step'] < t0 + 120 * profile.time_scale
-                                             + 20)
-            panels.append((f'{STRATEGY_NAMES[run.strategy]}, t = {t0:.0f}-'
-                           f'{t0 + 120 * profile.time_scale + 20:.0f} s',
+            mask = (s['traj_step'] >= t0) & (s['traj_step'] < t0 + 40)
+            panels.append((f'{STRATEGY_NAMES[run.strategy]}, t = {t0:.0f}-{t0 + 40:.0f} s',
                            s['traj_id'][mask], s['traj_pos'][mask], None, None))
         scn = star[0].scenario()
         band = (scn.airspace.layers[0].z_min_m, scn.airspace.layers[0].z_max_m)
@@ -539,6 +554,7 @@ def section_no_fly(out, fig_dir, profile):
                   'trajectories',
                   ['seed', 'closure [s]', 'inside at closing', 'seconds until empty',
                    'max inside after emptied', 'entered while closed',
+                   'deepest entry [m]',
                    'mean accumulation before / during / after', 'agreement'])
     for run in dyn:
         scn = run.scenario()
@@ -556,6 +572,15 @@ def section_no_fly(out, fig_dir, profile):
         clear_s = float(empty[0] * dt) if len(empty) else math.nan
         after = counts[empty[0]:] if len(empty) else counts
         entered = set().union(*per_step.values()) - at_close if per_step else set()
+        depth = 0.0
+        if entered:
+            ts = run.series
+            m = (np.isin(ts['traj_id'], list(entered)) & (ts['traj_step'] * dt >= start)
+                 & (ts['traj_step'] * dt < end))
+            p = ts['traj_pos'][m]
+            reg = airspace.region_of(p)
+            hit = np.isin(reg, list(closure.region_ids))
+            depth = float(_depth_m(airspace, p[hit], reg[hit]).max()) if hit.any() else 0.0
         acc = run.series['region_accumulation'][:, list(closure.region_ids)].sum(axis=1)
         span = k1 - k0
         before = acc[max(0, k0 - span):k0].mean() if k0 > 0 else math.nan
@@ -563,7 +588,7 @@ def section_no_fly(out, fig_dir, profile):
         after_acc = acc[k1:k1 + span].mean() if len(acc) > k1 else math.nan
         ok = not entered and len(empty) and int(after.max(initial=0)) == 0
         table.add(run.seed, f'{start:.0f}-{end:.0f}', len(at_close), fmt(clear_s),
-                  int(after.max(initial=0)), len(entered),
+                  int(after.max(initial=0)), len(entered), fmt(depth, 3),
                   f'{fmt(before, 3)} / {fmt(during, 3)} / {fmt(after_acc, 3)}',
                   'yes (zero after the first replan has emptied it)' if ok else 'NO')
         if run is dyn[0]:
