@@ -48,6 +48,9 @@ ORCA_DESCRIPTIONS = {
 }
 
 
+_WARMED = set()     # ORCA dimensions whose kernels this process has run once
+
+
 class AgentGroup(Node):
     """One rclpy Node serving the agents of the aircraft ``select(id)`` picks."""
 
@@ -61,6 +64,7 @@ class AgentGroup(Node):
             waypoint_capture_radius_m=settings['waypoint_capture_radius_m'],
             arrival_radius_m=settings['arrival_radius_m'],
             control_gain_per_s=settings['control_gain_per_s'])
+        self.warm_up(settings)
         self.plans = {}                 # id -> (origin, destination) of flights we may host
         self.flying = set()             # hosted ids in the last traffic
         self.done = set()               # hosted ids that arrived (never hosted again)
@@ -79,6 +83,24 @@ class AgentGroup(Node):
         if guidance_sync:
             self.create_subscription(GuidanceStatus, contract.GUIDANCE_STATUS.name,
                                      self.on_status, contract.GUIDANCE_STATUS.qos)
+
+    @staticmethod
+    def warm_up(settings):
+        """Compile (or load from numba's cache) the ORCA kernels before subscribing, so the
+        first traffic step is not answered late: the simulator waits for our subscription."""
+        if settings['dim'] in _WARMED:
+            return
+        _WARMED.add(settings['dim'])
+        probe = AvoidanceAgents(settings['orca'], settings['dim'],
+                                airspace=Airspace(settings['airspace']),
+                                control_gain_per_s=settings['control_gain_per_s'])
+        config = settings['airspace']
+        z = config.layers[0].z_m
+        positions = np.array([[0.0, 0.0, z], [150.0, 0.0, z]])
+        for aircraft_id, (start, goal) in enumerate(zip(positions, positions[::-1])):
+            probe.set_path(aircraft_id, np.vstack([start, goal]))
+        probe.commands(np.arange(2), np.arange(2), positions,
+                       np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0]]))
 
     def on_plans(self, msg):
         plans = flight_plans_from_msg(msg)
