@@ -17,10 +17,11 @@ EXPECTED_FIGURES = {
     'fig_flow_density.png', 'fig_trajectories_star_3d_200.png', 'fig_heatmaps_single_layer.png',
     'fig_heatmaps_two_layer.png', 'fig_trajectories_two_layer.png', 'fig_no_fly_timeline.png',
     'fig_heatmaps_no_fly.png', 'fig_no_fly_subcells.png', 'fig_gap_time_and_cost.png',
-    'fig_gap_paths.png', 'anim_plus_2d.gif'}
+    'fig_gap_paths.png', 'anim_plus_3d_200.gif'}
 EXPECTED_TABLES = {
     'table_motivating', 'table_intersection_accumulation', 'table_mfd_critical_points',
-    'table2_capacity', 'table3_metrics', 'table_two_layer', 'table_no_fly_dynamic',
+    'table2_capacity', 'table3_metrics', 'table3_metrics_x2', 'table_two_layer',
+    'table_two_layer_x2', 'table_no_fly_dynamic',
     'table_no_fly_subcells', 'table_gap', 'parameters_common', 'parameters_per_scenario'}
 
 
@@ -70,7 +71,7 @@ def test_tiny_pipeline_writes_every_figure_and_table_and_references_them(tiny_ou
 def test_table3_is_recomputed_from_the_stored_metrics(tiny_out, tmp_path):
     out = _copy(tiny_out, tmp_path)
     profile = experiments.load_profile('tiny')
-    runs = experiments.load_runs(out, 'near_critical', strategy='guidance')
+    runs = experiments.load_runs(out, 'near_critical', 'plus_2d_near_critical', 'guidance')
     assert len(runs) == len(profile.seeds)
     key = 'average_travel_speed_mps'
     assert all(r.metrics[key] is not None for r in runs)     # every tiny run has flights
@@ -88,8 +89,8 @@ def test_table3_is_recomputed_from_the_stored_metrics(tiny_out, tmp_path):
                                                                                  'travel'))
     edited = np.mean([1234.5] + [r.metrics[key] for r in runs[1:]])
     assert _mean_of(row['proposed (ours)']) == pytest.approx(edited, rel=1e-3)
-    base = {r.seed: r.metrics[key] for r in experiments.load_runs(out, 'near_critical',
-                                                                  strategy='baseline')}
+    base = {r.seed: r.metrics[key] for r in experiments.load_runs(
+        out, 'near_critical', 'plus_2d_near_critical', 'baseline')}
     change = np.mean([100 * (1234.5 - base[runs[0].seed]) / base[runs[0].seed]] +
                      [100 * (r.metrics[key] - base[r.seed]) / base[r.seed] for r in runs[1:]])
     assert _mean_of(row['change (ours, paired)']) == pytest.approx(change, rel=5e-3)  # 3 digits

@@ -56,10 +56,11 @@ SPINDLE_SUBCELLS = ((4, (0,)), (0, (0, 3)), (1, (3,)))
 
 # Wall time of one run at time_scale 1 on this 2-core machine [s] (measured with another job
 # running beside it; see docs/reproduce.md): the basis of the estimate printed up front.
-_EST_RUN_S = {'2d': 6.0, '3d_100': 12.0, '3d_200': 22.0, 'plus_2d_near_critical': 2.0,
-              'two_layer': 5.0, 'single_layer_r10_r16': 2.5, 'no_fly_zone': 4.0,
-              'no_fly_subcell': 2.0, 'no_fly_hexagons': 2.0, 'uniform_od_20': 0.6,
-              'directional_od_20': 0.8}
+_EST_RUN_S = {'2d': 5.0, '3d_100': 10.0, '3d_200': 13.0, 'plus_2d_near_critical': 1.4,
+              'plus_2d_near_critical_x2': 2.2, 'two_layer': 3.0, 'two_layer_x2': 10.5,
+              'single_layer_r10_r16': 2.0, 'single_layer_r10_r16_x2': 5.3, 'no_fly_zone': 3.0,
+              'no_fly_subcell': 1.2, 'no_fly_hexagons': 1.2, 'uniform_od_20': 0.3,
+              'directional_od_20': 0.4}
 _EST_STARTUP_S = 6.0          # per worker process: imports and numba cache loads [s]
 
 
@@ -284,6 +285,22 @@ def _prepare(data: dict, profile: Profile, scaled: bool, keep_trajectories: bool
     return data
 
 
+SENSITIVITY_DEMAND_FACTOR = 2.0     # the one extra demand level of experiments 4 and 5
+
+
+def demand_scaled(data: dict, factor: float, name: str) -> dict:
+    """A copy of a scenario mapping with every inflow rate multiplied by ``factor``."""
+    data = copy.deepcopy(data)
+    data['name'] = name
+    data['description'] = f'{data.get("description", "")} [demand x {factor:g}]'
+    for stream in data['demand'].get('inflow') or []:
+        if 'rate_per_s' in stream:
+            stream['rate_per_s'] = float(stream['rate_per_s']) * factor
+        if 'profile' in stream:
+            stream['profile'] = [[t, float(r) * factor] for t, r in stream['profile']]
+    return data
+
+
 def _subcell_scenarios(profile: Profile) -> list[tuple[str, dict]]:
     """Static no-fly zone through R0, R1, R4 as triangular sub-cells (the spindle) and as the
     union of whole hexagons, with the same demand: OD uniform over the ring-2 regions."""
@@ -346,11 +363,19 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS) -> list[RunSpec]:
             for band in BANDS:
                 add('intersections', f'{shape}_{band}', ('baseline', 'guidance'), scaled=True,
                     trajectories_for=profile.trajectory_seeds)
+    x2 = f'_x{SENSITIVITY_DEMAND_FACTOR:g}'
     if 'near_critical' in experiments:
         add('near_critical', 'plus_2d_near_critical', ('baseline', 'guidance'), scaled=True)
+        name = 'plus_2d_near_critical' + x2
+        add('near_critical', (name, demand_scaled(_scenario_dict('plus_2d_near_critical'),
+                                                  SENSITIVITY_DEMAND_FACTOR, name)),
+            ('baseline', 'guidance'), scaled=True)
     if 'two_layer' in experiments:
-        add('two_layer', 'single_layer_r10_r16', ('guidance',), scaled=True)
-        add('two_layer', 'two_layer', ('guidance',), scaled=True)
+        for stem in ('single_layer_r10_r16', 'two_layer'):
+            add('two_layer', stem, ('guidance',), scaled=True)
+            add('two_layer', (stem + x2, demand_scaled(_scenario_dict(stem),
+                                                       SENSITIVITY_DEMAND_FACTOR, stem + x2)),
+                ('guidance',), scaled=True)
     if 'no_fly' in experiments:
         add('no_fly', 'no_fly_zone', ('guidance',), scaled=True)
         for item in _subcell_scenarios(profile):

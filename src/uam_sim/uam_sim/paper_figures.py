@@ -361,56 +361,68 @@ def subcell_picture(airspace, closed_subcells, freed_regions, panels, out_path,
     return _save(fig, out_path)
 
 
-def animation_gif(airspace, traj_step, traj_id, traj_pos, dt_s, out_path, title,
-                  frames: int = 80, fps: int = 8, closures=()) -> pathlib.Path:
-    """Animated view of one run: aircraft over the hexagons, coloured by altitude (GIF).
+def animation_gif(airspace, panels, dt_s, out_path, title, frames: int = 60, fps: int = 6,
+                  closures=()) -> pathlib.Path:
+    """Animated view of runs side by side: aircraft over the hexagons, coloured by altitude.
 
     Args:
-        closures: (region_ids, start_s, end_s) shown hatched while closed.
+        panels: list of (panel title, traj_step (M,), traj_id (M,), traj_pos (M, 3)).
+        dt_s: step [s].
+        closures: (region_ids, start_s, end_s) shown shaded while closed.
     """
     from matplotlib.animation import FuncAnimation, PillowWriter
-    steps = np.asarray(traj_step)
-    pos = np.asarray(traj_pos, dtype=float)
-    last = int(steps.max()) if len(steps) else 0
+    last = max((int(np.max(p[1])) for p in panels if len(p[1])), default=0)
     chosen = np.unique(np.linspace(0, last, frames).astype(int))
-    by_step = {int(k): pos[steps == k] for k in chosen}
-    fig, ax = plt.subplots(figsize=(5.0 * (1.9 if airspace.n_layers > 1 else 1), 5.0))
-    draw_regions(ax, airspace, labels=False)
+    wide = 1.9 if airspace.n_layers > 1 else 1.0
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.3 * wide * len(panels) + 0.8, 4.6),
+                             squeeze=False, layout='constrained')
     z_lo, z_hi = float(airspace.layer_z_min_m.min()), float(airspace.layer_z_max_m.max())
     if z_hi <= z_lo:
         z_lo, z_hi = z_lo - 1, z_hi + 1
-    scatter = ax.scatter([], [], s=8, c=[], cmap='viridis', vmin=z_lo, vmax=z_hi)
-    fig.colorbar(scatter, ax=ax, label='altitude z [m]', shrink=0.8)
-    hatches = []
-    for regions, _, _ in closures:
-        for r in regions:
-            v = airspace.hexagon_vertices(r)[:, :2]
-            (patch,) = ax.fill(v[:, 0], v[:, 1], facecolor='red', alpha=0.25, visible=False)
-            hatches.append(patch)
-    label = ax.set_title(title, fontsize=9)
     offsets = layer_offsets(airspace)
+    layer_z = airspace.centres[np.searchsorted(airspace.region_layer,
+                                               np.arange(airspace.n_layers)), 2]
+    artists = []
+    for ax, (panel_title, steps, _, pos) in zip(axes[0], panels):
+        draw_regions(ax, airspace, labels=False)
+        ax.set_xticks([])
+        ax.set_yticks([])
+        scatter = ax.scatter([], [], s=7, c=[], cmap='viridis', vmin=z_lo, vmax=z_hi)
+        patches = []
+        for regions, _, _ in closures:
+            for r in regions:
+                v = airspace.hexagon_vertices(r)[:, :2]
+                (patch,) = ax.fill(v[:, 0], v[:, 1], facecolor='red', alpha=0.25,
+                                   visible=False)
+                patches.append(patch)
+        steps = np.asarray(steps)
+        by_step = {int(k): np.asarray(pos, dtype=float)[steps == k] for k in chosen}
+        artists.append((ax, panel_title, scatter, patches, by_step))
+    fig.colorbar(artists[0][2], ax=axes[0].tolist(), label='altitude z [m]', shrink=0.8)
+    fig.suptitle(title, fontsize=9)
 
     def update(k):
-        p = by_step[int(k)]
-        if airspace.n_layers > 1 and len(p):
-            layer_z = airspace.centres[np.searchsorted(airspace.region_layer,
-                                                       np.arange(airspace.n_layers)), 2]
-            layer = np.argmin(np.abs(p[:, 2:3] - layer_z[None]), axis=1)
-            xy = p[:, :2] + offsets[layer]
-        else:
-            xy = p[:, :2]
-        scatter.set_offsets(xy if len(p) else np.zeros((0, 2)))
-        scatter.set_array(p[:, 2] if len(p) else np.zeros(0))
+        out = []
         t = k * dt_s
-        open_now = [start <= t < end for _, start, end in closures]
-        for patch in hatches:
-            patch.set_visible(any(open_now))
-        label.set_text(f'{title}\nt = {t:.0f} s, {len(p)} aircraft')
-        return (scatter, label, *hatches)
+        closed_now = any(start <= t < end for _, start, end in closures)
+        for ax, panel_title, scatter, patches, by_step in artists:
+            p = by_step[int(k)]
+            if airspace.n_layers > 1 and len(p):
+                layer = np.argmin(np.abs(p[:, 2:3] - layer_z[None]), axis=1)
+                xy = p[:, :2] + offsets[layer]
+            else:
+                xy = p[:, :2]
+            scatter.set_offsets(xy if len(p) else np.zeros((0, 2)))
+            scatter.set_array(p[:, 2] if len(p) else np.zeros(0))
+            for patch in patches:
+                patch.set_visible(closed_now)
+            ax.set_title(f'{panel_title}\nt = {t:.0f} s, {len(p)} aircraft', fontsize=8)
+            out += [scatter, *patches]
+        return out
 
     anim = FuncAnimation(fig, update, frames=chosen, blit=False)
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
-    anim.save(out_path, writer=PillowWriter(fps=fps), dpi=70)
+    anim.save(out_path, writer=PillowWriter(fps=fps), dpi=65)
     plt.close(fig)
     return out_path

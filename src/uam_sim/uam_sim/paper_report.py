@@ -481,38 +481,66 @@ def section_intersections(out, fig_dir, profile):
 STRATEGY_NAMES = {'baseline': 'baseline', 'guidance': 'proposed'}
 
 
+X2 = f'_x{ex.SENSITIVITY_DEMAND_FACTOR:g}'
+
+
 def section_near_critical(out):
-    runs = ex.load_runs(out, 'near_critical')
-    b = [r for r in runs if r.strategy == 'baseline']
-    g = [r for r in runs if r.strategy == 'guidance']
     paper = PAPER['table3']
-    table = Table('table3_metrics', 'Demand near the critical flow, baseline vs proposed '
-                  f'(paper {paper["cite"]})',
-                  ['metric', 'baseline (ours)', 'proposed (ours)', 'change (ours, paired)',
-                   'baseline (paper)', 'proposed (paper)', 'change (paper)', 'agreement'])
-    for key, (pb, pg, pc) in ((k, v) for k, v in paper.items() if k != 'cite'):
-        ch = mean_std(paired_changes(b, g, key))
-        table.add(METRIC_LABELS[key], fmt_ms(mean_std(r.metrics.get(key) for r in b)),
-                  fmt_ms(mean_std(r.metrics.get(key) for r in g)), fmt_ms(ch, 3, pct=True),
-                  fmt(pb), fmt(pg), f'{pc:+.1f} %', agreement(ch[0], pc))
-    return [table], [], []
+    tables = []
+    for suffix, key_suffix, what in (
+            ('', '', 'Demand near the critical flow (scenario plus_2d_near_critical)'),
+            (X2, '_x2', f'Sensitivity, not in the paper: the same scenario at '
+             f'{ex.SENSITIVITY_DEMAND_FACTOR:g} x the demand')):
+        runs = ex.load_runs(out, 'near_critical', 'plus_2d_near_critical' + suffix)
+        b = [r for r in runs if r.strategy == 'baseline']
+        g = [r for r in runs if r.strategy == 'guidance']
+        table = Table('table3_metrics' + key_suffix, f'{what}, baseline vs proposed (paper '
+                      f'{paper["cite"]})',
+                      ['metric', 'baseline (ours)', 'proposed (ours)', 'change (ours, paired)',
+                       'baseline (paper)', 'proposed (paper)', 'change (paper)', 'agreement'])
+        for key, (pb, pg, pc) in ((k, v) for k, v in paper.items() if k != 'cite'):
+            ch = mean_std(paired_changes(b, g, key))
+            table.add(METRIC_LABELS[key], fmt_ms(mean_std(r.metrics.get(key) for r in b)),
+                      fmt_ms(mean_std(r.metrics.get(key) for r in g)), fmt_ms(ch, 3, pct=True),
+                      fmt(pb), fmt(pg), f'{pc:+.1f} %', agreement(ch[0], pc))
+        tables.append(table)
+    return tables, [], []
 
 
 def section_two_layer(out, fig_dir, profile):
     runs = ex.load_runs(out, 'two_layer')
+    paper = PAPER['two_layer']
+    tables = []
+    for suffix, key_suffix, what in (
+            ('', '', 'Two-layer vs single-layer network under the same demand (scenario '
+             'files), both with guidance'),
+            (X2, '_x2', f'Sensitivity, not in the paper: both at {ex.SENSITIVITY_DEMAND_FACTOR:g}'
+             ' x the demand')):
+        single = [r for r in runs if r.name == 'single_layer_r10_r16' + suffix]
+        double = [r for r in runs if r.name == 'two_layer' + suffix]
+        table = Table('table_two_layer' + key_suffix, f'{what} (paper {paper["cite"]})',
+                      ['metric', 'single layer (ours)', 'two layers (ours)',
+                       'change (ours, paired)', 'change (paper)', 'agreement'])
+        for key in ('average_min_separation_m', 'average_travel_speed_mps',
+                    'trip_completion_rate_per_s'):
+            ch = mean_std(paired_changes(single, double, key))
+            table.add(METRIC_LABELS[key],
+                      fmt_ms(mean_std(r.metrics.get(key) for r in single)),
+                      fmt_ms(mean_std(r.metrics.get(key) for r in double)),
+                      fmt_ms(ch, 3, pct=True), f'{paper[key]:+.1f} %',
+                      agreement(ch[0], paper[key]))
+        share = []
+        for r in double:
+            acc = r.series['region_accumulation']
+            upper = r.scenario()
+            n_layer = len(acc[0]) // max(len(upper.airspace.layers), 1)
+            total = acc.sum()
+            share.append(100.0 * acc[:, n_layer:].sum() / total if total > 0 else math.nan)
+        table.add('share of aircraft-time in the upper layer [%] (two layers)', '',
+                  fmt_ms(mean_std(share), 3), '', 'most traffic redistributed (no number)', '')
+        tables.append(table)
     single = [r for r in runs if r.name == 'single_layer_r10_r16']
     double = [r for r in runs if r.name == 'two_layer']
-    paper = PAPER['two_layer']
-    table = Table('table_two_layer', 'Two-layer vs single-layer network under the same '
-                  f'oversaturated demand, both with guidance (paper {paper["cite"]})',
-                  ['metric', 'single layer (ours)', 'two layers (ours)',
-                   'change (ours, paired)', 'change (paper)', 'agreement'])
-    for key in ('average_min_separation_m', 'average_travel_speed_mps',
-                'trip_completion_rate_per_s'):
-        ch = mean_std(paired_changes(single, double, key))
-        table.add(METRIC_LABELS[key], fmt_ms(mean_std(r.metrics.get(key) for r in single)),
-                  fmt_ms(mean_std(r.metrics.get(key) for r in double)),
-                  fmt_ms(ch, 3, pct=True), f'{paper[key]:+.1f} %', agreement(ch[0], paper[key]))
     figures = []
     figs = _figs()
     window = profile.heatmap_window_s * profile.time_scale
@@ -541,7 +569,7 @@ def section_two_layer(out, fig_dir, profile):
                                                            s['traj_pos'][mask], None, None)],
                                                fig_dir / 'fig_trajectories_two_layer.png',
                                                'Two-layer network (first part of the run)')))
-    return [table], figures, []
+    return tables, figures, []
 
 
 def section_no_fly(out, fig_dir, profile):
@@ -879,6 +907,17 @@ DISCUSSION = """\
   (`plus_2d_near_critical`, 0.16 aircraft/s in total) is set from our own measured critical
   inflow (docs/simulator.md); at it our baseline is close to free flow, so effects are small.
   The paper's baseline speed of 11.39 m/s (57 % of v_max) indicates a more congested point.
+- **Sensitivity at twice the demand** (tables `table3_metrics_x2`, `table_two_layer_x2`; not
+  in the paper, and reported beside, not instead of, the scenario files' level): the factor 2
+  is fixed in `experiments.SENSITIVITY_DEMAND_FACTOR` and applied to every stream alike. It
+  shows how strongly our effects depend on where the demand sits relative to capacity; compare
+  our baseline speed there with the paper's 11.39 m/s to see which level is closer to theirs.
+- **Two-layer network**: the share of aircraft-time in the upper layer (last row of the
+  two-layer tables) shows how much traffic the planner moves up through the tubes. The paper
+  reports most traffic redistributed; where our share is small, the planner's cost (Alg. 3
+  with the speed rule) sees no saving in climbing 200 m and back for OD pairs sitting on the
+  tube regions themselves unless the lower layer is well past N_cr, and where the single layer
+  still flies near v_max there is nothing to relieve.
 - **Computational efficiency** is steps per wall second of the whole loop. The paper's 0.91 vs
   4.85 iterations/s comes from a Python 3.7 implementation where ORCA dominated; here ORCA is
   compiled (numba) and cheap, so the planner's cost is not hidden by a saving in collision
@@ -981,18 +1020,16 @@ def build_report(out, profile, gif: bool = True, timing: dict | None = None,
 
 
 def _animation(out, fig_dir, profile):
-    """GIF of the first stored run with trajectories of the dynamic no-fly-zone experiment, or
-    else of the '+' 2D guidance run."""
-    for exp, name, strategy in (('intersections', 'plus_2d', 'guidance'),
-                                ('no_fly', 'no_fly_zone', 'guidance')):
-        runs = ex.load_runs(out, exp, name, strategy)
-        if runs and len(runs[0].series.get('traj_step', ())):
-            run = runs[0]
-            scn = run.scenario()
-            closures = [(c.region_ids, c.start_s, c.end_s) for c in scn.closures]
-            return _figs().animation_gif(_airspace(run), run.series['traj_step'],
-                                         run.series['traj_id'], run.series['traj_pos'],
-                                         scn.dt_s, fig_dir / f'anim_{name}.gif',
-                                         f'{name} ({STRATEGY_NAMES[strategy]}, seed {run.seed})',
-                                         closures=closures)
-    return None
+    """GIF of the '+' [400, 600] m runs with trajectories, baseline beside proposed."""
+    name = 'plus_3d_200'
+    runs = [ex.load_runs(out, 'intersections', name, strategy) for strategy in
+            ('baseline', 'guidance')]
+    runs = [group[0] for group in runs if group and len(group[0].series.get('traj_step', ()))]
+    if not runs:
+        return None
+    scn = runs[0].scenario()
+    panels = [(STRATEGY_NAMES[r.strategy], r.series['traj_step'], r.series['traj_id'],
+               r.series['traj_pos']) for r in runs]
+    return _figs().animation_gif(_airspace(runs[0]), panels, scn.dt_s,
+                                 fig_dir / f'anim_{name}.gif',
+                                 f'"+" scenario, z in [400, 600] m, seed {runs[0].seed}')
