@@ -1,8 +1,8 @@
 # uam-atm reproduction profile (uam reproduce --profile full). Schema: src/uam_sim/uam_sim/experiments.py
 name: full
-description: 'Every experiment of paper section 3 at the scenario files'' own durations, 5 seeds;
+description: 'Every experiment of paper section 3 at the scenario files'' own durations, 8 seeds;
   planner comparison N = 2..10, 20 OD sets per size'
-seeds: [1, 2, 3, 4, 5]
+seeds: [1, 2, 3, 4, 5, 6, 7, 8]
 time_scale: 1.0
 metrics_window_s: 60.0
 heatmap_window_s: 300.0

@@ -56,11 +56,11 @@ SPINDLE_SUBCELLS = ((4, (0,)), (0, (0, 3)), (1, (3,)))
 
 # Wall time of one run at time_scale 1 on this 2-core machine [s] (measured with another job
 # running beside it; see docs/reproduce.md): the basis of the estimate printed up front.
-_EST_RUN_S = {'2d': 5.0, '3d_100': 10.0, '3d_200': 13.0, 'plus_2d_near_critical': 1.4,
-              'plus_2d_near_critical_x2': 2.2, 'two_layer': 3.0, 'two_layer_x2': 10.5,
-              'single_layer_r10_r16': 2.0, 'single_layer_r10_r16_x2': 5.3, 'no_fly_zone': 3.0,
-              'no_fly_subcell': 1.2, 'no_fly_hexagons': 1.2, 'uniform_od_20': 0.3,
-              'directional_od_20': 0.4}
+_EST_RUN_S = {'2d': 3.2, '3d_100': 6.5, '3d_200': 8.5, 'plus_2d_near_critical': 1.0,
+              'plus_2d_near_critical_x2': 1.5, 'two_layer': 2.0, 'two_layer_x2': 7.0,
+              'single_layer_r10_r16': 1.3, 'single_layer_r10_r16_x2': 3.5, 'no_fly_zone': 2.0,
+              'no_fly_subcell': 0.8, 'no_fly_hexagons': 0.8, 'uniform_od_20': 0.2,
+              'directional_od_20': 0.3}
 _EST_STARTUP_S = 6.0          # per worker process: imports and numba cache loads [s]
 
 
@@ -410,8 +410,8 @@ def _estimate_run_s(spec: RunSpec, profile: Profile) -> float:
 def _estimate_gap_s(settings: GapSettings) -> float:
     total = 0.0
     for n in settings.sizes:
-        space = 6.0 ** n / 10.0                       # typical joint space (measured ~1e5 at 10)
-        enum_s = 3e-6 * space if space <= settings.enumerate_max_space else 0.0
+        space = 1500.0 * 3.2 ** (n - 6)    # joint space, measured ~1.5e3 at N = 6, ~1.5e5 at 10
+        enum_s = 5e-7 * space if space <= settings.enumerate_max_space else 0.0   # ~0.4 us/state
         total += settings.sets_per_size * (0.02 + 2 * enum_s)
     return total
 

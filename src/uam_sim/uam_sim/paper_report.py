@@ -294,7 +294,7 @@ def section_intersections(out, fig_dir, profile):
                 window = profile.heatmap_window_s * profile.time_scale
                 times, means = figs.snapshot_means(run.series['region_accumulation'], scn.dt_s,
                                                    scn.duration_s, window)
-                rows.append((f'{ex.SHAPE_LABELS[shape]} {strategy}', means))
+                rows.append((f'{ex.SHAPE_LABELS[shape]} {STRATEGY_NAMES[strategy]}', means))
         if rows:
             name = f'fig_heatmaps_{band}.png'
             figures.append((name, f'Regional accumulation, {ex.BAND_LABELS[band]}: baseline '
@@ -810,8 +810,16 @@ def parameter_tables(out) -> list[Table]:
                 orca = scn.aircraft.orca
                 for field_name in OrcaParams.__dataclass_fields__:
                     flat[f'resolved.orca.{field_name}'] = getattr(orca, field_name)
-                flat['resolved.departure_clearance_m'] = getattr(scn.demand,
-                                                                 'departure_clearance_m', 'n/a')
+                flat['resolved.demand.departure_clearance_m'] = scn.demand.departure_clearance_m
+                flat['resolved.demand.min_spawn_separation_m'] = \
+                    scn.demand.min_spawn_separation_m
+                flat['resolved.stop_when_all_arrived'] = scn.stop_when_all_arrived
+                flat['resolved.guidance.planner_params'] = json.dumps(
+                    scn.guidance.planner_kwargs()) + ' (empty = planner defaults)'
+                n_cr = np.unique(np.round(_airspace(run).critical_accumulation, 4))
+                flat['resolved.airspace.critical_accumulation (N_cr of the speed rule)'] = \
+                    ', '.join(f'{v:g}' for v in n_cr)
+                flat['resolved.airspace.max_speed_mps'] = scn.airspace.max_speed_mps
                 scenarios[(exp, run.name)] = flat
     common = Table('parameters_common', 'Parameters shared by every run (resolved defaults '
                    'included)', ['key', 'value'])
