@@ -13,7 +13,7 @@ COMMANDS = {
     'run': ('uam_sim.launcher', 'run a scenario through the distributed ROS 2 system, '
                                 'recorded to MCAP, with its report'),
     'batch': ('uam_sim.batch', 'run scenarios in-process (no ROS), several seeds in parallel'),
-    'report': ('uam_sim.report', 'metrics and figures from an MCAP recording or a run directory'),
+    'report': ('uam_sim.report', 'metrics and figures from an MCAP recording alone'),
     'replay': ('uam_sim.replay', 'republish an MCAP recording with /clock'),
     'reproduce': ('uam_sim.reproduce', "run the paper's experiments and write the report "
                                        '(figures and tables beside the paper\'s)'),
