@@ -274,3 +274,30 @@ def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenari
     np.testing.assert_allclose(d_pos, r_pos, rtol=0, atol=1e-6)
     if 'plus_3d' in scenario:
         assert np.ptp(r_pos[:, 2]) > 20.0, 'a 3D run must use the altitude band'
+
+
+def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_path):
+    import signal
+    from uam_sim.recording import recording_info
+    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
+               '--mode', 'realtime', '--rate', '1']
+    launcher = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    lines = []
+    deadline = time.monotonic() + 120
+    for line in launcher.stdout:          # wait until the simulation is stepping
+        lines.append(line)
+        if 'steps/s' in line or time.monotonic() > deadline:
+            break
+    children = [int(p) for p in pathlib.Path(f'/proc/{launcher.pid}/task/{launcher.pid}/children')
+                .read_text().split()]
+    assert len(children) >= 5, ''.join(lines)    # recorder, guidance, 2 hosts, sim
+    launcher.send_signal(signal.SIGINT)
+    output, _ = launcher.communicate(timeout=60)
+    assert launcher.returncode == 1, output[-3000:]      # interrupted: not a finished run
+    assert 'interrupted' in output
+    for pid in children:
+        assert not pathlib.Path(f'/proc/{pid}').exists() or \
+            'Z' in pathlib.Path(f'/proc/{pid}/stat').read_text().split()[2], f'{pid} still runs'
+    info = recording_info(tmp_path / 'run.mcap')
+    assert info.complete and info.topics['/uam/traffic'].message_count > 0
