@@ -301,3 +301,34 @@ def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_
             'Z' in pathlib.Path(f'/proc/{pid}/stat').read_text().split()[2], f'{pid} still runs'
     info = recording_info(tmp_path / 'run.mcap')
     assert info.complete and info.topics['/uam/traffic'].message_count > 0
+
+
+def test_scheduled_no_fly_zone_is_applied_through_the_service_as_in_batch(ros_env, tmp_path):
+    """The simulator closes R0 at t = 40 s through guidance's service: same run as in-process,
+    and after the replan at the closing step no aircraft enters R0 until it reopens."""
+    path = ROOT / 'test' / 'scenarios' / 'default_with_closure.yaml'
+    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(path), '--out', str(tmp_path),
+               '--timeout', '250']
+    done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stdout[-5000:]
+    assert 't = 40 s: closing regions [0]' in done.stdout
+    assert 't = 140 s: opening regions [0]' in done.stdout
+    from uam_sim import batch
+    reference = batch.run(str(path), out_dir=None, progress=False)
+    d = sorted_trajectories(np.load(tmp_path / 'timeseries.npz'))
+    r = sorted_trajectories(reference.timeseries)
+    np.testing.assert_array_equal(d[1], r[1])
+    np.testing.assert_allclose(d[2], r[2], rtol=0, atol=1e-6)
+    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path / 'run.mcap',
+                                                             '/uam/traffic')}
+    inside_at_close = set(traffic[40].ids[traffic[40].regions == 0].tolist())
+    entered = set()
+    for step in range(41, 140):
+        if step in traffic:
+            now = traffic[step]
+            entered |= set(now.ids[now.regions == 0].tolist()) - inside_at_close
+    assert not entered, f'aircraft {sorted(entered)} entered R0 while it was closed'
+    # and R0 is used again once it reopens, or at least before it closed (not vacuous)
+    used_before = set().union(*(set(traffic[s].ids[traffic[s].regions == 0].tolist())
+                                for s in range(0, 40) if s in traffic))
+    assert used_before, 'R0 was never used before closing: the test would prove nothing'
