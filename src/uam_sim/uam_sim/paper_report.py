@@ -223,6 +223,42 @@ def _inside_counts(airspace, run, regions, start_s, end_s):
     return per_step
 
 
+EN_ROUTE_EXCLUSION_M = 250.0     # one region radius around each origin and destination
+
+
+def en_route_min_separation_m(series: dict, exclusion_m: float = EN_ROUTE_EXCLUSION_M
+                              ) -> float:
+    """Average minimum separation counting only en-route samples [m].
+
+    Like ``average_min_separation_m`` (per aircraft, the minimum over its flight of the distance
+    to the nearest other active aircraft, averaged over aircraft), but an aircraft's samples
+    within ``exclusion_m`` of its own origin or destination are left out (neighbours are all
+    active aircraft). This separates what the traffic management does from the spacing imposed
+    at departure and arrival. NaN without trajectories.
+    """
+    from scipy.spatial import cKDTree
+    steps, ids, pos = series.get('traj_step'), series.get('traj_id'), series.get('traj_pos')
+    if steps is None or not len(steps):
+        return math.nan
+    origins, destinations = series['flight_origins_m'], series['flight_destinations_m']
+    best = np.full(len(origins), np.inf)
+    order = np.argsort(steps, kind='stable')
+    steps, ids, pos = steps[order], ids[order], pos[order]
+    bounds = np.flatnonzero(np.diff(steps)) + 1
+    for idx in np.split(np.arange(len(steps)), bounds):
+        if len(idx) < 2:
+            continue
+        p, i = pos[idx], ids[idx]
+        en_route = ((np.linalg.norm(p - origins[i], axis=1) > exclusion_m)
+                    & (np.linalg.norm(p - destinations[i], axis=1) > exclusion_m))
+        if not en_route.any():
+            continue
+        dist, _ = cKDTree(p).query(p[en_route], k=2)
+        np.minimum.at(best, i[en_route], dist[:, 1])
+    finite = best[np.isfinite(best)]
+    return float(finite.mean()) if len(finite) else math.nan
+
+
 def _depth_m(airspace, positions, regions) -> np.ndarray:
     """Distance of each point inside its region's hexagon from the hexagon's boundary [m]."""
     pts = np.atleast_2d(positions)
@@ -250,6 +286,15 @@ def section_motivating(out, fig_dir):
                   fmt_ms(mean_std(r.metrics.get(key) for r in dirn)),
                   fmt_ms(changes[key], 3, pct=True), f'{paper[key]:+.1f} %',
                   agreement(changes[key][0], paper[key]))
+    en_route = {id(r): en_route_min_separation_m(r.series) for r in uni + dirn}
+    base = {r.seed: en_route[id(r)] for r in uni}
+    ch = mean_std(pct_change(en_route[id(r)], base.get(r.seed)) for r in dirn)
+    table.add(f'Average minimum en-route separation [m] (ours only: samples within '
+              f'{EN_ROUTE_EXCLUSION_M:g} m of origin/destination excluded)',
+              fmt_ms(mean_std(en_route[id(r)] for r in uni)),
+              fmt_ms(mean_std(en_route[id(r)] for r in dirn)), fmt_ms(ch, 3, pct=True),
+              f'{paper["average_min_separation_m"]:+.1f} % (all samples)',
+              agreement(ch[0], paper['average_min_separation_m']))
     figures = []
     if uni and dirn:
         airspace = _airspace(uni[0])
@@ -503,6 +548,16 @@ def section_near_critical(out):
             table.add(METRIC_LABELS[key], fmt_ms(mean_std(r.metrics.get(key) for r in b)),
                       fmt_ms(mean_std(r.metrics.get(key) for r in g)), fmt_ms(ch, 3, pct=True),
                       fmt(pb), fmt(pg), f'{pc:+.1f} %', agreement(ch[0], pc))
+        en_route = {id(r): en_route_min_separation_m(r.series) for r in b + g}
+        base = {r.seed: en_route[id(r)] for r in b}
+        ch = mean_std(pct_change(en_route[id(r)], base.get(r.seed)) for r in g)
+        pb, pg, pc = paper['average_min_separation_m']
+        table.add(f'Average minimum en-route separation [m] (ours only: samples within '
+                  f'{EN_ROUTE_EXCLUSION_M:g} m of origin/destination excluded)',
+                  fmt_ms(mean_std(en_route[id(r)] for r in b)),
+                  fmt_ms(mean_std(en_route[id(r)] for r in g)), fmt_ms(ch, 3, pct=True),
+                  f'{fmt(pb)} (all samples)', f'{fmt(pg)} (all samples)', f'{pc:+.1f} %',
+                  agreement(ch[0], pc))
         tables.append(table)
     return tables, [], []
 
@@ -868,7 +923,19 @@ def _markdown_to_html(markdown: str, title: str) -> str:
             body.append('<ul>' + ''.join(f'<li>{inline(i)}</li>' for i in items) + '</ul>')
             items.clear()
 
+    code = None
     for line in markdown.splitlines():
+        if line.startswith('```'):
+            if code is None:
+                flush()
+                code = []
+            else:
+                body.append('<pre>' + html.escape('\n'.join(code)) + '</pre>')
+                code = None
+            continue
+        if code is not None:
+            code.append(line)
+            continue
         image = re.match(r'^!\[([^\]]*)\]\(([^)]+)\)$', line)
         heading = re.match(r'^(#{1,4}) (.*)$', line)
         if line.startswith('|'):
@@ -884,6 +951,8 @@ def _markdown_to_html(markdown: str, title: str) -> str:
             flush()
             level = len(heading.group(1))
             body.append(f'<h{level}>{inline(heading.group(2))}</h{level}>')
+        elif items and line.startswith('  ') and line.strip():
+            items[-1] += ' ' + line.strip()      # continuation of a list item
         elif line.startswith('- '):
             if para or table:
                 flush()
@@ -905,12 +974,26 @@ def _markdown_to_html(markdown: str, title: str) -> str:
 
 
 DISCUSSION = """\
-- **Why our separation numbers sit near 100 m for both strategies** (Table 3, two-layer):
-  flights depart only once no aircraft is within the departure clearance (2 r_s = 100 m) of
-  their origin (docs/simulator.md), and each aircraft's minimum is taken over its whole flight,
-  so with departures every few seconds from a 150 m disc the minimum is bounded by the spacing
-  at departure for both strategies. The paper's 153.3 m -> 303.9 m cannot arise under that
-  bound; their departure rule is not stated. We did not change the rule to hit the number.
+- **Why our separation numbers sit near 100 m for both strategies** (Tables 1, 3, two-layer):
+  the minimum over a flight is set by its closest encounter, and ORCA resolves an encounter at
+  the boundary of the protected disc, 2 r_s = 100 m, so a single encounter per flight pins the
+  minimum near 100 m whatever happens in the rest of the flight. Flights also depart only once
+  nobody is within 2 r_s of their origin (docs/simulator.md). The en-route rows (samples
+  within one region radius of an aircraft's own origin or destination left out) stay near
+  100 m too, so the departure rule is not the cause: opposing streams share a corridor, and
+  guided paths pass through the same region waypoints in both directions, so nearly every
+  flight meets someone. The paper's proposed-framework value of 303.9 m means that most of
+  its flights never come within 300 m of another aircraft; we cannot tell from the paper how
+  its demand or avoidance produce that. We did not change any rule to hit the number.
+- **Motivating example**: the direction agrees, and the size is smaller, for the reason given
+  in the first point. In the uniform case too, most of the 20 aircraft meet someone once, so
+  both OD patterns end up near the ORCA boundary. The speed effect, which does not saturate
+  like this, is closer to the paper's.
+- **Dynamic no-fly zone entries**: guidance never plans a path into a closed region, but the
+  avoidance layer (ORCA) does not know about closures. An aircraft deflected by a neighbour
+  near the edge of a closed hexagon can cross the edge by a few tens of metres. The "deepest
+  entry" column measures this. A hard geofence constraint in ORCA (like its altitude band)
+  would remove it, and is not implemented.
 - **Table 3's demand**: the paper says only "a fixed level close to the critical flow". Ours
   (`plus_2d_near_critical`, 0.16 aircraft/s in total) is set from our own measured critical
   inflow (docs/simulator.md); at it our baseline is close to free flow, so effects are small.
@@ -934,7 +1017,10 @@ DISCUSSION = """\
   (radius 400 m) around the intersection, pooled over the three scenarios and both strategies;
   the paper's measurement area for the aggregated MFD is not stated. K_jam is extrapolated (the
   fitted curve never reaches zero; defined where Q falls to 5 % of Q(K_cr)) and depends on how
-  far past the critical point the samples go, so it is the least reliable figure.
+  far past the critical point the samples go, so it is the least reliable figure. Because
+  the absolute densities depend on the measurement area, the comparable figure is each value
+  relative to the z = 500 m value (the column "relative to z = 500 m"). It cancels the area
+  and tests the paper's finding that capacity grows with the altitude range.
 - **MFD descending branch**: ORCA at Δt = 1 s lets aircraft squeeze through each other with
   deep penetrations instead of jamming completely (docs/orca.md), so the baseline's outflow
   tends to flatten rather than fall; where the fitted critical point lies beyond the observed
@@ -1022,7 +1108,7 @@ def build_report(out, profile, gif: bool = True, timing: dict | None = None,
     md_path = out / 'report.md'
     md_path.write_text(markdown, encoding='utf-8')
     html_path = out / 'report.html'
-    html_path.write_text(_markdown_to_html(markdown.replace('```', ''),
+    html_path.write_text(_markdown_to_html(markdown,
                                            f'Reproduction ({profile.name})'), encoding='utf-8')
     return {'markdown': md_path, 'html': html_path, 'figures': figures, 'tables': tables}
 
