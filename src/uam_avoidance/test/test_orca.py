@@ -364,6 +364,27 @@ def test_zero_thickness_band_flies_level():
     assert abs(cmd[2]) <= 1e-9 and np.isfinite(cmd).all()
 
 
+def test_zero_thickness_band_off_the_aircraft_altitude_is_still_hard():
+    """A band z_min = z_max away from the aircraft pins v_z = (z_band - z) / dt, with or
+    without traffic: the two antiparallel hard planes touch, and rounding in the projection
+    onto one of them must not make the pair look infeasible (which dropped the band)."""
+    params = OrcaParams()
+    rng = np.random.default_rng(3)
+    for _ in range(3000):
+        z = rng.uniform(300.0, 700.0)
+        band_z = z + rng.uniform(-15.0, 15.0)
+        n_nb = int(rng.integers(0, 3))
+        nb_pos = np.c_[rng.uniform(-180, 180, (n_nb, 2)), rng.uniform(z - 50, z + 50, n_nb)]
+        nb_vel = rng.uniform(-20, 20, (n_nb, 3))
+        cmd, feasible = _orca_velocity(0, [0, 0, z], rng.normal(size=3) * 10,
+                                       rng.normal(size=3) * 20, np.arange(1, n_nb + 1), nb_pos,
+                                       nb_vel, params, dim=3, z_band=(band_z, band_z))
+        want = (band_z - z) / params.time_step_s
+        assert abs(cmd[2] - want) <= 1e-6, (z, band_z, cmd)
+        assert np.linalg.norm(cmd) <= params.max_speed_mps * (1 + 1e-12)
+        if n_nb == 0:
+            assert feasible, (z, band_z, cmd)
+
 # ------------------------------------------------------------------------- deadlock
 
 def test_symmetric_ring_does_not_deadlock():

@@ -25,6 +25,10 @@ BAND_SPEED_FRACTION = 0.999
 DEGENERATE_W = 1e-12
 # Fractional part of id * GOLDEN spreads consecutive ids evenly over [0, 1).
 GOLDEN = 0.6180339887498949
+# numba's on-disk cache of this module is keyed by the hash of this file only, and the kernels
+# here compile orca_lp / neighbours in: bump this after changing either, or the cached kernels
+# keep running the old code. (2: lp2_3d accepts touching antiparallel planes.)
+KERNEL_DEPENDENCIES_REVISION = 2
 
 
 @njit(cache=True)

@@ -269,8 +269,9 @@ def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
             result[1] = cy + s * ry
             result[2] = cz + s * rz
     for i in range(plane_no):
-        if (pn[i, 0] * (pp[i, 0] - result[0]) + pn[i, 1] * (pp[i, 1] - result[1])
-                + pn[i, 2] * (pp[i, 2] - result[2])) > 0.0:
+        violation = (pn[i, 0] * (pp[i, 0] - result[0]) + pn[i, 1] * (pp[i, 1] - result[1])
+                     + pn[i, 2] * (pp[i, 2] - result[2]))
+        if violation > 0.0:
             # result violates plane i: the optimum lies on the line where planes i and
             # plane_no meet
             crx = pn[i, 1] * nz - pn[i, 2] * ny
@@ -278,7 +279,12 @@ def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
             crz = pn[i, 0] * ny - pn[i, 1] * nx
             cr_sq = crx * crx + cry * cry + crz * crz
             if cr_sq <= EPS:
-                return False  # planes plane_no and i are (nearly) parallel
+                # planes plane_no and i are (nearly) parallel: infeasible, unless they touch
+                # and the violation is rounding from the projection onto plane_no (two
+                # opposed planes of a zero-thickness altitude band, as in lp1_3d)
+                if violation <= TOUCH_EPS:
+                    continue
+                return False
             cr = math.sqrt(cr_sq)
             ldir[0] = crx / cr
             ldir[1] = cry / cr
