@@ -54,14 +54,19 @@ CLOSED_REGIONS = (0, 1, 4)                   # the paper's dynamic no-fly zone (
 # R4's east triangle, R0's west and east triangles, R1's west triangle.
 SPINDLE_SUBCELLS = ((4, (0,)), (0, (0, 3)), (1, (3,)))
 
-# Wall time of one run at time_scale 1 on this 2-core machine [s] (measured with another job
-# running beside it; see docs/reproduce.md): the basis of the estimate printed up front.
-_EST_RUN_S = {'2d': 3.2, '3d_100': 6.5, '3d_200': 8.5, 'plus_2d_near_critical': 1.0,
-              'plus_2d_near_critical_x2': 1.5, 'two_layer': 2.0, 'two_layer_x2': 7.0,
-              'single_layer_r10_r16': 1.3, 'single_layer_r10_r16_x2': 3.5, 'no_fly_zone': 2.0,
-              'no_fly_subcell': 0.8, 'no_fly_hexagons': 0.8, 'uniform_od_20': 0.2,
-              'directional_od_20': 0.3}
+# Wall time of one run at time_scale 0.5 on this 2-core machine [s] (the quick profile, two jobs,
+# other jobs beside it): the basis of the estimate printed up front. The cost grows faster than
+# the duration (longer ramps build up more congestion in the baseline): measured x2.5..x5.7 from
+# time_scale 0.5 to 1, hence the exponent.
+_EST_RUN_S = {'2d': 1.45, '3d_100': 3.1, '3d_200': 4.2, 'plus_2d_near_critical': 0.6,
+              'plus_2d_near_critical_x2': 1.0, 'two_layer': 1.1, 'two_layer_x2': 3.2,
+              'single_layer_r10_r16': 0.85, 'single_layer_r10_r16_x2': 2.7, 'no_fly_zone': 1.25,
+              'no_fly_subcell': 0.5, 'no_fly_hexagons': 0.55, 'uniform_od_20': 0.05,
+              'directional_od_20': 0.26}
+_EST_REFERENCE_SCALE = 0.5
+_EST_EXPONENT = 2.2
 _EST_STARTUP_S = 6.0          # per worker process: imports and numba cache loads [s]
+_EST_REPORT_S = 30.0          # figures, GIF and report after the runs [s]
 
 
 class ProfileError(ValueError):
@@ -402,9 +407,11 @@ def resolve_experiments(names) -> tuple[str, ...]:
 
 def _estimate_run_s(spec: RunSpec, profile: Profile) -> float:
     band = next((b for b in BANDS if spec.name.endswith('_' + b)), None)
-    base = _EST_RUN_S.get(spec.name, _EST_RUN_S.get(band, 5.0))
+    base = _EST_RUN_S.get(spec.name, _EST_RUN_S.get(band, 2.0))
+    if spec.experiment == 'motivating':       # not time-scaled; ends when all have arrived
+        return base * min(1.0, float(spec.data['duration_s']) / spec.full_duration_s) + 0.05
     scale = float(spec.data['duration_s']) / max(spec.full_duration_s, 1.0)
-    return base * scale + 0.3
+    return base * (scale / _EST_REFERENCE_SCALE) ** _EST_EXPONENT + 0.05
 
 
 def _estimate_gap_s(settings: GapSettings) -> float:
@@ -418,7 +425,8 @@ def _estimate_gap_s(settings: GapSettings) -> float:
 
 def estimate_s(profile: Profile, specs: list[RunSpec], out: pathlib.Path, jobs: int,
                experiments=EXPERIMENTS) -> tuple[float, float]:
-    """(estimated wall time of what is left [s], of the whole profile [s]) with ``jobs``."""
+    """(estimated wall time of what is left [s], of the whole profile [s]) with ``jobs``,
+    including the report."""
     left = sum(_estimate_run_s(s, profile) for s in specs if not s.done(out))
     whole = sum(_estimate_run_s(s, profile) for s in specs)
     if 'gap' in experiments:
@@ -427,7 +435,8 @@ def estimate_s(profile: Profile, specs: list[RunSpec], out: pathlib.Path, jobs: 
         left += sum(gap / len(profile.gap.sizes) for n in profile.gap.sizes
                     if not gap_path(out, n).is_file())
     workers = max(1, min(jobs, len(specs) or 1))
-    return left / workers + _EST_STARTUP_S, whole / workers + _EST_STARTUP_S
+    fixed = _EST_STARTUP_S + _EST_REPORT_S
+    return left / workers + fixed, whole / workers + fixed
 
 
 # ---------------------------------------------------------------------------------------------

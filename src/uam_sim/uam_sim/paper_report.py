@@ -1075,10 +1075,13 @@ def build_report(out, profile, gif: bool = True, timing: dict | None = None,
                      if profile.duration_cap_s else '') + '. The heat-map window is scaled '
                   'the same way. The `full` profile runs the scenario files as they are.', '']
     if timing:
-        lines += [f'Run time: {timing["ran"]} runs now, {timing["skipped"]} reused from a '
-                  f'previous invocation; measured {timing["measured_runs_s"]:.0f} s for the '
-                  f'runs with {timing["jobs"]} jobs (estimated {timing["estimated_s"]:.0f} s).',
-                  '']
+        measured = timing.get('measured_s')
+        lines += ['Run time on this 2-core machine (shared with other jobs): '
+                  + (f'the command took {measured:.0f} s in all, ' if measured else '')
+                  + f'{timing.get("measured_runs_s", math.nan):.0f} s of it for '
+                  f'{timing.get("ran", "?")} runs with {timing.get("jobs", "?")} jobs '
+                  f'({timing.get("skipped", 0)} runs reused from an earlier invocation); '
+                  f'estimated up front: {timing.get("estimated_s", math.nan):.0f} s.', '']
     for title, (sec_tables, sec_figures, sec_text) in sections:
         lines += [f'## {title}', '']
         for table in sec_tables:

@@ -78,6 +78,10 @@ def main(argv=None) -> int:
                   'skipped': len(result['skipped']), 'failed': result['failed']}
     else:
         timing = None
+        timing_path = out / 'timing.json'
+        if timing_path.is_file():          # show the measured time of the command that ran
+            made = [t for t in json.loads(timing_path.read_text()) if not t.get('report_only')]
+            timing = made[-1] if made else None
     from uam_sim import paper_report
     report = paper_report.build_report(out, profile, gif=not args.no_gif, timing=timing,
                                        total_started=started)
@@ -87,9 +91,11 @@ def main(argv=None) -> int:
     print(f'uam reproduce: measured wall time {_minutes(wall)} (estimated {_minutes(left_s)})')
     timing_path = out / 'timing.json'
     history = json.loads(timing_path.read_text()) if timing_path.is_file() else []
-    history.append({'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
-                    'measured_s': wall, 'report_only': args.report_only,
-                    'experiments': list(chosen)})
+    entry = {'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
+             'measured_s': wall, 'report_only': args.report_only, 'experiments': list(chosen)}
+    if not args.report_only:
+        entry.update({k: timing[k] for k in ('measured_runs_s', 'ran', 'skipped', 'failed')})
+    history.append(entry)
     timing_path.write_text(json.dumps(history, indent=2) + '\n')
     return status
 
