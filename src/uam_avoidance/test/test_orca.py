@@ -272,6 +272,18 @@ def test_symmetric_pair_gets_point_symmetric_commands():
     assert res.velocities[0][1] > 0  # it turns away from the other
 
 
+@pytest.mark.parametrize('gap_m', [150.0, 200.0])
+def test_exact_vertical_head_on_gets_point_symmetric_commands(gap_m):
+    """One above the other, closing along the line of sight (a tube climb meeting a descent):
+    the horizontal escape is shared, each one moving to its own side, not both to +x."""
+    pos = np.array([[0.0, 0.0, 400.0], [0.0, 0.0, 400.0 + gap_m]])
+    vel = np.array([[0.0, 0.0, 20.0], [0.0, 0.0, -20.0]])
+    res = orca_batch([3, 4], pos, vel, vel, PLAIN, dim=3)
+    assert np.isfinite(res.velocities).all()
+    assert np.abs(res.velocities[:, :2]).max() > 1.0     # it does sidestep
+    assert np.allclose(res.velocities[0], -res.velocities[1], atol=1e-12)
+
+
 @FAST
 @given(st.floats(-100, 100), st.floats(-100, 100), st.floats(-100, 100),
        st.sampled_from([2, 3]))

@@ -182,7 +182,9 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
                 h1 = -rp0
                 h_len = math.sqrt(h0 * h0 + h1 * h1)
                 if h_len < DEGENERATE_W:
-                    n0 = 1.0
+                    # vertical line of sight: no "right"; +x for the lower aircraft, -x for
+                    # the upper one, so the shares still add up (reciprocal)
+                    n0 = 1.0 if rp2 > 0.0 else -1.0
                     n1 = 0.0
                 else:
                     n0 = h0 / h_len
