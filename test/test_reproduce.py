@@ -10,6 +10,9 @@ import pytest
 
 from uam_sim import experiments, mfd, paper_report, reproduce
 
+# The tiny runs' few MFD samples are degenerate; scipy's least squares warns while fitting them.
+pytestmark = pytest.mark.filterwarnings('ignore:divide by zero encountered:RuntimeWarning')
+
 EXPECTED_FIGURES = {
     'fig_motivating_trajectories.png', 'fig_heatmaps_2d.png', 'fig_heatmaps_3d_100.png',
     'fig_heatmaps_3d_200.png', 'fig_mfd_plus.png', 'fig_mfd_hash.png', 'fig_mfd_star.png',
