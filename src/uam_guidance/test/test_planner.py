@@ -56,6 +56,22 @@ def test_adjacent_regions_detour_when_straight_leg_cuts_a_closed_cell(air):
     assert not air.segment_cuts_closed(path.waypoints[:-1], path.waypoints[1:]).any()
 
 
+def test_closed_cell_of_another_layer_does_not_cut_a_leg():
+    # As above, but in the two-layer network with the hexagon above R0 (R19) closed and R0
+    # open: the lower-layer leg crosses open airspace and flies straight.
+    air = Airspace(AirspaceConfig.two_layer())
+    air.set_region_closed([19])
+    o = air.centres[1] + [-0.4 * 250, -0.45 * 250, 0]
+    d = air.centres[2] + [-0.8 * 250, 0.1 * 250, 0]
+    assert not air.segment_cuts_closed(o[None], d[None])[0]
+    assert air.segment_cuts_closed(o[None] + [0, 0, 200], d[None] + [0, 0, 200])[0]
+    path = make_planner('fast', air).plan([0], o[None], d[None]).paths[0]
+    assert path.waypoints.shape == (2, 3)
+    air.set_region_closed([0])
+    path = make_planner('fast', air).plan([0], o[None], d[None]).paths[0]
+    assert path.waypoints.shape == (3, 3)
+
+
 def test_altitude_interpolated_within_band():
     air = Airspace(AirspaceConfig(layers=(LayerConfig(500, 400, 600),)))
     o = np.array([[*air.centres[13, :2], 420.0]])

@@ -566,13 +566,19 @@ class Airspace:
             (normals (S, 6, 2), offsets (S, 6)): a point x is inside cell c when
             ``normals[c] @ x <= offsets[c]`` for all six rows (triangles repeat a row).
         """
-        normals, offsets = [], []
+        normals, offsets, _ = self._closed_cells()
+        return normals, offsets
+
+    def _closed_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """closed_cell_halfplanes plus the (S,) layer of every closed cell."""
+        normals, offsets, regions = [], [], []
         closed = self._status.closed_regions
         for rid in np.flatnonzero(closed):
             c = self.centres[rid, :2]
             n6 = np.concatenate([self.direction_unit[:3], -self.direction_unit[:3]])
             normals.append(n6)
             offsets.append(n6 @ c + self.apothem_m)
+            regions.append(rid)
         for rid, s in zip(*np.nonzero(self._status.closed_subcells & ~closed[:, None])):
             c = self.centres[rid, :2]
             angles = np.deg2rad([60.0 * s, 60.0 * s - 120.0, 60.0 * s + 120.0])
@@ -580,15 +586,19 @@ class Airspace:
             off = n3 @ c + np.array([self.apothem_m, 0.0, 0.0])
             normals.append(np.concatenate([n3, n3]))
             offsets.append(np.concatenate([off, off]))
+            regions.append(rid)
         if not normals:
-            return np.zeros((0, 6, 2)), np.zeros((0, 6))
-        return np.array(normals), np.array(offsets)
+            return np.zeros((0, 6, 2)), np.zeros((0, 6)), np.zeros(0, dtype=np.int64)
+        layers = self.region_layer[np.array(regions, dtype=np.int64)]
+        return np.array(normals), np.array(offsets), layers
 
     def segment_cuts_closed(self, starts, ends, margin_m: float = 1e-6) -> np.ndarray:
         """Whether each horizontal segment passes through the interior of a closed cell.
 
-        Touching a closed cell's boundary (within ``margin_m``) does not count. Altitude is
-        ignored (cells are prisms through the whole band).
+        Touching a closed cell's boundary (within ``margin_m``) does not count. Cells are prisms
+        through the whole band of their layer: a segment is tested against the closed cells of
+        the layers its end points are in (of every layer when an end point is in no band, e.g.
+        in a tube); the altitude within the band is ignored.
 
         Args:
             starts, ends: (N, 3) segment end points [m].
@@ -597,11 +607,16 @@ class Airspace:
         Returns:
             (N,) bool.
         """
-        p = self._as_points(starts)[:, :2]
-        q = self._as_points(ends)[:, :2]
-        normals, offsets = self.closed_cell_halfplanes()
+        starts = self._as_points(starts)
+        ends = self._as_points(ends)
+        p, q = starts[:, :2], ends[:, :2]
+        normals, offsets, cell_layer = self._closed_cells()
         if normals.shape[0] == 0 or p.shape[0] == 0:
             return np.zeros(p.shape[0], dtype=bool)
+        layer_p = self.layer_of(starts[:, 2])[:, None]
+        layer_q = self.layer_of(ends[:, 2])[:, None]
+        relevant = ((cell_layer[None, :] == layer_p) | (cell_layer[None, :] == layer_q)
+                    | (layer_p < 0) | (layer_q < 0))                     # (N, C)
         d = q - p
         num = (offsets - margin_m)[None] - np.einsum('ckx,nx->nck', normals, p)  # (N, C, 6)
         den = np.einsum('ckx,nx->nck', normals, d)
@@ -610,5 +625,5 @@ class Airspace:
         t_hi = np.where(den > 0, ratio, np.inf).min(axis=2).clip(max=1.0)
         t_lo = np.where(den < 0, ratio, -np.inf).max(axis=2).clip(min=0.0)
         parallel_out = ((den == 0) & (num < 0)).any(axis=2)
-        hit = (t_hi - t_lo > 1e-12) & ~parallel_out
+        hit = (t_hi - t_lo > 1e-12) & ~parallel_out & relevant
         return hit.any(axis=1)
