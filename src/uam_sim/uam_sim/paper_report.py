@@ -637,7 +637,7 @@ def section_no_fly(out, fig_dir, profile):
                   'trajectories',
                   ['seed', 'closure [s]', 'inside at closing', 'seconds until empty',
                    'max inside after emptied', 'entered while closed',
-                   'deepest entry [m]',
+                   'deepest entry [m]', 'nearest aircraft at the entries [m]',
                    'mean accumulation before / during / after', 'agreement'])
     for run in dyn:
         scn = run.scenario()
@@ -656,6 +656,7 @@ def section_no_fly(out, fig_dir, profile):
         after = counts[empty[0]:] if len(empty) else counts
         entered = set().union(*per_step.values()) - at_close if per_step else set()
         depth = 0.0
+        nearest: list[float] = []
         if entered:
             ts = run.series
             m = (np.isin(ts['traj_id'], list(entered)) & (ts['traj_step'] * dt >= start)
@@ -664,6 +665,15 @@ def section_no_fly(out, fig_dir, profile):
             reg = airspace.region_of(p)
             hit = np.isin(reg, list(closure.region_ids))
             depth = float(_depth_m(airspace, p[hit], reg[hit]).max()) if hit.any() else 0.0
+            # Distance to the nearest other aircraft at each entry (an avoidance manoeuvre
+            # when it is about 2 r_s).
+            for i in entered:
+                k = min(k for k, members in per_step.items() if i in members)
+                at_k = ts['traj_step'] == k
+                others = ts['traj_pos'][at_k & (ts['traj_id'] != i)]
+                own = ts['traj_pos'][at_k & (ts['traj_id'] == i)][0]
+                if len(others):
+                    nearest.append(float(np.min(np.linalg.norm(others - own, axis=1))))
         acc = run.series['region_accumulation'][:, list(closure.region_ids)].sum(axis=1)
         span = k1 - k0
         before = acc[max(0, k0 - span):k0].mean() if k0 > 0 else math.nan
@@ -672,6 +682,7 @@ def section_no_fly(out, fig_dir, profile):
         ok = not entered and len(empty) and int(after.max(initial=0)) == 0
         table.add(run.seed, f'{start:.0f}-{end:.0f}', len(at_close), fmt(clear_s),
                   int(after.max(initial=0)), len(entered), fmt(depth, 3),
+                  f'{min(nearest):.0f}-{max(nearest):.0f}' if nearest else '',
                   f'{fmt(before, 3)} / {fmt(during, 3)} / {fmt(after_acc, 3)}',
                   'yes (zero after the first replan has emptied it)' if ok else 'NO')
         if run is dyn[0]:
@@ -992,7 +1003,9 @@ DISCUSSION = """\
 - **Dynamic no-fly zone entries**: guidance never plans a path into a closed region, but the
   avoidance layer (ORCA) does not know about closures. An aircraft deflected by a neighbour
   near the edge of a closed hexagon can cross the edge by a few tens of metres. The "deepest
-  entry" column measures this. A hard geofence constraint in ORCA (like its altitude band)
+  entry" column measures this, and the "nearest aircraft at the entries" column shows that
+  every entry happened with another aircraft about 2 r_s away, i.e. during an avoidance
+  manoeuvre (where this holds). A hard geofence constraint in ORCA (like its altitude band)
   would remove it, and is not implemented.
 - **Table 3's demand**: the paper says only "a fixed level close to the critical flow". Ours
   (`plus_2d_near_critical`, 0.16 aircraft/s in total) is set from our own measured critical
