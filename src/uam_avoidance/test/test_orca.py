@@ -284,6 +284,27 @@ def test_exact_vertical_head_on_gets_point_symmetric_commands(gap_m):
     assert np.allclose(res.velocities[0], -res.velocities[1], atol=1e-12)
 
 
+@pytest.mark.parametrize('params', [
+    OrcaParams(safety_radius_m=1e4, detection_radius_m=4e4, time_horizon_s=1e-3,
+               time_step_s=1e-3),
+    OrcaParams(safety_radius_m=1e4, detection_radius_m=4e4, max_speed_mps=1e-3)])
+def test_speed_bound_holds_when_constraints_lie_far_beyond_it(params):
+    """r_s / dt many orders above v_max puts the ORCA lines ~1e7 v_max away, where the
+    incremental programs lose digits; the command must still respect the speed bound."""
+    rng = np.random.default_rng(5)
+    v_max = params.max_speed_mps
+    for _ in range(1500):
+        for dim in (2, 3):
+            n = int(rng.integers(1, 5))
+            scale = 10 ** rng.uniform(-3, 4)
+            p = rng.normal(size=3) * scale
+            cmd = orca_velocity(0, p, rng.normal(size=3) * v_max, rng.normal(size=3) * v_max,
+                                np.arange(1, n + 1), p + rng.normal(size=(n, 3)) * scale,
+                                rng.normal(size=(n, 3)) * v_max, params, dim)
+            assert np.isfinite(cmd).all()
+            assert np.linalg.norm(cmd) <= v_max * (1 + 1e-12)
+
+
 @FAST
 @given(st.floats(-100, 100), st.floats(-100, 100), st.floats(-100, 100),
        st.sampled_from([2, 3]))

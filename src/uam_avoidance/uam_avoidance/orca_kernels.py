@@ -25,6 +25,8 @@ BAND_SPEED_FRACTION = 0.999
 DEGENERATE_W = 1e-12
 # Fractional part of id * GOLDEN spreads consecutive ids evenly over [0, 1).
 GOLDEN = 0.6180339887498949
+# A command further than this (relative) outside the speed bound is pulled back onto it.
+SPEED_SLACK_REL = 1e-12
 # numba's on-disk cache of this module is keyed by the hash of this file only, and the kernels
 # here compile orca_lp / neighbours in: bump this after changing either, or the cached kernels
 # keep running the old code. (2: lp2_3d accepts touching antiparallel planes.)
@@ -264,6 +266,19 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
 
 
 @njit(cache=True)
+def _clip_speed(out, v_max):
+    """Pull ``out`` back onto the speed bound when rounding left it outside by more than
+    SPEED_SLACK_REL: the programs lose digits when the constraints lie orders of magnitude
+    beyond v_max (r_s / dt >> v_max, absurd speeds). Ordinary results are never touched."""
+    speed_sq = out[0] * out[0] + out[1] * out[1] + out[2] * out[2]
+    limit = v_max * (1.0 + SPEED_SLACK_REL)
+    if speed_sq > limit * limit:
+        scale = v_max / math.sqrt(speed_sq)
+        for c in range(3):
+            out[c] *= scale
+
+
+@njit(cache=True)
 def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
                 r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
                 sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
@@ -334,6 +349,7 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         out[0] = result[0]
         out[1] = result[1]
         out[2] = 0.0
+        _clip_speed(out, v_max)
         return feasible, n_sel
     n_planes = n_hard + n_sel
     failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
@@ -356,6 +372,7 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
                 result[c] = tie[c]
     for c in range(3):
         out[c] = result[c]
+    _clip_speed(out, v_max)
     return feasible, n_sel
 
 
