@@ -14,7 +14,7 @@ FAST = settings(max_examples=60, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow])
 
 
-def constraints(aircraft_id, p, v, nb_ids, nb_pos, nb_vel, params, dim, band=None):
+def constraints(aircraft_id, p, v, nb_ids, nb_pos, nb_vel, params, dim, band=None, fence=None):
     """The kernel's constraints for one agent: (points, dirs/normals, n_hard)."""
     return orca_kernels.constraints_one(
         dim, aircraft_id, np.asarray(p, float), np.asarray(v, float),
@@ -22,7 +22,8 @@ def constraints(aircraft_id, p, v, nb_ids, nb_pos, nb_vel, params, dim, band=Non
         np.asarray(nb_vel, float).reshape(-1, 3), params.safety_radius_m,
         params.detection_radius_m, params.max_speed_mps, params.time_horizon_s,
         params.time_step_s, params.max_neighbors, band is not None,
-        *(band if band is not None else (0.0, 0.0)))
+        *(band if band is not None else (0.0, 0.0)),
+        np.zeros((0, 3)) if fence is None else np.asarray(fence, float).reshape(-1, 3))
 
 
 def penetrations(points, dirs, v, dim):
@@ -222,7 +223,7 @@ def test_infeasible_commands_minimise_the_maximal_penetration(seed, dim, with_ba
     pref = rng.uniform(-20, 20, 3) * ([1, 1, 1] if dim == 3 else [1, 1, 0])
     band = (450.0, 550.0) if (dim == 3 and with_band) else None
     ids = np.arange(1, n + 1)
-    cmd, feasible = _orca_velocity(
+    cmd, feasible, _ = _orca_velocity(
         0, p, v, pref, ids, nb_pos, nb_vel, params, dim=dim, z_band=band)
     assert np.isfinite(cmd).all()
     assert np.linalg.norm(cmd) <= params.max_speed_mps * (1 + 1e-9)
@@ -242,7 +243,7 @@ def test_infeasible_fallback_still_heads_for_the_goal():
     params = OrcaParams(symmetry_breaking_rad=0.0)
     nb_pos = [[0, 60, 500], [0, -60, 500]]
     nb_vel = [[0, -20, 0], [0, 20, 0]]
-    cmd, feasible = _orca_velocity(
+    cmd, feasible, _ = _orca_velocity(
         0, [0, 0, 500], [0, 0, 0], [20, 0, 0], [1, 2], nb_pos, nb_vel, params)
     assert not feasible
     assert cmd[0] > 5.0  # plain RVO2's fallback would return a velocity ignoring the goal
@@ -409,7 +410,7 @@ def test_zero_thickness_band_off_the_aircraft_altitude_is_still_hard():
         n_nb = int(rng.integers(0, 3))
         nb_pos = np.c_[rng.uniform(-180, 180, (n_nb, 2)), rng.uniform(z - 50, z + 50, n_nb)]
         nb_vel = rng.uniform(-20, 20, (n_nb, 3))
-        cmd, feasible = _orca_velocity(0, [0, 0, z], rng.normal(size=3) * 10,
+        cmd, feasible, _ = _orca_velocity(0, [0, 0, z], rng.normal(size=3) * 10,
                                        rng.normal(size=3) * 20, np.arange(1, n_nb + 1), nb_pos,
                                        nb_vel, params, dim=3, z_band=(band_z, band_z))
         want = (band_z - z) / params.time_step_s

@@ -5,7 +5,8 @@ half-plane (half-space in 3D) of velocities that keep the pair apart for the tim
 each aircraft taking half of the needed change; the command is the velocity closest to the
 preferred one inside all of them and the speed circle (sphere). When no velocity satisfies them
 all, the command minimises the largest penetration. In 3D an altitude band adds hard bounds on
-v_z. The numerics live in the numba kernels of ``orca_kernels`` / ``orca_lp``; both call shapes
+v_z; a geofence (closed airspace) adds hard horizontal half-planes n . v_xy <= offset. The
+numerics live in the numba kernels of ``orca_kernels`` / ``orca_lp``; both call shapes
 here run the same kernel, so they agree exactly. Algorithm, choices and measurements:
 docs/orca.md. No rclpy here: numpy in, numpy out, SI units, ENU frame ``airspace``.
 """
@@ -83,12 +84,43 @@ class OrcaBatchResult:
             (minimal maximal penetration) was used; False for excluded agents too.
         excluded: aircraft id -> reason, for agents that got no command.
         n_neighbours: (M,) number of neighbours each agent used.
+        fence_dropped: (M,) bool, True where the agent's geofence half-planes together with
+            the speed bound (and band) left no velocity, so they were dropped for this call
+            (the band is kept); the caller should report these.
     """
 
     velocities: np.ndarray
     feasible: np.ndarray
     excluded: dict
     n_neighbours: np.ndarray = None
+    fence_dropped: np.ndarray = None
+
+
+# A geofence normal may deviate this much from unit length (it is then renormalised).
+FENCE_NORMAL_TOL = 1e-6
+_NO_FENCE = np.zeros((1, 0, 3))
+
+
+def _fence_rows_ok(rows: np.ndarray) -> np.ndarray:
+    """(..., K, 3) fence rows -> (...,) bool: every row unused (all NaN) or a finite unit
+    normal with a finite offset."""
+    unused = np.isnan(rows).all(axis=-1)
+    finite = np.isfinite(rows).all(axis=-1)
+    norm = np.sqrt(rows[..., 0] ** 2 + rows[..., 1] ** 2)
+    unit = np.abs(norm - 1.0) <= FENCE_NORMAL_TOL
+    return (unused | (finite & unit)).all(axis=-1)
+
+
+def _normalised_fences(rows: np.ndarray) -> np.ndarray:
+    """Copy with the normals scaled to exactly unit length and unused rows all NaN."""
+    out = np.array(rows, dtype=np.float64)
+    norm = np.sqrt(out[..., 0] ** 2 + out[..., 1] ** 2)
+    unused = ~np.isfinite(out).all(axis=-1)
+    with np.errstate(invalid='ignore', divide='ignore'):
+        out[..., 0] /= norm
+        out[..., 1] /= norm
+    out[unused] = np.nan
+    return np.ascontiguousarray(out)
 
 
 def _vector(value, name, who, dim):
@@ -117,7 +149,8 @@ def _band(z_band, who):
 
 
 def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
-                  neighbour_positions, neighbour_velocities, params, dim=2, z_band=None):
+                  neighbour_positions, neighbour_velocities, params, dim=2, z_band=None,
+                  fences=None):
     """Velocity command of one aircraft from its own state and the neighbour states it received.
 
     Args:
@@ -132,6 +165,12 @@ def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour
         dim: 2 (the x, y plane; distances horizontal; commands v_z = 0) or 3.
         z_band: (z_min, z_max) [m], 3D only: the aircraft's altitude band, enforced as hard
             bounds (z_min - z)/dt <= v_z <= (z_max - z)/dt. Ignored in 2D.
+        fences: (K, 3) geofence rows (n_x, n_y, offset) or None: each row is the HARD
+            half-plane n_x v_x + n_y v_y <= offset [m/s] (n a horizontal unit normal, within
+            1e-6, renormalised); a row of NaN is unused. Hard like the band: placed first,
+            never relaxed by the fallback. If they leave no velocity within the speed bound
+            (and band), they are dropped for this call (see _orca_velocity). None, K = 0 or
+            all rows NaN give exactly the result without fences.
 
     Returns:
         (3,) velocity command [m/s]. Only neighbours within detection_radius_m are used, the
@@ -139,15 +178,17 @@ def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour
 
     Raises:
         ValueError naming the aircraft: non-finite state, a neighbour with the aircraft's own
-        id, duplicate or non-finite neighbours, mismatched shapes.
+        id, duplicate or non-finite neighbours, mismatched shapes, a bad fence row.
     """
     return _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
-                          neighbour_positions, neighbour_velocities, params, dim, z_band)[0]
+                          neighbour_positions, neighbour_velocities, params, dim, z_band,
+                          fences)[0]
 
 
 def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
-                   neighbour_positions, neighbour_velocities, params, dim=2, z_band=None):
-    """As orca_velocity, returning (command (3,), feasible)."""
+                   neighbour_positions, neighbour_velocities, params, dim=2, z_band=None,
+                   fences=None):
+    """As orca_velocity, returning (command (3,), feasible, fence_dropped)."""
     _check_dim(dim)
     if not isinstance(params, OrcaParams):
         raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
@@ -175,17 +216,30 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
         raise ValueError(f'{who}: non-finite state of neighbour(s) {nb_ids[bad].tolist()}')
     has_band = dim == 3 and z_band is not None
     z_lo, z_hi = _band(z_band, who) if has_band else (0.0, 0.0)
-    out, feasible = orca_kernels.solve_one(
+    fence = _NO_FENCE[0]
+    if fences is not None:
+        rows = np.asarray(fences, dtype=np.float64)
+        if rows.size == 0:
+            rows = rows.reshape(0, 3)
+        if rows.ndim != 2 or rows.shape[1] != 3:
+            raise ValueError(f'{who}: fences must have shape (K, 3) rows (n_x, n_y, offset), '
+                             f'got {rows.shape}')
+        if not _fence_rows_ok(rows[None])[0]:
+            raise ValueError(f'{who}: fences rows must be all NaN (unused) or a finite unit '
+                             f'normal (n_x, n_y) and a finite offset [m/s], got '
+                             f'{rows.tolist()}')
+        fence = _normalised_fences(rows)
+    out, feasible, dropped = orca_kernels.solve_one(
         dim, int(aircraft_id), p, v, pref, nb_ids, np.ascontiguousarray(nb_pos),
         np.ascontiguousarray(nb_vel), float(params.safety_radius_m),
         float(params.detection_radius_m), float(params.max_speed_mps),
         float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-        float(params.symmetry_breaking_rad), has_band, z_lo, z_hi)
-    return out, bool(feasible)
+        float(params.symmetry_breaking_rad), has_band, z_lo, z_hi, fence)
+    return out, bool(feasible), bool(dropped)
 
 
 def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, z_bands=None,
-               agent_index=None):
+               agent_index=None, fences=None):
     """Velocity commands for many agents at once; neighbours searched among all rows.
 
     Args:
@@ -195,12 +249,17 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
         dim: 2 or 3 (see orca_velocity).
         z_bands: (N, 2) altitude bands (z_min, z_max) [m] or None; 3D only.
         agent_index: (M,) row indices to compute commands for (default: all rows).
+        fences: (N, K, 3) geofence rows per agent or None: fences[i, k] = (n_x, n_y, offset)
+            is the hard half-plane n . v_xy <= offset [m/s] of agent i (see orca_velocity);
+            rows of NaN are unused (agents with fewer than K fences pad with NaN). Only the
+            rows of the agents computed are read. None, K = 0 or all NaN give exactly the
+            result without fences.
 
     Returns:
         OrcaBatchResult. Row r equals orca_velocity for agent agent_index[r] with the other valid
         rows as its neighbours. Rows with non-finite position/velocity are excluded and not
-        seen by others; rows with a non-finite preferred velocity or bad band, and every row
-        whose id appears more than once, are excluded but still seen as traffic.
+        seen by others; rows with a non-finite preferred velocity, bad band or bad fence row,
+        and every row whose id appears more than once, are excluded but still seen as traffic.
     """
     _check_dim(dim)
     if not isinstance(params, OrcaParams):
@@ -229,6 +288,16 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
             raise ValueError(f'z_bands: expected shape ({n}, 2), got {bands.shape}')
     else:
         bands = np.zeros((0, 2))
+    has_fences = fences is not None and np.size(fences) > 0
+    if has_fences:
+        fence_rows = np.asarray(fences, dtype=np.float64)
+        if fence_rows.ndim != 3 or fence_rows.shape[0] != n or fence_rows.shape[2] != 3:
+            raise ValueError(f'fences: expected shape ({n}, K, 3) rows (n_x, n_y, offset), got '
+                             f'{fence_rows.shape}')
+        fence_ok = _fence_rows_ok(fence_rows)
+        fence_rows = _normalised_fences(fence_rows)
+    else:
+        fence_rows = _NO_FENCE
     state_ok = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
     reasons = {}
     for i in np.flatnonzero(~state_ok):
@@ -241,6 +310,10 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
         for i in np.flatnonzero(band_bad):
             reasons.setdefault(i, f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} '
                                   f'(expected finite z_min <= z_max [m])')
+    if has_fences:
+        for i in np.flatnonzero(~fence_ok):
+            reasons.setdefault(i, f'aircraft {ids[i]}: bad fence rows (expected all NaN or a '
+                                  f'finite unit normal and offset) {fence_rows[i].tolist()}')
     uniq, inverse, counts = np.unique(ids, return_inverse=True, return_counts=True)
     for i in np.flatnonzero(counts[inverse] > 1):
         reasons.setdefault(i, f'aircraft {ids[i]}: id appears {counts[inverse[i]]} times in '
@@ -251,18 +324,22 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
     out = np.zeros((run_rows.shape[0], 3))
     feas = np.zeros(run_rows.shape[0], dtype=np.bool_)
     used = np.zeros(run_rows.shape[0], dtype=np.int64)
+    dropped = np.zeros(run_rows.shape[0], dtype=np.bool_)
     if run_rows.shape[0]:
         orca_kernels.solve_batch(
             dim, ids, pos, vel, pref, state_ok, run_rows, float(params.safety_radius_m),
             float(params.detection_radius_m), float(params.max_speed_mps),
             float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-            float(params.symmetry_breaking_rad), has_band, bands, out, feas, used)
+            float(params.symmetry_breaking_rad), has_band, bands, has_fences, fence_rows, out,
+            feas, used, dropped)
     velocities = np.zeros((m, 3))
     feasible = np.zeros(m, dtype=bool)
     n_neighbours = np.zeros(m, dtype=np.int64)
     velocities[row_ok] = out
     feasible[row_ok] = feas
     n_neighbours[row_ok] = used
+    fence_dropped = np.zeros(m, dtype=bool)
+    fence_dropped[row_ok] = dropped
     excluded = {int(ids[r]): reasons[r] for r in rows[~row_ok]}
     return OrcaBatchResult(velocities=velocities, feasible=feasible, excluded=excluded,
-                           n_neighbours=n_neighbours)
+                           n_neighbours=n_neighbours, fence_dropped=fence_dropped)

@@ -29,8 +29,9 @@ GOLDEN = 0.6180339887498949
 SPEED_SLACK_REL = 1e-12
 # numba's on-disk cache of this module is keyed by the hash of this file only, and the kernels
 # here compile orca_lp / neighbours in: bump this after changing either, or the cached kernels
-# keep running the old code. (2: lp2_3d accepts touching antiparallel planes.)
-KERNEL_DEPENDENCIES_REVISION = 2
+# keep running the old code. (2: lp2_3d accepts touching antiparallel planes. 3: geofence
+# half-planes as hard constraints.)
+KERNEL_DEPENDENCIES_REVISION = 3
 
 
 @njit(cache=True)
@@ -222,21 +223,53 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
 
 
 @njit(cache=True)
+def _fence_rows(dim, fence, use_fence, pp, pn, row):
+    """Geofence half-planes n . v_xy <= offset (rows of ``fence``: n_x, n_y, offset; a NaN
+    offset marks an unused row) as hard lines / planes from row ``row``; returns the next row.
+    """
+    if not use_fence:
+        return row
+    for f in range(fence.shape[0]):
+        nx = fence[f, 0]
+        ny = fence[f, 1]
+        offset = fence[f, 2]
+        if offset != offset:
+            continue  # NaN: unused row
+        # the boundary passes through offset * n; v allowed on the side opposite to n
+        pp[row, 0] = offset * nx
+        pp[row, 1] = offset * ny
+        pp[row, 2] = 0.0
+        if dim == 2:
+            # line direction with the allowed side on its left: det(d, P - v) <= 0
+            pn[row, 0] = -ny
+            pn[row, 1] = nx
+        else:
+            # plane normal pointing into the allowed side: -n . (v - P) >= 0
+            pn[row, 0] = -nx
+            pn[row, 1] = -ny
+        pn[row, 2] = 0.0
+        row += 1
+    return row
+
+
+@njit(cache=True)
 def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s, tau, dt,
-                      v_max, has_band, z_lo, z_hi, pp, pn):
+                      v_max, has_band, z_lo, z_hi, fence, use_fence, pp, pn):
     """ORCA lines (2D) or planes (3D) of the selected neighbours into pp/pn; returns n_hard.
 
-    3D with a band: rows 0 and 1 are the hard v_z bounds, the neighbours follow.
+    Hard rows come first: in 3D with a band rows 0 and 1 are the v_z bounds; then the geofence
+    rows (``use_fence``); the neighbours follow.
     """
     combined_r = 2.0 * r_s
     inv_tau = 1.0 / tau
     inv_dt = 1.0 / dt
     if dim == 2:
+        n_hard = _fence_rows(dim, fence, use_fence, pp, pn, 0)
         for k in range(n_sel):
             j = sel_j[k]
             _line_2d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau,
-                     inv_dt, pp, pn, k)
-        return 0
+                     inv_dt, pp, pn, n_hard + k)
+        return n_hard
     n_hard = 0
     if has_band:
         lo = (z_lo - p[2]) * inv_dt
@@ -258,6 +291,7 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
         pn[1, 1] = 0.0
         pn[1, 2] = -1.0
         n_hard = 2
+    n_hard = _fence_rows(dim, fence, use_fence, pp, pn, n_hard)
     for k in range(n_sel):
         j = sel_j[k]
         _plane_3d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau, inv_dt,
@@ -280,9 +314,13 @@ def _clip_speed(out, v_max):
 
 @njit(cache=True)
 def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
-                r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
+                r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi, fence,
                 sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
-    """Velocity command of one agent into ``out`` (3,) [m/s]; returns (feasible, n_used).
+    """Velocity command of one agent into ``out`` (3,) [m/s].
+
+    Returns (feasible, n_used, fence_dropped): fence_dropped is True when the hard set (band,
+    geofence and speed bound) was empty, so the geofence rows were dropped for this step (the
+    band is kept).
 
     Args:
         dim: 2 or 3. own_id: the agent's id. own_row: its row in nb_* (-1 if absent).
@@ -293,7 +331,10 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
             time horizon [s], time step [s]. max_nb: neighbour cap.
         bias: symmetry-breaking angle [rad].
         has_band, z_lo, z_hi: altitude band [m] (3D only).
-        The rest are work buffers (see solve_one for their shapes).
+        fence: (K, 3) geofence rows (n_x, n_y, offset [m/s]): hard n . v_xy <= offset; NaN
+            offset = unused row. K = 0 for none.
+        The rest are work buffers (see solve_one for their shapes; pp..proj_n need
+        max_nb + 2 + K rows).
     """
     n_sel = _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim,
                     sel_d, sel_id, sel_j)
@@ -322,25 +363,38 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         oy = opt[1]
         opt[0] = ca * ox - sa * oy
         opt[1] = sa * ox + ca * oy
+    n_band = 2 if (dim == 3 and has_band) else 0
     n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
-                               tau, dt, v_max, has_band, z_lo, z_hi, pp, pn)
+                               tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
+    fence_dropped = False
     feasible = True
     if dim == 2:
-        n_lines = n_sel
+        n_lines = n_hard + n_sel
         failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
+        if failed < n_hard:
+            # the geofence lines alone leave no velocity inside the speed circle: drop them
+            # (the caller reports it) rather than relax a hard constraint
+            fence_dropped = True
+            n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel,
+                                       r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
+                                       pp, pn)
+            n_lines = n_hard + n_sel
+            failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
         if failed < n_lines:
             feasible = False
-            lp3_2d(pp, pn, n_lines, 0, failed, v_max, result, proj_p, proj_n, keep)
+            lp3_2d(pp, pn, n_lines, n_hard, failed, v_max, result, proj_p, proj_n, keep)
             # goal as tie-breaker: among velocities whose max penetration does not exceed the
             # fallback's, take the one closest to the preferred velocity
             worst = 0.0
-            for k in range(n_lines):
+            for k in range(n_hard, n_lines):
                 worst = max(worst, penetration_2d(pp, pn, k, result[0], result[1]))
             slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
             for k in range(n_lines):
-                # moving the point by slack along the line's normal relaxes it by slack
-                proj_p[k, 0] = pp[k, 0] + slack * pn[k, 1]
-                proj_p[k, 1] = pp[k, 1] - slack * pn[k, 0]
+                # moving the point by slack along the line's normal relaxes it by slack;
+                # hard lines are never relaxed
+                shift = slack if k >= n_hard else 0.0
+                proj_p[k, 0] = pp[k, 0] + shift * pn[k, 1]
+                proj_p[k, 1] = pp[k, 1] - shift * pn[k, 0]
                 proj_n[k, 0] = pn[k, 0]
                 proj_n[k, 1] = pn[k, 1]
             if lp2_2d(proj_p, proj_n, n_lines, v_max, opt, False, tie) == n_lines:
@@ -350,9 +404,17 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         out[1] = result[1]
         out[2] = 0.0
         _clip_speed(out, v_max)
-        return feasible, n_sel
+        return feasible, n_sel, fence_dropped
     n_planes = n_hard + n_sel
     failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
+    if failed < n_hard and n_hard > n_band:
+        # band + geofence empty inside the speed sphere: drop the geofence, keep the band
+        fence_dropped = True
+        n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel,
+                                   r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
+                                   pp, pn)
+        n_planes = n_hard + n_sel
+        failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
     if failed < n_planes:
         feasible = False
         lp4_3d(pp, pn, n_planes, n_hard, failed, v_max, result, proj_p, proj_n, lpt, ldir,
@@ -373,35 +435,41 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
     for c in range(3):
         out[c] = result[c]
     _clip_speed(out, v_max)
-    return feasible, n_sel
+    return feasible, n_sel, fence_dropped
 
 
 @njit(cache=True)
 def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
-              max_nb, bias, has_band, z_lo, z_hi):
-    """Single-agent entry: all given neighbours are candidates. Returns (out (3,), feasible)."""
-    k = max_nb + 2
+              max_nb, bias, has_band, z_lo, z_hi, fence):
+    """Single-agent entry: all given neighbours are candidates.
+
+    ``fence`` is (K, 3) (K = 0 for none). Returns (out (3,), feasible, fence_dropped).
+    """
+    k = max_nb + 2 + fence.shape[0]
     m = max(max_nb, 1)
     n = nb_ids.shape[0]
     cand = np.arange(n)
     out = np.zeros(3)
-    feasible, _ = solve_agent(
+    feasible, _, dropped = solve_agent(
         dim, own_id, -1, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n, r_s, r_d, v_max, tau, dt,
-        max_nb, bias, has_band, z_lo, z_hi, np.empty(m), np.empty(m, dtype=np.int64),
+        max_nb, bias, has_band, z_lo, z_hi, fence, np.empty(m), np.empty(m, dtype=np.int64),
         np.empty(m, dtype=np.int64), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
         np.empty((k, 3)), np.empty((8, 3)), out)
-    return out, feasible
+    return out, feasible, dropped
 
 
 @njit(cache=True)
 def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
-                bias, has_band, bands, out, feasible, n_used):
+                bias, has_band, bands, has_fences, fences, out, feasible, n_used,
+                fence_dropped):
     """Commands for ``rows`` of the fleet; neighbours among rows with ``neighbour_ok``.
 
-    Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts.
+    ``fences`` is (N, K, 3) when ``has_fences`` (row i = agent i's geofence rows), else any
+    (1, 0, 3) array. Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts,
+    fence_dropped (M,).
     """
     order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
-    k = max_nb + 2
+    k = max_nb + 2 + fences.shape[1]
     m = max(max_nb, 1)
     sel_d = np.empty(m)
     sel_id = np.empty(m, dtype=np.int64)
@@ -420,27 +488,31 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
         if has_band:
             z_lo = bands[i, 0]
             z_hi = bands[i, 1]
-        f, n = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand, n_cand,
-                           r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi,
-                           sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out[r])
+        fence = fences[i] if has_fences else fences[0]
+        f, n, d = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand,
+                              n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo,
+                              z_hi, fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec,
+                              out[r])
         feasible[r] = f
         n_used[r] = n
+        fence_dropped[r] = d
 
 
 @njit(cache=True)
 def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt, max_nb,
-                    has_band, z_lo, z_hi):
+                    has_band, z_lo, z_hi, fence):
     """The constraints solve_one would use (for tests): (points, normals-or-directions, n_hard).
 
-    Rows [0, n_hard) are hard, the rest one per selected neighbour, nearest first.
+    Rows [0, n_hard) are hard (band, then geofence), the rest one per selected neighbour,
+    nearest first. ``fence`` is (K, 3) (K = 0 for none).
     """
     m = max(max_nb, 1)
     n = nb_ids.shape[0]
     sel_j = np.empty(m, dtype=np.int64)
     n_sel = _select(p, nb_pos, nb_ids, np.arange(n), n, -1, r_d, max_nb, dim, np.empty(m),
                     np.empty(m, dtype=np.int64), sel_j)
-    pp = np.empty((max_nb + 2, 3))
-    pn = np.empty((max_nb + 2, 3))
+    pp = np.empty((max_nb + 2 + fence.shape[0], 3))
+    pn = np.empty((max_nb + 2 + fence.shape[0], 3))
     n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
-                               tau, dt, v_max, has_band, z_lo, z_hi, pp, pn)
+                               tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
     return pp[:n_hard + n_sel].copy(), pn[:n_hard + n_sel].copy(), n_hard
