@@ -28,11 +28,12 @@ from uam_avoidance.agents import AvoidanceAgents
 from uam_avoidance.orca import OrcaParams
 from uam_guidance import contract
 from uam_guidance.airspace import Airspace, AirspaceConfig
+from uam_guidance.conversions import (apply_airspace_status, commands_to_msg,
+                                      flight_plans_from_msg, paths_from_msg, traffic_from_msg)
 from uam_guidance.parameters import (AIRSPACE_DESCRIPTIONS, airspace_config_from_parameters,
                                      airspace_parameters, dataclass_from_parameters,
                                      dataclass_parameters, declare_parameters)
-from uam_guidance.conversions import (commands_to_msg, flight_plans_from_msg, paths_from_msg,
-                                      traffic_from_msg)
+from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic, VelocityCommands
 
 
@@ -59,8 +60,12 @@ class AgentGroup(Node):
         self.select = select
         self.sender = sender
         self.guidance_sync = guidance_sync
+        # The agents' own copy of the airspace: closed regions and sub-cells are hard limits
+        # for them, kept in line with guidance's through /uam/airspace.
+        self.airspace = Airspace(settings['airspace'])
+        self.airspace_version = 0
         self.agents = AvoidanceAgents(
-            settings['orca'], settings['dim'], airspace=Airspace(settings['airspace']),
+            settings['orca'], settings['dim'], airspace=self.airspace,
             waypoint_capture_radius_m=settings['waypoint_capture_radius_m'],
             arrival_radius_m=settings['arrival_radius_m'],
             control_gain_per_s=settings['control_gain_per_s'])
@@ -80,6 +85,8 @@ class AgentGroup(Node):
                                  contract.FLIGHT_PLANS.qos)
         self.create_subscription(FlightPaths, contract.PATHS.name, self.on_paths,
                                  contract.PATHS.qos)
+        self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
+                                 contract.AIRSPACE.qos)
         if guidance_sync:
             self.create_subscription(GuidanceStatus, contract.GUIDANCE_STATUS.name,
                                      self.on_status, contract.GUIDANCE_STATUS.qos)
@@ -117,7 +124,12 @@ class AgentGroup(Node):
         self.try_process()
 
     def on_status(self, msg):
-        self.acks[int(msg.step)] = int(msg.revision)
+        self.acks[int(msg.step)] = (int(msg.revision), int(msg.status_version))
+        self.try_process()
+
+    def on_airspace(self, msg):
+        apply_airspace_status(self.airspace, msg)
+        self.airspace_version = max(self.airspace_version, int(msg.status_version))
         self.try_process()
 
     def on_traffic(self, msg):
@@ -126,8 +138,8 @@ class AgentGroup(Node):
 
     def _ready(self, traffic, own_ids):
         if self.guidance_sync:
-            revision = self.acks.get(traffic.step)
-            if revision is None or self.paths_revision < revision:
+            ack = self.acks.get(traffic.step)
+            if ack is None or self.paths_revision < ack[0] or self.airspace_version < ack[1]:
                 return False
         for aircraft_id in own_ids:
             if not self.agents.has(int(aircraft_id)) and int(aircraft_id) not in self.plans:

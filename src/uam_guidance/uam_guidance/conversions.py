@@ -198,3 +198,26 @@ def airspace_to_msg(airspace, time_s=0.0):
                    for r in range(airspace.n_regions)]
     msg.tubes = [Tube(region_a=int(a), region_b=int(b)) for a, b in config.tubes]
     return msg
+
+
+def apply_airspace_status(airspace, msg):
+    """Bring an Airspace's closures and N_cr in line with an Airspace message (same geometry).
+
+    Returns:
+        True if anything changed.
+    """
+    before = airspace.status_version
+    for region in msg.regions:
+        r = int(region.id)
+        if not 0 <= r < airspace.n_regions:
+            continue
+        if bool(airspace.closed_regions[r]) != bool(region.closed):
+            airspace.set_region_closed([r], bool(region.closed))
+        wanted = [bool(c) for c in region.closed_subcells]
+        have = [bool(c) for c in airspace.closed_subcells[r]]
+        for s, (w, h) in enumerate(zip(wanted, have)):
+            if w != h:
+                airspace.set_subcells_closed(r, [s], w)
+        if float(airspace.critical_accumulation[r]) != float(region.critical_accumulation):
+            airspace.set_critical_accumulation([r], float(region.critical_accumulation))
+    return airspace.status_version != before

@@ -130,6 +130,7 @@ class GuidanceNode(Node):
             for aircraft_id, reason in sorted(result.failures.items()):
                 self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
         status = GuidanceStatus(step=traffic.step, revision=self.published_revision,
+                                status_version=int(self.airspace.status_version),
                                 replanned=result is not None)
         status.header.stamp = time_msg(traffic.time_s)
         status.header.frame_id = contract.FRAME_ID
