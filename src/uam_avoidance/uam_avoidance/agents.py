@@ -33,11 +33,37 @@ min(v_max, d / dt) so that the command does not overshoot it within one step. OR
 band (dim 3 with an airspace) is the target layer's band widened to include the current
 altitude, so that a climb or descent through a tube stays allowed, and (given the control gain)
 corrected for the velocity lag so that the aircraft's position after the step stays inside.
+
+Geofence (no-fly zones). With an airspace, every closed cell (a closed hexagon, or a closed
+triangular sub-cell of an open hexagon) of the aircraft's own layer (``Airspace.layer_of`` of its
+altitude; none between the bands) becomes one HARD half-plane of ORCA, n . v_xy <= offset, where
+n is the unit vector from the aircraft to the closest point of the cell polygon and
+offset = (d - lag n . v) / (dt - lag) with d = distance to the polygon - FENCE_MARGIN_M: the
+aircraft's position after the step (first-order tracking, lag as for the band; lag = 0 without
+a control gain: offset = d / dt) is at most d further toward the cell, so it stays outside (the
+cell is convex and lies beyond the line n . x = n . p + d + margin). Offsets are kept
+>= -FENCE_TOLERANCE_FRACTION v_max (and at most half the horizontal speed the altitude band
+leaves) so that the hard set stays feasible with the speed bound; the price is that an aircraft
+already within the margin and moving toward the cell may drift further in by at most its lag
+distance (lag v_max = 4 m at l = 5 1/s, dt = 1 s), which the 5 m margin absorbs. A fence with
+offset >= v_max is inactive (the speed bound implies it) and is not passed. An aircraft inside a
+closed cell gets no fence from that cell, so it can leave (guidance routes it out). If ORCA
+finds the hard set empty anyway (several fences around a corner), it drops that aircraft's
+fences for the step and keeps the band; ``fence_drops`` counts these. When nothing is closed no
+fence work is done and ORCA gets ``fences=None`` (results identical to an airspace without the
+feature). Not covered: entering a closed prism vertically (fences are horizontal) and aircraft
+between two bands (no layer, no fences).
 """
 
 import numpy as np
 
 from uam_avoidance.orca import orca_batch, OrcaParams
+
+# Distance kept from a closed cell's boundary [m]; must exceed the lag distance lag * v_max
+# (4 m at the simulator's l = 5 1/s, dt = 1 s) for the guarantee in the module docstring.
+FENCE_MARGIN_M = 5.0
+# Fence offsets are kept >= -this * v_max [m/s] (hard set feasible with the speed bound).
+FENCE_TOLERANCE_FRACTION = 0.05
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -107,6 +133,10 @@ class AvoidanceAgents:
         self._slot: dict[int, int] = {}
         self._free: list[int] = []
         self._allocate(64)
+        self._cells_version = None
+        self._cells = None
+        self.fence_drops = 0                  # agent-steps whose fences ORCA had to drop
+        self.last_fence_dropped: list[int] = []   # aircraft ids of the last commands() call
 
     def _allocate(self, capacity: int) -> None:
         old = getattr(self, '_capacity', 0)
@@ -286,6 +316,130 @@ class AvoidanceAgents:
                                              np.asarray(position, dtype=float).reshape(1, 3))
         return preferred[0], (float(z_bands[0, 0]), float(z_bands[0, 1]))
 
+    def _closed_cells(self):
+        """Closed cells of the airspace, cached per status_version, or None if none is closed.
+
+        Returns (vertices (C, 6, 2) counter-clockwise, triangles repeat their last vertex;
+        layer (C,); centre (C, 2) of the bounding circle; radius (C,) [m]).
+        """
+        airspace = self.airspace
+        version = airspace.status_version
+        if version == self._cells_version:
+            return self._cells
+        closed = np.asarray(airspace.closed_regions, dtype=bool)
+        subcells = np.asarray(airspace.closed_subcells, dtype=bool) & ~closed[:, None]
+        polygons, regions = [], []
+        for rid in np.flatnonzero(closed).tolist():
+            polygons.append(airspace.hexagon_vertices(rid)[:, :2])
+            regions.append(rid)
+        for rid, sub in zip(*np.nonzero(subcells)):
+            tri = airspace.subcell_vertices(int(rid), int(sub))[:, :2]
+            polygons.append(np.vstack([tri, tri[[2, 2, 2]]]))
+            regions.append(int(rid))
+        cells = None
+        if polygons:
+            vertices = np.array(polygons, dtype=float)
+            centre = vertices.mean(axis=1)
+            radius = np.sqrt(((vertices - centre[:, None, :]) ** 2).sum(axis=2)).max(axis=1)
+            layer = np.asarray(airspace.region_layer)[np.array(regions, dtype=np.int64)]
+            cells = (vertices, layer.astype(np.int64), centre, radius)
+        self._cells = cells
+        self._cells_version = version
+        return cells
+
+    def fences(self, positions: np.ndarray, velocities: np.ndarray,
+               z_bands: np.ndarray | None = None) -> np.ndarray | None:
+        """Geofence half-planes of aircraft (module docstring) in orca_batch's layout.
+
+        Args:
+            positions: (M, 3) [m]. velocities: (M, 3) [m/s] (finite).
+            z_bands: (M, 2) the altitude bands handed to ORCA [m] (3D), to keep the fences
+                feasible with the vertical speed the band forces; None in 2D.
+
+        Returns:
+            (M, K, 3) rows (n_x, n_y, offset [m/s]) meaning n . v_xy <= offset, NaN rows
+            unused, ordered by cell; None when no aircraft has an active fence. Each row
+            depends only on that aircraft's own state (subset hosts agree with the fleet).
+        """
+        if self.airspace is None:
+            return None
+        cells = self._closed_cells()
+        if cells is None:
+            return None
+        vertices, cell_layer, centre, radius = cells
+        positions = np.asarray(positions, dtype=float).reshape(-1, 3)
+        velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
+        m = positions.shape[0]
+        if m == 0:
+            return None
+        v_max = self.params.max_speed_mps
+        dt = self.params.time_step_s
+        lag = self._lag_s if self._lag_s is not None else 0.0
+        # a cell further than this cannot give an active fence (offset < v_max)
+        reach = v_max * dt + FENCE_MARGIN_M + lag * v_max + 1.0
+        layer = self.airspace.layer_of(positions[:, 2])
+        xy = positions[:, :2]
+        gap_x = xy[:, None, 0] - centre[None, :, 0]
+        gap_y = xy[:, None, 1] - centre[None, :, 1]
+        near = ((np.sqrt(gap_x * gap_x + gap_y * gap_y) < radius[None, :] + reach)
+                & (layer[:, None] == cell_layer[None, :]) & (layer[:, None] >= 0))
+        agent, cell = np.nonzero(near)          # row-major: by agent, then by cell
+        if agent.size == 0:
+            return None
+        p = xy[agent]                                            # (P, 2)
+        a = vertices[cell]                                       # (P, 6, 2)
+        edge = np.roll(a, -1, axis=1) - a
+        rel_x = p[:, None, 0] - a[:, :, 0]
+        rel_y = p[:, None, 1] - a[:, :, 1]
+        edge_sq = edge[:, :, 0] * edge[:, :, 0] + edge[:, :, 1] * edge[:, :, 1]
+        degenerate = edge_sq <= 0.0
+        safe_sq = np.where(degenerate, 1.0, edge_sq)
+        t = np.clip((rel_x * edge[:, :, 0] + rel_y * edge[:, :, 1]) / safe_sq, 0.0, 1.0)
+        to_x = a[:, :, 0] + t * edge[:, :, 0] - p[:, None, 0]   # aircraft -> closest point
+        to_y = a[:, :, 1] + t * edge[:, :, 1] - p[:, None, 1]
+        dist_edge = np.sqrt(to_x * to_x + to_y * to_y)
+        dist_edge = np.where(degenerate & (np.arange(6) > 0)[None, :], np.inf, dist_edge)
+        cross = edge[:, :, 0] * rel_y - edge[:, :, 1] * rel_x
+        inside = np.where(degenerate, True, cross > 0.0).all(axis=1)
+        k = np.argmin(dist_edge, axis=1)
+        rows = np.arange(agent.size)
+        dist = dist_edge[rows, k]
+        ex = edge[rows, k, 0]
+        ey = edge[rows, k, 1]
+        e_len = np.sqrt(np.where(degenerate[rows, k], 1.0, edge_sq[rows, k]))
+        # on the boundary the direction to the closest point is undefined: the inward normal
+        # of that edge (counter-clockwise polygon: left of the edge)
+        on = dist <= 0.0
+        safe_dist = np.where(on, 1.0, dist)
+        n_x = np.where(on, -ey / e_len, to_x[rows, k] / safe_dist)
+        n_y = np.where(on, ex / e_len, to_y[rows, k] / safe_dist)
+        d = dist - FENCE_MARGIN_M
+        v = velocities[agent]
+        offset = (d - lag * (n_x * v[:, 0] + n_y * v[:, 1])) / (dt - lag)
+        floor = FENCE_TOLERANCE_FRACTION * v_max
+        if z_bands is not None:
+            # the band may force a vertical speed; keep the fences within half of the
+            # horizontal speed it leaves (the band's own bounds stay inside 0.999 v_max)
+            z = positions[agent, 2]
+            bands = np.asarray(z_bands, dtype=float).reshape(-1, 2)[agent]
+            cap = 0.999 * v_max
+            v_z = np.maximum(np.maximum(np.minimum((bands[:, 0] - z) / dt, cap),
+                                        -np.maximum((bands[:, 1] - z) / dt, -cap)), 0.0)
+            floor = np.minimum(floor, 0.5 * np.sqrt(np.maximum(v_max * v_max - v_z * v_z, 0.0)))
+        offset = np.maximum(offset, -floor)
+        keep = ~inside & (offset < v_max)
+        if not keep.any():
+            return None
+        agent = agent[keep]
+        # rank of every fence within its agent (agents are sorted): the row it goes into
+        first = np.searchsorted(agent, agent, side='left')
+        slot = np.arange(agent.size) - first
+        out = np.full((m, int(slot.max()) + 1, 3), np.nan)
+        out[agent, slot, 0] = n_x[keep]
+        out[agent, slot, 1] = n_y[keep]
+        out[agent, slot, 2] = offset[keep]
+        return out
+
     def commands(self, own_ids: np.ndarray, traffic_ids: np.ndarray, positions: np.ndarray,
                  velocities: np.ndarray) -> tuple[np.ndarray, dict[int, str]]:
         """Velocity commands of this host's aircraft for one step.
@@ -354,8 +508,19 @@ class AvoidanceAgents:
                 bands_own = z[:, None] + dt * (bands_own - z[:, None] - drift[:, None]) / (
                     dt - self._lag_s)
             bands[agent_rows] = bands_own
+        fences = None
+        own_fences = self.fences(positions[agent_rows], velocities[agent_rows],
+                                 bands_own if self._clip_z else None)
+        if own_fences is not None:
+            fences = np.full((n, own_fences.shape[1], 3), np.nan)
+            fences[agent_rows] = own_fences
         result = orca_batch(traffic_ids, positions, velocities, preferred, self.params,
-                            dim=self.dim, z_bands=bands, agent_index=agent_rows)
+                            dim=self.dim, z_bands=bands, agent_index=agent_rows,
+                            fences=fences)
+        self.last_fence_dropped = []
+        if fences is not None and result.fence_dropped.any():
+            self.last_fence_dropped = own_ids[own_r][result.fence_dropped].tolist()
+            self.fence_drops += len(self.last_fence_dropped)
         commands[own_r] = result.velocities
         for aircraft_id, reason in result.excluded.items():
             excluded[int(aircraft_id)] = reason
