@@ -480,6 +480,7 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
     proj_n = np.empty((k, 3))
     vec = np.empty((8, 3))
     cand = np.empty(max(order.shape[0], 1), dtype=np.int64)
+    fence = fences[0]
     for r in range(rows.shape[0]):
         i = rows[r]
         n_cand = gather_candidates(pos[i], order, sorted_keys, origin, cell, shape, dim, cand)
@@ -488,7 +489,8 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
         if has_band:
             z_lo = bands[i, 0]
             z_hi = bands[i, 1]
-        fence = fences[i] if has_fences else fences[0]
+        if has_fences:
+            fence = fences[i]
         f, n, d = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand,
                               n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo,
                               z_hi, fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec,
