@@ -16,7 +16,10 @@ airspace:
   - {z_m: 500.0, z_min_m: 500.0, z_max_m: 500.0}
 aircraft: {safety_radius_m: 50.0, detection_radius_m: 200.0, max_speed_mps: 20.0, control_gain_per_s: 5.0,
   arrival_radius_m: 50.0, waypoint_capture_radius_m: 100.0}
-guidance: {planner: fast, replan_period_s: 60.0, replan_on_new_flights: true}
+# allow_closed_origin: aircraft caught inside a region when it closes are replanned out of it
+# (the shortest way), instead of failing and keeping their old path through the closed zone.
+guidance: {planner: fast, replan_period_s: 60.0, replan_on_new_flights: true,
+  planner_params: {allow_closed_origin: true}}
 measurement:
   centre_m: [0.0, 0.0]
   radius_m: 400.0

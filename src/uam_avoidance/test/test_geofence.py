@@ -100,19 +100,29 @@ def test_closed_subcell_is_avoided():
     assert through.any()
 
 
-def test_aircraft_inside_a_closed_cell_gets_no_fence_from_it_and_leaves():
+def test_aircraft_inside_a_closed_cell_gets_no_fence_and_leaves():
     airspace = closed_airspace([0, 1])
     host = AvoidanceAgents(PARAMS, 2, airspace)
     inside = np.array([[20.0, 10.0, 500.0]])
-    assert host.fences(inside, np.zeros((1, 3))) is None       # R1 is out of reach
+    assert host.fences(inside, np.zeros((1, 3))) is None
     near_r1 = np.array([[airspace.apothem_m - 8.0, 0.0, 500.0]])   # in R0, 8 m from R1
-    fences = host.fences(near_r1, np.zeros((1, 3)))
-    assert fences.shape == (1, 1, 3)                           # from R1 only
-    np.testing.assert_allclose(fences[0, 0], [1.0, 0.0, 8.0 - FENCE_MARGIN_M], atol=1e-9)
+    assert host.fences(near_r1, np.zeros((1, 3))) is None       # R1 must not trap it
     goal = [0.0, 700.0, 500.0]
     track, _ = fly(host, [inside[0]], [goal], 60, airspace)
     assert np.linalg.norm(track[-1, 0, :2] - goal[:2]) < 1.0
     assert airspace.region_of(track[-1])[0] != 0
+
+
+def test_aircraft_caught_in_a_closed_cell_is_not_trapped_by_the_next_closed_cell():
+    """Caught in R0 with its path through closed R1 (east): it crosses R1 and gets out."""
+    airspace = closed_airspace([0, 1])
+    host = AvoidanceAgents(PARAMS, 2, airspace)
+    start = [0.0, 0.0, 500.0]
+    goal = [3.0 * airspace.apothem_m + 150.0, 0.0, 500.0]       # beyond R1, in R7
+    track, _ = fly(host, [start], [goal], 80, airspace)
+    assert np.linalg.norm(track[-1, 0, :2] - np.array(goal[:2])) < 1.0
+    once_out = np.flatnonzero(~np.isin(airspace.region_of(track[:, 0]), [0, 1]))
+    assert once_out.size and (~np.isin(airspace.region_of(track[once_out[0]:, 0]), [0, 1])).all()
 
 
 def test_fence_values_and_lag_correction():

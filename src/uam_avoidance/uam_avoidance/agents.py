@@ -427,7 +427,12 @@ class AvoidanceAgents:
                                         -np.maximum((bands[:, 1] - z) / dt, -cap)), 0.0)
             floor = np.minimum(floor, 0.5 * np.sqrt(np.maximum(v_max * v_max - v_z * v_z, 0.0)))
         offset = np.maximum(offset, -floor)
-        keep = ~inside & (offset < v_max)
+        # An aircraft caught inside a closed cell gets no fence at all until it is out: a fence
+        # of a neighbouring closed cell (R1 beside a closed R0, or the next closed sub-cell)
+        # would otherwise trap it at their shared edge.
+        caught = np.zeros(m, dtype=bool)
+        caught[agent[inside]] = True
+        keep = ~caught[agent] & (offset < v_max)
         if not keep.any():
             return None
         agent = agent[keep]
