@@ -1000,13 +1000,15 @@ DISCUSSION = """\
   in the first point. In the uniform case too, most of the 20 aircraft meet someone once, so
   both OD patterns end up near the ORCA boundary. The speed effect, which does not saturate
   like this, is closer to the paper's.
-- **Dynamic no-fly zone entries**: guidance never plans a path into a closed region, but the
-  avoidance layer (ORCA) does not know about closures. An aircraft deflected by a neighbour
-  near the edge of a closed hexagon can cross the edge by a few tens of metres. The "deepest
-  entry" column measures this, and the "nearest aircraft at the entries" column shows that
-  every entry happened with another aircraft about 2 r_s away, i.e. during an avoidance
-  manoeuvre (where this holds). A hard geofence constraint in ORCA (like its altitude band)
-  would remove it, and is not implemented.
+- **Dynamic no-fly zone entries**: guidance never plans a path into a closed region, and the
+  avoidance layer treats closed hexagons and sub-cells as hard velocity limits (a geofence,
+  docs/orca.md), so an avoidance manoeuvre near a closed edge cannot push an aircraft in.
+  Aircraft caught inside when a region closes get no fence until they are out and are
+  replanned out by the shortest way (`allow_closed_origin` in the no-fly scenario); the
+  "seconds until empty" column says how long that takes. The "deepest entry" and "nearest
+  aircraft at the entries" columns stay as the check (before the geofence, aircraft deflected
+  by a neighbour grazed up to ~20 m into the closed hexagons in some seeds). The geofence is
+  horizontal only: a closed region's column is not protected against vertical entry.
 - **Table 3's demand**: the paper says only "a fixed level close to the critical flow". Ours
   (`plus_2d_near_critical`, 0.16 aircraft/s in total) is set from our own measured critical
   inflow (docs/simulator.md); at it our baseline is close to free flow, so effects are small.
