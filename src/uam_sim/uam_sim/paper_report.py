@@ -1009,6 +1009,15 @@ DISCUSSION = """\
   aircraft at the entries" columns stay as the check (before the geofence, aircraft deflected
   by a neighbour grazed up to ~20 m into the closed hexagons in some seeds). The geofence is
   horizontal only: a closed region's column is not protected against vertical entry.
+- **Absolute energy per trip** (Table 3): ours is about 0.0008 kWh/trip against the paper's
+  0.0148. With Safadi's model as DESIGN.md gives it (our default `safadi`), level flight costs
+  only the horizontal power P_H(v) = ½C_D A ρ v³ + W²/(ρ v b²), 19-27 W at 11-19 m/s, so a
+  trip of 1.5-2 km costs about 0.0007 kWh; the vertical (hover) power P_V = (W g)^1.5/√(2ρA)
+  ≈ 290 W is paid only when climbing or hovering. The paper's 0.0148 kWh equals P_V for about
+  180 s, i.e. roughly a whole trip at hover power: its computation likely charges P_V
+  throughout. The rotary-wing model of Zeng et al. (2019), `energy_model: zeng2019`, charges
+  about 160 W at 18 m/s and would give about 0.004 kWh/trip here. The relative change between
+  strategies is what the table compares; the absolute level depends on this choice.
 - **Table 3's demand**: the paper says only "a fixed level close to the critical flow". Ours
   (`plus_2d_near_critical`, 0.16 aircraft/s in total) is set from our own measured critical
   inflow (docs/simulator.md); at it our baseline is close to free flow, so effects are small.
