@@ -1011,7 +1011,7 @@ DISCUSSION = """\
   horizontal only: a closed region's column is not protected against vertical entry.
 - **Absolute energy per trip** (Table 3): ours is about 0.0008 kWh/trip against the paper's
   0.0148. With Safadi's model as DESIGN.md gives it (our default `safadi`), level flight costs
-  only the horizontal power P_H(v) = ½C_D A ρ v³ + W²/(ρ v b²), 19-27 W at 11-19 m/s, so a
+  only the horizontal power P_H(v) = ½C_D A ρ v³ + W²/(ρ v b²), 19-29 W at 11-19 m/s, so a
   trip of 1.5-2 km costs about 0.0007 kWh; the vertical (hover) power P_V = (W g)^1.5/√(2ρA)
   ≈ 290 W is paid only when climbing or hovering. The paper's 0.0148 kWh equals P_V for about
   180 s, i.e. roughly a whole trip at hover power: its computation likely charges P_V
