@@ -381,4 +381,5 @@ class InProcessController:
 
     def summary(self) -> dict:
         return {'replans': self.replans, 'plan_ms_total': self.plan_ms_total,
-                'plan_failures': self.plan_failures}
+                'plan_failures': self.plan_failures,
+                'fence_drops': int(self.agents.fence_drops)}
