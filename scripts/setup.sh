@@ -76,8 +76,15 @@ install_if_changed() {  # name, requirement file
 
 if [ "$ros_mode" = wheels ]; then
   install_if_changed ros-wheels "$root/requirements/ros-jazzy-wheels.txt"
+  install_if_changed python-deps "$root/requirements/python.txt"
+else
+  # Keep the numpy the system's ROS message packages were compiled against.
+  sys_numpy="$("$vpy" -c 'import numpy; print(numpy.__version__)' 2>/dev/null || true)"
+  constraints="$stamps/system-constraints.txt"
+  if [ -n "$sys_numpy" ]; then echo "numpy==$sys_numpy" > "$constraints"; else : > "$constraints"; fi
+  PIP_CONSTRAINT="$constraints" install_if_changed python-deps-system \
+    "$root/requirements/python-system-ros.txt"
 fi
-install_if_changed python-deps "$root/requirements/python.txt"
 
 # ---- 4. the wheels' baked build-machine paths (ENVIRONMENT.md, pitfall 1) ----------------
 if [ "$ros_mode" = wheels ]; then
