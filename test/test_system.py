@@ -152,13 +152,23 @@ def test_external_guidance_drives_the_run_without_ours(ros_env, tmp_path):
     assert summary['trips_completed'] == summary['flights_scheduled'] > 10
     paths = recorded(tmp_path / 'run.mcap', '/uam/paths')
     assert paths and all(msg.method == 'example-detour' for msg in paths)
-    # the aircraft flew the user's detours: every trajectory passes its detour waypoint
+    # The aircraft flew the user's detours: they pass nearer the detour waypoint (120 m to
+    # the right of the straight line's midpoint) than the midpoint of their direct route.
+    # Avoidance manoeuvres may push single aircraft off (this run is not lock-step), so the
+    # check is over the fleet.
     last = paths_from_msg(paths[-1])
     series = np.load(tmp_path / 'timeseries.npz')
-    for aircraft_id, (waypoints, _regions) in list(last.items())[:10]:
-        track = series['traj_pos'][series['traj_id'] == aircraft_id]
-        closest = np.linalg.norm(track[:, :2] - waypoints[1, :2], axis=1).min()
-        assert closest < 150.0, (aircraft_id, closest)
+    to_detour, detoured = [], []
+    for aircraft_id, (waypoints, _regions) in last.items():
+        track = series['traj_pos'][series['traj_id'] == aircraft_id][:, :2]
+        midpoint = (waypoints[0, :2] + waypoints[-1, :2]) / 2
+        near_detour = np.linalg.norm(track - waypoints[1, :2], axis=1).min()
+        near_midpoint = np.linalg.norm(track - midpoint, axis=1).min()
+        to_detour.append(near_detour)
+        detoured.append(near_detour < near_midpoint)
+    assert len(detoured) > 10
+    assert np.mean(detoured) >= 0.8, (np.mean(detoured), to_detour)
+    assert np.median(to_detour) < 60.0, to_detour
 
 
 def test_closing_a_region_through_the_service(ros_env, tmp_path):
