@@ -8,6 +8,8 @@ from uam_avoidance.agents import AvoidanceAgents, FENCE_MARGIN_M
 from uam_avoidance.orca import _orca_velocity, orca_batch, orca_velocity, OrcaParams
 from uam_guidance.airspace import Airspace, AirspaceConfig
 
+from fleets import random_fleet
+
 PARAMS = OrcaParams()
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -170,19 +172,6 @@ def test_lagged_tracking_never_enters_under_pressure():
 
 
 # ------------------------------------------------------------------------- ORCA API
-
-def random_fleet(seed, n, dim, box):
-    rng = np.random.default_rng(seed)
-    ids = rng.permutation(10 * n)[:n] + 1
-    pos = rng.uniform(-box, box, (n, 3))
-    pos[:, 2] = rng.uniform(460.0, 540.0, n) if dim == 3 else 500.0
-    vel = rng.uniform(-20, 20, (n, 3))
-    pref = rng.uniform(-25, 25, (n, 3))
-    if dim == 2:
-        vel[:, 2] = pref[:, 2] = 0.0
-    bands = np.tile([450.0, 550.0], (n, 1)) if dim == 3 else None
-    return ids, pos, vel, pref, bands
-
 
 def random_fences(rng, n, k, low=-1.0, high=25.0, unused=0.3):
     angle = rng.uniform(0, 2 * np.pi, (n, k))

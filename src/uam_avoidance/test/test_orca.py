@@ -9,6 +9,8 @@ import pytest
 from uam_avoidance import orca_kernels
 from uam_avoidance.orca import _orca_velocity, orca_batch, orca_velocity, OrcaParams
 
+from fleets import random_fleet
+
 PLAIN = OrcaParams(symmetry_breaking_rad=0.0)
 FAST = settings(max_examples=60, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow])
@@ -128,19 +130,6 @@ def test_reciprocal_pair_commands_leave_the_velocity_obstacle(state, dim, tau, r
 fleet = st.integers(0, 2**31 - 1).flatmap(lambda seed: st.tuples(
     st.just(seed), st.integers(1, 40), st.sampled_from([2, 3]), st.floats(60.0, 600.0),
     st.floats(0.5, 10.0), st.integers(0, 12), st.booleans()))
-
-
-def random_fleet(seed, n, dim, box, with_band):
-    rng = np.random.default_rng(seed)
-    ids = rng.permutation(10 * n)[:n] + 1
-    pos = rng.uniform(-box, box, (n, 3))
-    pos[:, 2] = rng.uniform(460.0, 540.0, n) if dim == 3 else 500.0
-    vel = rng.uniform(-20, 20, (n, 3))
-    pref = rng.uniform(-25, 25, (n, 3))
-    if dim == 2:
-        vel[:, 2] = pref[:, 2] = 0.0
-    bands = np.tile([450.0, 550.0], (n, 1)) if (dim == 3 and with_band) else None
-    return ids, pos, vel, pref, bands
 
 
 @FAST
