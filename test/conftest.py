@@ -1,19 +1,39 @@
-"""Workspace-level fixtures: an isolated ROS 2 environment per test for process-level tests."""
+"""Workspace-level fixtures: an isolated ROS 2 environment per test for process-level tests.
 
-import itertools
+Every DDS domain a test uses comes from one allocator (``uam_tools.domains``): reserved for the
+test's lifetime, free of other participants, shared with ROS's own domain_coordinator scheme,
+so concurrent test sessions and runs on this machine never cross-talk.
+"""
+
+import contextlib
 import os
 
 import pytest
 
-# DDS domain per test: distinct from other test sessions on this machine (pid) and from the
-# previous test of this session (counter), so stray processes never cross-talk.
-_domains = itertools.count()
+from uam_tools.domains import reserved_domain
+
+
+def environment_for(domain_id):
+    """Environment for child processes on ``domain_id``, discovery kept on localhost."""
+    return dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST', PYTHONUNBUFFERED='1')
+
+
+@contextlib.contextmanager
+def domain_env():
+    """A reserved domain and the environment on it, for fixtures wider than one test."""
+    with reserved_domain() as domain_id:
+        yield environment_for(domain_id)
 
 
 @pytest.fixture
-def ros_env():
-    """Environment for child processes: a fresh ROS_DOMAIN_ID, discovery kept on localhost."""
-    domain = 1 + (os.getpid() * 7 + next(_domains)) % 200
-    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST',
-               PYTHONUNBUFFERED='1')
-    return env
+def ros_domain():
+    """A DDS domain id reserved for this test."""
+    with reserved_domain() as domain_id:
+        yield domain_id
+
+
+@pytest.fixture
+def ros_env(ros_domain):
+    """Environment for child processes: the test's own ROS_DOMAIN_ID, discovery on localhost."""
+    return environment_for(ros_domain)

@@ -6,11 +6,12 @@ import sys
 
 import pytest
 
-from uam_sim.executables import executable_path, ExecutableNotFound
+from uam_tools.executables import executable_path, ExecutableNotFound
 
 EXECUTABLES = [
-    ('uam_sim', 'sim_node'), ('uam_sim', 'recorder'), ('uam_sim', 'replay'), ('uam_sim', 'uam'),
-    ('uam_sim', 'smoke_talker'), ('uam_sim', 'smoke_listener'),
+    ('uam_sim', 'sim_node'), ('uam_tools', 'recorder'), ('uam_tools', 'replay'),
+    ('uam_tools', 'uam'),
+    ('uam_tools', 'smoke_talker'), ('uam_tools', 'smoke_listener'),
     ('uam_guidance', 'guidance_node'), ('uam_avoidance', 'avoidance_host'),
 ]
 
@@ -24,18 +25,18 @@ def test_executable_found_like_ros2_run(package, executable):
 
 def test_missing_executable_names_what_exists():
     with pytest.raises(ExecutableNotFound, match='smoke_talker'):
-        executable_path('uam_sim', 'no_such_node')
+        executable_path('uam_tools', 'no_such_node')
     with pytest.raises(ExecutableNotFound, match='not in the ament index'):
         executable_path('no_such_package', 'x')
 
 
 @pytest.mark.system
 def test_publisher_and_subscriber_processes_exchange_traffic(ros_env):
-    talker = subprocess.Popen([executable_path('uam_sim', 'smoke_talker'), '--aircraft', '1000',
+    talker = subprocess.Popen([executable_path('uam_tools', 'smoke_talker'), '--aircraft', '1000',
                                '--period', '0.05'], env=ros_env, stdout=subprocess.PIPE,
                               stderr=subprocess.STDOUT)
     try:
-        listener = subprocess.run([executable_path('uam_sim', 'smoke_listener'), '--count', '5',
+        listener = subprocess.run([executable_path('uam_tools', 'smoke_listener'), '--count', '5',
                                    '--timeout', '60'], env=ros_env, capture_output=True,
                                   text=True, timeout=90)
     finally:
@@ -47,7 +48,7 @@ def test_publisher_and_subscriber_processes_exchange_traffic(ros_env):
 
 @pytest.mark.system
 def test_listener_fails_without_talker(ros_env):
-    listener = subprocess.run([executable_path('uam_sim', 'smoke_listener'), '--count', '1',
+    listener = subprocess.run([executable_path('uam_tools', 'smoke_listener'), '--count', '1',
                                '--timeout', '2'], env=ros_env, capture_output=True, text=True,
                               timeout=60)
     assert listener.returncode == 1
@@ -55,7 +56,7 @@ def test_listener_fails_without_talker(ros_env):
 
 
 def test_uam_cli_lists_commands():
-    out = subprocess.run([sys.executable, '-m', 'uam_sim.cli', '--help'], capture_output=True,
+    out = subprocess.run([sys.executable, '-m', 'uam_tools.cli', '--help'], capture_output=True,
                          text=True, timeout=60)
     assert out.returncode == 0
     for command in ('run', 'batch', 'report', 'replay'):
@@ -64,6 +65,7 @@ def test_uam_cli_lists_commands():
 
 def test_ros_params_file_is_accepted_by_rcl():
     import pathlib
+
     import rclpy
     from rclpy.context import Context
     path = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'ros_params.yaml'
@@ -89,7 +91,7 @@ def test_launcher_rejects_a_bad_scenario_before_starting_anything(tmp_path, ros_
     bad = tmp_path / 'bad.yaml'
     bad.write_text('name: bad\nseed: 1\ndt_s: 1.0\nduration_s: 10\ndim: 2\n'
                    'strategy: teleport\ndemand: {inflow: []}\n')
-    done = subprocess.run([sys.executable, '-m', 'uam_sim.cli', 'run', str(bad), '--out',
+    done = subprocess.run([sys.executable, '-m', 'uam_tools.cli', 'run', str(bad), '--out',
                            str(tmp_path / 'run')], env=ros_env, capture_output=True, text=True,
                           timeout=60)
     assert done.returncode == 2

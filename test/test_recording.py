@@ -19,11 +19,11 @@ from rclpy.qos import QoSProfile
 from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 
-from uam_guidance import contract
-from uam_sim import recording, replay
-from uam_sim.executables import executable_path
-from uam_sim.recorder import default_output_path
-from uam_sim.smoke import expected_traffic
+from uam_common import contract
+from uam_tools import recording, replay
+from uam_tools.executables import executable_path
+from uam_tools.recorder import default_output_path
+from uam_tools.smoke import expected_traffic
 
 with warnings.catch_warnings():
     # mcap_ros2.reader warns at import that it will move; it is still the documented reader.
@@ -246,11 +246,11 @@ def record_smoke_traffic(env, path, min_messages, stop_signal=signal.SIGINT):
     Returns:
         (recorder exit status, its stdout lines).
     """
-    talker = subprocess.Popen([executable_path('uam_sim', 'smoke_talker'), '--aircraft',
+    talker = subprocess.Popen([executable_path('uam_tools', 'smoke_talker'), '--aircraft',
                                str(N_AIRCRAFT), '--period', '0.05'], env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     recorder = subprocess.Popen(
-        [executable_path('uam_sim', 'recorder'), '--ros-args', '-p', f'output:={path}',
+        [executable_path('uam_tools', 'recorder'), '--ros-args', '-p', f'output:={path}',
          '-p', 'progress_period_s:=0.5'], env=env, stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, text=True)
     lines = LineReader(recorder)
@@ -325,7 +325,7 @@ LISTENER = textwrap.dedent('''
     import rclpy
     from rclpy.serialization import deserialize_message
 
-    from uam_guidance import contract
+    from uam_common import contract
     from uam_interfaces.msg import Traffic
 
     count, timeout_s = int(sys.argv[1]), float(sys.argv[2])
@@ -369,7 +369,7 @@ def test_replay_republishes_the_recorded_traffic_byte_for_byte(ros_env, tmp_path
     try:
         assert lines.wait_for('^listening$', timeout_s=30), '\n'.join(lines.lines)
         replayed = subprocess.run(
-            [executable_path('uam_sim', 'replay'), str(path), '--rate', '4',
+            [executable_path('uam_tools', 'replay'), str(path), '--rate', '4',
              '--wait-subscribers', '20'], env=ros_env, capture_output=True, text=True,
             timeout=60)
         listener_status = listener.wait(timeout=60)
@@ -390,7 +390,7 @@ def test_recorder_with_unwritable_output_fails_naming_the_path(ros_env, tmp_path
     blocker = tmp_path / 'a_file'
     blocker.write_text('')
     output = blocker / 'run.mcap'
-    proc = subprocess.run([executable_path('uam_sim', 'recorder'), '--ros-args', '-p',
+    proc = subprocess.run([executable_path('uam_tools', 'recorder'), '--ros-args', '-p',
                            f'output:={output}'], env=ros_env, capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode != 0
@@ -400,13 +400,13 @@ def test_recorder_with_unwritable_output_fails_naming_the_path(ros_env, tmp_path
 @pytest.mark.system
 def test_replay_executable_rejects_a_missing_file(ros_env, tmp_path):
     missing = tmp_path / 'nowhere.mcap'
-    proc = subprocess.run([executable_path('uam_sim', 'replay'), str(missing)], env=ros_env,
+    proc = subprocess.run([executable_path('uam_tools', 'replay'), str(missing)], env=ros_env,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
     assert str(missing) in proc.stderr and 'no such file' in proc.stderr
 
 
 def test_default_output_is_a_utc_stamped_file_under_runs():
-    when = datetime.datetime(2025, 3, 4, 5, 6, 7, tzinfo=datetime.timezone.utc)
+    when = datetime.datetime(2025, 3, 4, 5, 6, 7, tzinfo=datetime.UTC)
     assert pathlib.PurePath(default_output_path(when)) == pathlib.PurePath(
         'runs/recording-20250304T050607Z.mcap')

@@ -8,7 +8,8 @@ import shutil
 import numpy as np
 import pytest
 
-from uam_sim import experiments, mfd, paper_report, reproduce
+from uam_experiments import experiments, paper_report, reproduce
+from uam_sim import mfd
 
 # The tiny runs' few MFD samples are degenerate; scipy's least squares warns while fitting them.
 pytestmark = pytest.mark.filterwarnings('ignore:divide by zero encountered:RuntimeWarning')

@@ -1,4 +1,4 @@
-"""Long scale runs (kept out of the default run): ./uam test -m scale
+"""Long scale runs, kept out of the default run (./uam test -m scale).
 
 The paper-sized ramped "+" intersection through the distributed system, lock-step with two
 avoidance hosts and the recorder, against the in-process batch runner: the same trajectories
@@ -21,7 +21,7 @@ pytestmark = [pytest.mark.scale, pytest.mark.system]
 @pytest.mark.parametrize('scenario', ['plus_2d.yaml', 'plus_3d_200.yaml'])
 def test_paper_scale_lockstep_run_equals_batch_runner(ros_env, tmp_path, scenario):
     path = ROOT / 'config' / 'scenarios' / scenario
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(path), '--out', str(tmp_path),
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(path), '--out', str(tmp_path),
                '--hosts', '2', '--timeout', '1700', '--no-report']
     done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=1800)
     assert done.returncode == 0, done.stdout[-5000:]

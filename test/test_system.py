@@ -10,10 +10,11 @@ import subprocess
 import sys
 import time
 
+from conftest import domain_env
 import numpy as np
 import pytest
 
-from uam_guidance.conversions import paths_from_msg, traffic_from_msg
+from uam_common.conversions import paths_from_msg, traffic_from_msg
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'config' / 'scenarios' / 'default.yaml'
@@ -23,7 +24,7 @@ pytestmark = pytest.mark.system
 
 def launch(env, out_dir, *args, timeout=300):
     """Run ``uam run`` to completion; returns the CompletedProcess (output captured)."""
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(out_dir),
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(SCENARIO), '--out', str(out_dir),
                '--timeout', str(timeout - 30), *args]
     done = subprocess.run(command, env=env, capture_output=True, text=True, timeout=timeout)
     assert done.returncode == 0, f'launcher failed:\n{done.stdout[-6000:]}\n{done.stderr[-3000:]}'
@@ -42,20 +43,18 @@ def sorted_trajectories(series):
 
 
 def recorded(path, topic):
-    from uam_sim.recording import read_decoded
+    from uam_tools.recording import read_decoded
     return [msg for _topic, _t, msg in read_decoded(path, topics=[topic])]
 
 
 @pytest.fixture(scope='module')
 def lockstep_runs(tmp_path_factory):
     """One distributed lock-step run per strategy (shared by the tests below)."""
-    import os
     runs = {}
-    for index, strategy in enumerate(('baseline', 'guidance')):
-        env = dict(os.environ, ROS_DOMAIN_ID=str(150 + (os.getpid() + index) % 60),
-                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
-        out = tmp_path_factory.mktemp(f'run-{strategy}')
-        runs[strategy] = (out, launch(env, out, '--strategy', strategy, '--hosts', '2'))
+    for strategy in ('baseline', 'guidance'):
+        with domain_env() as env:
+            out = tmp_path_factory.mktemp(f'run-{strategy}')
+            runs[strategy] = (out, launch(env, out, '--strategy', strategy, '--hosts', '2'))
     return runs
 
 
@@ -118,17 +117,17 @@ def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):
 
 
 def test_replay_republishes_the_same_traffic(lockstep_runs, ros_env, tmp_path):
-    from uam_sim.executables import executable_path
-    from uam_sim.recording import read_messages
+    from uam_tools.executables import executable_path
+    from uam_tools.recording import read_messages
     source = lockstep_runs['baseline'][0] / 'run.mcap'
     copy = tmp_path / 'replayed.mcap'
     recorder = subprocess.Popen(
-        [executable_path('uam_sim', 'recorder'), '--ros-args', '-p', f'output:={copy}',
+        [executable_path('uam_tools', 'recorder'), '--ros-args', '-p', f'output:={copy}',
          '-p', 'topics:=["/uam/traffic"]'], env=ros_env, stdout=subprocess.PIPE,
         stderr=subprocess.STDOUT, text=True)
     try:
         time.sleep(2.0)
-        replay = subprocess.run([executable_path('uam_sim', 'replay'), str(source), '--rate',
+        replay = subprocess.run([executable_path('uam_tools', 'replay'), str(source), '--rate',
                                  '20', '--topics', '/uam/traffic', '--wait-subscribers', '10'],
                                 env=ros_env, capture_output=True, text=True, timeout=120)
         assert replay.returncode == 0, replay.stdout + replay.stderr
@@ -176,11 +175,12 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
     import rclpy
     from rclpy.context import Context
     from rclpy.node import Node
-    from uam_guidance import contract
+
+    from uam_common import contract
     from uam_interfaces.msg import Traffic
     from uam_interfaces.srv import SetRegionClosed
 
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
                '--mode', 'realtime', '--rate', '10', '--timeout', '200']
     launcher = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
@@ -207,6 +207,7 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
         closed_at_step = steps[-1]
         # Submitting flights during the run: one inside the airspace, one outside it.
         from geometry_msgs.msg import Point
+
         from uam_interfaces.msg import FlightPlan
         from uam_interfaces.srv import SubmitFlight
         submit = node.create_client(SubmitFlight, '/uam/sim/submit_flight')
@@ -231,7 +232,7 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
     assert good.aircraft_id == summary['flights_scheduled'] - 1
     assert summary['trips_completed'] == summary['flights_scheduled']   # the submitted one too
 
-    from uam_guidance.conversions import time_s_of
+    from uam_common.conversions import time_s_of
     airspace = recorded(tmp_path / 'run.mcap', '/uam/airspace')
     closing = [m for m in airspace if m.regions[0].closed]
     assert closing, 'guidance never published R0 closed'
@@ -268,7 +269,7 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
 def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenario, args):
     """One rclpy Node per aircraft, and a 3D band with three hosts: still the batch result."""
     path = ROOT / 'config' / 'scenarios' / scenario
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(path), '--out', str(tmp_path),
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(path), '--out', str(tmp_path),
                '--timeout', '250', *args]
     done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-5000:]
@@ -288,8 +289,9 @@ def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenari
 
 def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_path):
     import signal
-    from uam_sim.recording import recording_info
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
+
+    from uam_tools.recording import recording_info
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(SCENARIO), '--out', str(tmp_path),
                '--mode', 'realtime', '--rate', '1']
     launcher = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
                                 stderr=subprocess.STDOUT, text=True)
@@ -315,9 +317,10 @@ def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_
 
 def test_scheduled_no_fly_zone_is_applied_through_the_service_as_in_batch(ros_env, tmp_path):
     """The simulator closes R0 at t = 40 s through guidance's service: same run as in-process,
-    and after the replan at the closing step no aircraft enters R0 until it reopens."""
+    and after the replan at the closing step no aircraft enters R0 until it reopens.
+    """
     path = ROOT / 'test' / 'scenarios' / 'default_with_closure.yaml'
-    command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(path), '--out', str(tmp_path),
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(path), '--out', str(tmp_path),
                '--timeout', '250']
     done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stdout[-5000:]

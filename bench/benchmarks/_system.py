@@ -7,14 +7,14 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 
 import yaml
 
 from benchmarks.sim_batch import scenario_dict
+from uam_tools.domains import reserved_domain
 
 ROLES = (('sim', 'sim_node'), ('guidance', 'guidance_node'), ('host', 'avoidance_host'),
-         ('recorder', 'uam_sim/recorder'))
+         ('recorder', 'uam_tools/recorder'))
 
 
 def _children(pid):
@@ -53,12 +53,13 @@ def _sample(pid, peaks, stop):
 
 def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
     """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes})."""
-    with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp:
+    with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp, reserved_domain() as domain_id:
         scenario = pathlib.Path(tmp) / 'scenario.yaml'
         scenario.write_text(yaml.safe_dump(scenario_dict(n_aircraft, strategy, steps)))
         out = pathlib.Path(tmp) / 'run'
-        env = dict(os.environ, ROS_DOMAIN_ID=str(170 + os.getpid() % 50))
-        command = [sys.executable, '-m', 'uam_sim.cli', 'run', str(scenario), '--out', str(out),
+        env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
+                   ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
+        command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(scenario), '--out', str(out),
                    '--hosts', str(hosts), '--mode', mode, '--no-report', *extra_args]
         launcher = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, text=True)
@@ -84,5 +85,5 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
 
 
 def warm_up():
-    """numba compiles once into its on-disk cache; keep that out of the figures."""
+    """Numba compiles once into its on-disk cache; keep that out of the figures."""
     run_system(250, 'guidance', 3, 1, 'lockstep', ('--no-record',))

@@ -35,7 +35,8 @@ def _od_pairs(airspace, rng, n):
 
 def run(quick):
     import numpy as np
-    from uam_guidance.airspace import Airspace, AirspaceConfig
+
+    from uam_common.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
     from uam_guidance.prediction import predict_trajectories
 

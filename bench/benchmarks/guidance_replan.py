@@ -23,7 +23,8 @@ def _random_points(airspace, rng, n):
 
 def run(quick):
     import numpy as np
-    from uam_guidance.airspace import Airspace, AirspaceConfig
+
+    from uam_common.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
 
     sizes = [10, 250, 1000] if quick else [10, 50, 250, 1000, 5000]

@@ -10,6 +10,7 @@ DESCRIPTION = 'rclpy (de)serialisation time of uam_interfaces/Traffic for 250..5
 def run(quick):
     import numpy as np
     from rclpy.serialization import deserialize_message, serialize_message
+
     from uam_interfaces.msg import Traffic
 
     sizes = [250, 1000] if quick else [250, 1000, 5000]

@@ -186,7 +186,7 @@ def run_circle(n, dim, horizon_s, symmetry_breaking_rad=None, measure_search=Fal
 
 
 def _warm():
-    from uam_avoidance.orca import OrcaParams, orca_batch
+    from uam_avoidance.orca import orca_batch, OrcaParams
     z = np.zeros((2, 3))
     z[1, 0] = 10.0
     for dim in (2, 3):
@@ -208,7 +208,7 @@ def run(quick):
         for n in (100, 250, 1000):
             for tau in DEFAULT_SWEEP_S:
                 records.append(run_circle(n, dim, tau, measure_search=(n == 1000)))
-        # plain ORCA (no symmetry breaking) at the default horizon, for the comparison in docs/orca.md
+        # plain ORCA (no symmetry breaking) at the default horizon, compared in docs/orca.md
         for n in (100, 250, 1000):
             records.append(run_circle(n, dim, default_tau, symmetry_breaking_rad=0.0))
     return records

@@ -1,4 +1,4 @@
-# uam-atm reproduction profile (uam reproduce --profile full). Schema: src/uam_sim/uam_sim/experiments.py
+# uam-atm reproduction profile (uam reproduce --profile full). Schema: src/uam_experiments/uam_experiments/experiments.py
 name: full
 description: 'Every experiment of paper section 3 at the scenario files'' own durations, 8 seeds;
   planner comparison N = 2..10, 20 OD sets per size'

@@ -1,4 +1,4 @@
-# uam-atm reproduction profile (uam reproduce --profile quick). Schema: src/uam_sim/uam_sim/experiments.py
+# uam-atm reproduction profile (uam reproduce --profile quick). Schema: src/uam_experiments/uam_experiments/experiments.py
 name: quick
 description: 'Every experiment of paper section 3 in under 15 minutes on 2 cores: 5 seeds; the
   long scenarios (ramps, near-critical, two-layer, no-fly zones) with every time halved (same

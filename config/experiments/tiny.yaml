@@ -1,5 +1,5 @@
 # uam-atm reproduction profile for the tests: the whole pipeline in well under a minute.
-# Schema: src/uam_sim/uam_sim/experiments.py
+# Schema: src/uam_experiments/uam_experiments/experiments.py
 name: tiny
 description: 'Pipeline check, not a result: 2 seeds, every time x 0.04 and at most 60 s per run,
   4 aircraft in the motivating example, planner comparison N = 2..3'

@@ -9,7 +9,7 @@
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>uam_interfaces</exec_depend>
-  <exec_depend>uam_guidance</exec_depend>
+  <exec_depend>uam_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
   <exec_depend>python3-numba</exec_depend>
   <test_depend>python3-pytest</test_depend>

@@ -3,14 +3,15 @@
 <package format="3">
   <name>uam_guidance</name>
   <version>0.1.0</version>
-  <description>Multi-layer hexagonal airspace network and centralized route guidance (candidate paths, 4D prediction, fast approximation methods, exhaustive search) with its ROS 2 node.</description>
+  <description>Centralized route guidance (candidate paths, 4D prediction, fast approximation methods, exhaustive search, the replanning manager) with its ROS 2 node.</description>
   <maintainer email="maintainers@uam-atm.dev">uam-atm maintainers</maintainer>
   <license>Apache-2.0</license>
 
   <exec_depend>rclpy</exec_depend>
   <exec_depend>uam_interfaces</exec_depend>
+  <exec_depend>uam_common</exec_depend>
   <exec_depend>python3-numpy</exec_depend>
-  <exec_depend>python3-networkx</exec_depend>
+  <exec_depend>python3-numba</exec_depend>
   <exec_depend>python3-yaml</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>

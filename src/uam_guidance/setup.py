@@ -8,7 +8,10 @@ from setuptools import find_packages, setup
 package_name = 'uam_guidance'
 # One version, read from package.xml so the two never drift.
 with open('package.xml', encoding='utf-8') as package_xml:
-    version = re.search(r'<version>(.+?)</version>', package_xml.read()).group(1)
+    package_xml_text = package_xml.read()
+version = re.search(r'<version>(.+?)</version>', package_xml_text).group(1)
+package_description = re.search(r'<description>(.+?)</description>', package_xml_text,
+                                re.S).group(1)
 
 setup(
     name=package_name,
@@ -24,7 +27,7 @@ setup(
     zip_safe=True,
     maintainer='uam-atm maintainers',
     maintainer_email='maintainers@uam-atm.dev',
-    description=open('package.xml', encoding='utf-8').read().split('<description>')[1].split('</description>')[0],
+    description=package_description,
     license='Apache-2.0',
     tests_require=['pytest'],
     entry_points={

@@ -4,8 +4,9 @@ import numpy as np
 
 
 def random_fleet(seed, n, dim, box, with_band=True):
-    """ids (N,), positions (N,3) in a box of half-width box [m], velocities and preferred
-    velocities [m/s] (v_z = 0 in 2D), and the [450, 550] m band in 3D (None without)."""
+    """Ids (N,), positions (N,3) in a box of half-width box [m], velocities and preferred
+    velocities [m/s] (v_z = 0 in 2D), and the [450, 550] m band in 3D (None without).
+    """
     rng = np.random.default_rng(seed)
     ids = rng.permutation(10 * n)[:n] + 1
     pos = rng.uniform(-box, box, (n, 3))

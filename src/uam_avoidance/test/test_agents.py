@@ -5,7 +5,7 @@ import pytest
 
 from uam_avoidance.agents import AvoidanceAgents
 from uam_avoidance.orca import OrcaParams
-from uam_guidance.airspace import Airspace, AirspaceConfig, LayerConfig
+from uam_common.airspace import Airspace, AirspaceConfig, LayerConfig
 
 PARAMS = OrcaParams()
 

@@ -1,14 +1,14 @@
 """Geofence: closed airspace as hard ORCA half-planes (orca fences=..., AvoidanceAgents.fences)."""
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from fleets import random_fleet
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
 from uam_avoidance.agents import AvoidanceAgents, FENCE_MARGIN_M
 from uam_avoidance.orca import _orca_velocity, orca_batch, orca_velocity, OrcaParams
-from uam_guidance.airspace import Airspace, AirspaceConfig
-
-from fleets import random_fleet
+from uam_common.airspace import Airspace, AirspaceConfig
 
 PARAMS = OrcaParams()
 FAST = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
@@ -26,7 +26,8 @@ def polygon_distance(point_xy, vertices_xy):
 
 def fly(host, starts, goals, steps, airspace):
     """Fly aircraft 1..n from starts to goals with perfect tracking; returns (positions per
-    step (steps + 1, n, 3), blocked per step (steps, n))."""
+    step (steps + 1, n, 3), blocked per step (steps, n)).
+    """
     ids = np.arange(1, len(starts) + 1)
     pos = np.array(starts, float)
     vel = np.zeros_like(pos)
@@ -237,7 +238,8 @@ def test_batch_equals_single_calls_with_fences(seed, dim, k):
        st.integers(1, 6), st.floats(0.0, 1.0))
 def test_commands_satisfy_every_fence(seed, dim, n_nb, k, spread):
     """Every fence holds within 1e-9 unless the hard set was empty (then reported); never NaN.
-    Offsets >= 0 always leave v_xy = 0, so they must never be dropped."""
+    Offsets >= 0 always leave v_xy = 0, so they must never be dropped.
+    """
     rng = np.random.default_rng(seed)
     nb_pos = rng.uniform(-150, 150, (n_nb, 3))
     nb_pos[:, 2] = rng.uniform(480, 520, n_nb) if dim == 3 else 500.0

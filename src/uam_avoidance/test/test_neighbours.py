@@ -1,6 +1,7 @@
 """The uniform-grid neighbour search equals brute force (uam_avoidance.neighbours)."""
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 

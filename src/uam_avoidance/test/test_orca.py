@@ -2,14 +2,14 @@
 
 import math
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from fleets import random_fleet
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
 from uam_avoidance import orca_kernels
 from uam_avoidance.orca import _orca_velocity, orca_batch, orca_velocity, OrcaParams
-
-from fleets import random_fleet
 
 PLAIN = OrcaParams(symmetry_breaking_rad=0.0)
 FAST = settings(max_examples=60, deadline=None,
@@ -265,7 +265,8 @@ def test_symmetric_pair_gets_point_symmetric_commands():
 @pytest.mark.parametrize('gap_m', [150.0, 200.0])
 def test_exact_vertical_head_on_gets_point_symmetric_commands(gap_m):
     """One above the other, closing along the line of sight (a tube climb meeting a descent):
-    the horizontal escape is shared, each one moving to its own side, not both to +x."""
+    the horizontal escape is shared, each one moving to its own side, not both to +x.
+    """
     pos = np.array([[0.0, 0.0, 400.0], [0.0, 0.0, 400.0 + gap_m]])
     vel = np.array([[0.0, 0.0, 20.0], [0.0, 0.0, -20.0]])
     res = orca_batch([3, 4], pos, vel, vel, PLAIN, dim=3)
@@ -280,7 +281,8 @@ def test_exact_vertical_head_on_gets_point_symmetric_commands(gap_m):
     OrcaParams(safety_radius_m=1e4, detection_radius_m=4e4, max_speed_mps=1e-3)])
 def test_speed_bound_holds_when_constraints_lie_far_beyond_it(params):
     """r_s / dt many orders above v_max puts the ORCA lines ~1e7 v_max away, where the
-    incremental programs lose digits; the command must still respect the speed bound."""
+    incremental programs lose digits; the command must still respect the speed bound.
+    """
     rng = np.random.default_rng(5)
     v_max = params.max_speed_mps
     for _ in range(1500):
@@ -390,7 +392,8 @@ def test_zero_thickness_band_flies_level():
 def test_zero_thickness_band_off_the_aircraft_altitude_is_still_hard():
     """A band z_min = z_max away from the aircraft pins v_z = (z_band - z) / dt, with or
     without traffic: the two antiparallel hard planes touch, and rounding in the projection
-    onto one of them must not make the pair look infeasible (which dropped the band)."""
+    onto one of them must not make the pair look infeasible (which dropped the band).
+    """
     params = OrcaParams()
     rng = np.random.default_rng(3)
     for _ in range(3000):

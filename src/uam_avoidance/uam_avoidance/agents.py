@@ -68,7 +68,8 @@ FENCE_TOLERANCE_FRACTION = 0.05
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Row-wise dot product of (M, 3) arrays, written out so that every row's result is the
-    same whatever the batch it is computed in (subset hosts must match the whole fleet)."""
+    same whatever the batch it is computed in (subset hosts must match the whole fleet).
+    """
     return a[:, 0] * b[:, 0] + a[:, 1] * b[:, 1] + a[:, 2] * b[:, 2]
 
 
@@ -91,7 +92,7 @@ class AvoidanceAgents:
         Args:
             params: ORCA parameters (time_step_s is the control period dt [s]).
             dim: 2 or 3.
-            airspace: uam_guidance.airspace.Airspace for altitude bands (dim 3); optional.
+            airspace: uam_common.airspace.Airspace for altitude bands (dim 3); optional.
             waypoint_capture_radius_m: distance at which a target waypoint counts as reached [m].
             arrival_radius_m: arrival distance to the destination [m] (informational: the
                 simulator decides arrival).
@@ -132,6 +133,18 @@ class AvoidanceAgents:
         # a few vectorised operations; refreshed only when a target or a path changes.
         self._slot: dict[int, int] = {}
         self._free: list[int] = []
+        # rows of the cache (set by _allocate): previous / target / next waypoint [m], their
+        # layer bands [m], whether each aims at the own altitude, whether a next one exists
+        self._prev: np.ndarray
+        self._tgt: np.ndarray
+        self._nxt: np.ndarray
+        self._prev_band: np.ndarray
+        self._tgt_band: np.ndarray
+        self._nxt_band: np.ndarray
+        self._tgt_clip: np.ndarray
+        self._nxt_clip: np.ndarray
+        self._has_next: np.ndarray
+        self._capacity = 0
         self._allocate(64)
         self._cells_version = None
         self._cells = None
@@ -139,11 +152,11 @@ class AvoidanceAgents:
         self.last_fence_dropped: list[int] = []   # aircraft ids of the last commands() call
 
     def _allocate(self, capacity: int) -> None:
-        old = getattr(self, '_capacity', 0)
+        old = self._capacity
         names = {'_prev': 3, '_tgt': 3, '_nxt': 3, '_prev_band': 2, '_tgt_band': 2,
                  '_nxt_band': 2}
         for name, width in names.items():
-            grown = np.zeros((capacity, width))
+            grown: np.ndarray = np.zeros((capacity, width))
             if old:
                 grown[:old] = getattr(self, name)
             setattr(self, name, grown)

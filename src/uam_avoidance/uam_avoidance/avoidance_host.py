@@ -26,16 +26,25 @@ from rclpy.node import Node
 
 from uam_avoidance.agents import AvoidanceAgents
 from uam_avoidance.orca import OrcaParams
-from uam_guidance import contract
-from uam_guidance.airspace import Airspace, AirspaceConfig
-from uam_guidance.conversions import (apply_airspace_status, commands_to_msg,
-                                      flight_plans_from_msg, paths_from_msg, traffic_from_msg)
-from uam_guidance.parameters import (AIRSPACE_DESCRIPTIONS, airspace_config_from_parameters,
-                                     airspace_parameters, dataclass_from_parameters,
-                                     dataclass_parameters, declare_parameters)
+from uam_common import contract
+from uam_common.airspace import Airspace, AirspaceConfig
+from uam_common.conversions import (
+    apply_airspace_status,
+    commands_to_msg,
+    flight_plans_from_msg,
+    paths_from_msg,
+    traffic_from_msg,
+)
+from uam_common.parameters import (
+    airspace_config_from_parameters,
+    AIRSPACE_DESCRIPTIONS,
+    airspace_parameters,
+    dataclass_from_parameters,
+    dataclass_parameters,
+    declare_parameters,
+)
 from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic, VelocityCommands
-
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -94,7 +103,8 @@ class AgentGroup(Node):
     @staticmethod
     def warm_up(settings):
         """Compile (or load from numba's cache) the ORCA kernels before subscribing, so the
-        first traffic step is not answered late: the simulator waits for our subscription."""
+        first traffic step is not answered late: the simulator waits for our subscription.
+        """
         if settings['dim'] in _WARMED:
             return
         _WARMED.add(settings['dim'])
@@ -157,7 +167,7 @@ class AgentGroup(Node):
             self.compute(traffic, own_ids)
 
     def compute(self, traffic, own_ids):
-        present = set(int(i) for i in own_ids)
+        present = {int(i) for i in own_ids}
         for aircraft_id in self.flying - present:    # arrived: it left the traffic
             if self.agents.has(aircraft_id):
                 self.agents.remove(aircraft_id)
@@ -249,7 +259,7 @@ class AvoidanceHost(Node):
 
     def on_plans(self, msg):
         plans = flight_plans_from_msg(msg)
-        live = set(int(i) for i in plans.ids if i % self.count == self.index)
+        live = {int(i) for i in plans.ids if i % self.count == self.index}
         for aircraft_id in sorted(live - set(self.groups)):
             name = contract.agent_name(aircraft_id)
             group = AgentGroup('avoidance', name, lambda i, a=aircraft_id: i == a,

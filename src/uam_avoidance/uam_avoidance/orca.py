@@ -92,8 +92,8 @@ class OrcaBatchResult:
     velocities: np.ndarray
     feasible: np.ndarray
     excluded: dict
-    n_neighbours: np.ndarray = None
-    fence_dropped: np.ndarray = None
+    n_neighbours: np.ndarray | None = None
+    fence_dropped: np.ndarray | None = None
 
 
 # A geofence normal may deviate this much from unit length (it is then renormalised).
@@ -103,7 +103,8 @@ _NO_FENCE = np.zeros((1, 0, 3))
 
 def _fence_rows_ok(rows: np.ndarray) -> np.ndarray:
     """(..., K, 3) fence rows -> (...,) bool: every row unused (all NaN) or a finite unit
-    normal with a finite offset."""
+    normal with a finite offset.
+    """
     unused = np.isnan(rows).all(axis=-1)
     finite = np.isfinite(rows).all(axis=-1)
     norm = np.sqrt(rows[..., 0] ** 2 + rows[..., 1] ** 2)

@@ -10,8 +10,7 @@ from numba import njit
 import numpy as np
 
 from uam_avoidance.neighbours import build_grid, gather_candidates
-from uam_avoidance.orca_lp import lp2_2d, lp3_2d, lp3_3d, lp4_3d, penetration_2d, \
-    penetration_3d
+from uam_avoidance.orca_lp import lp2_2d, lp3_2d, lp3_3d, lp4_3d, penetration_2d, penetration_3d
 
 # Relative slack on the minimal maximal penetration when the goal breaks ties in the fallback:
 # the tie-break program must be feasible at the fallback's own result despite rounding.
@@ -303,7 +302,8 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
 def _clip_speed(out, v_max):
     """Pull ``out`` back onto the speed bound when rounding left it outside by more than
     SPEED_SLACK_REL: the programs lose digits when the constraints lie orders of magnitude
-    beyond v_max (r_s / dt >> v_max, absurd speeds). Ordinary results are never touched."""
+    beyond v_max (r_s / dt >> v_max, absurd speeds). Ordinary results are never touched.
+    """
     speed_sq = out[0] * out[0] + out[1] * out[1] + out[2] * out[2]
     limit = v_max * (1.0 + SPEED_SLACK_REL)
     if speed_sq > limit * limit:

@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import Airspace, AirspaceConfig
+from uam_common.airspace import Airspace, AirspaceConfig
 from uam_guidance.candidate_paths import candidate_paths, RoutingGraph
 from uam_guidance.planner import make_planner
 
@@ -30,7 +30,7 @@ def _intermediate_regions(graph, cand):
 
 
 def _in_closed_interior(airspace, points, margin_m=1e-3):
-    """Independent check: is each point strictly inside a closed hexagon or closed sub-cell?"""
+    """Independent check: whether each point is strictly inside a closed hexagon or sub-cell."""
     z = np.asarray(points)[:, 2]
     points = np.asarray(points)[:, :2]
     sample_layer = np.full(len(points), -1)

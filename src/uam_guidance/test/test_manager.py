@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import Airspace, AirspaceConfig
+from uam_common.airspace import Airspace, AirspaceConfig
 from uam_guidance.manager import Closure, GuidanceManager
 from uam_guidance.planner import make_planner
 

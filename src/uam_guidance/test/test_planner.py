@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import Airspace, AirspaceConfig, LayerConfig
+from uam_common.airspace import Airspace, AirspaceConfig, LayerConfig
 from uam_guidance.planner import make_planner, PlannedPath, PlanResult
 
 
@@ -13,7 +13,7 @@ def air():
 
 
 def test_unknown_method_and_parameter_named(air):
-    with pytest.raises(ValueError, match="known: direct, fast, exhaustive, predictive"):
+    with pytest.raises(ValueError, match='known: direct, fast, exhaustive, predictive'):
         make_planner('astar', air)
     with pytest.raises(ValueError, match='horizon'):
         make_planner('fast', air, horizon=3)

@@ -6,12 +6,15 @@ import math
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import Airspace, AirspaceConfig
-from uam_guidance.cost import (column_accumulation, joint_cost, mean_region_travel_distance_m,
-                               pass_by_matrix)
+from uam_common.airspace import Airspace, AirspaceConfig
+from uam_guidance.cost import (
+    column_accumulation,
+    joint_cost,
+    mean_region_travel_distance_m,
+    pass_by_matrix,
+)
 from uam_guidance.planner import make_planner
-from uam_guidance.search import (branch_and_bound, greedy_search, improve_choice,
-                                 priority_order)
+from uam_guidance.search import branch_and_bound, greedy_search, improve_choice, priority_order
 from uam_guidance.speed_rule import inverse_sigmoid_speed, sigmoid_speed
 
 

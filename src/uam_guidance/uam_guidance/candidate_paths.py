@@ -35,7 +35,7 @@ import heapq
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 
 MAX_CANDIDATES = 6
 
@@ -104,7 +104,7 @@ class RoutingGraph:
         sub_closed = airspace.closed_subcells.reshape(-1)
         blocked[n:] = np.where(np.repeat(self.partial, 6), sub_closed, True)
         self.blocked = blocked
-        adjacency = [[] for _ in range(n_nodes)]
+        adjacency: list[list] = [[] for _ in range(n_nodes)]
         tube_edges = set()
 
         def add(u, v, tube=False):
@@ -163,7 +163,7 @@ class RoutingGraph:
         if source == target:
             return [source]
         dist = {source: 0.0}
-        prev = {}
+        prev: dict[int, int] = {}
         heap = [(0.0, source)]
         done = set()
         while heap:
@@ -200,12 +200,12 @@ class RoutingGraph:
         wp_regions = region[inner].astype(np.int64) if inner else np.zeros(0, np.int64)
         r_o, r_d = int(region[path[0]]), int(region[path[-1]])
         # Groups of consecutive waypoints in one region.
-        groups = []
+        groups: list[tuple[int, list[int]]] = []
         for k, r in enumerate(wp_regions):
             if groups and groups[-1][0] == r:
                 groups[-1][1].append(k)
             else:
-                groups.append([int(r), [k]])
+                groups.append((int(r), [k]))
         dist = np.zeros(len(groups))
         group_of = np.zeros(len(wp_regions), dtype=np.int64)
         for g, (_, members) in enumerate(groups):
@@ -257,7 +257,7 @@ def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int
     removed.discard(origin_node)
     r_o = int(graph.node_region[origin_node])
     r_d = int(graph.node_region[destination_node])
-    out = []
+    out: list = []
     while len(out) < max_candidates:
         path = graph.shortest_path(origin_node, destination_node, removed)
         if path is None:
@@ -287,8 +287,8 @@ class CandidateCache:
         self.airspace = airspace
         self.max_candidates = int(max_candidates)
         self.allow_blocked_origin = bool(allow_blocked_origin)
-        self._graph = None
-        self._paths = {}
+        self._graph: RoutingGraph | None = None
+        self._paths: dict = {}
         self.hits = 0
         self.misses = 0
 

@@ -28,7 +28,7 @@ import math
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_guidance.speed_rule import inverse_sigmoid_speed
 
 

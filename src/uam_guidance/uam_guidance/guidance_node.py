@@ -18,13 +18,22 @@ from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 import yaml
 
-from uam_guidance import contract
-from uam_guidance.airspace import Airspace, AirspaceConfig
-from uam_guidance.conversions import (airspace_to_msg, flight_plans_from_msg, paths_to_msg,
-                                      time_msg, traffic_from_msg)
+from uam_common import contract
+from uam_common.airspace import Airspace, AirspaceConfig
+from uam_common.conversions import (
+    airspace_to_msg,
+    flight_plans_from_msg,
+    paths_to_msg,
+    time_msg,
+    traffic_from_msg,
+)
+from uam_common.parameters import (
+    airspace_config_from_parameters,
+    AIRSPACE_DESCRIPTIONS,
+    airspace_parameters,
+    declare_parameters,
+)
 from uam_guidance.manager import GuidanceManager
-from uam_guidance.parameters import (AIRSPACE_DESCRIPTIONS, airspace_config_from_parameters,
-                                     airspace_parameters, declare_parameters)
 from uam_guidance.planner import make_planner
 from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
@@ -104,7 +113,7 @@ class GuidanceNode(Node):
             self.handle_step(traffic, new)
 
     def handle_step(self, traffic, new):
-        active = set(int(i) for i in traffic.ids)
+        active = {int(i) for i in traffic.ids}
         gone = sorted(i for i in self.known if i not in active)
         if gone:
             self.manager.remove_flights(np.array(gone, dtype=np.int64))

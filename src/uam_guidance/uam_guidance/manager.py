@@ -21,8 +21,8 @@ import math
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
-from uam_guidance.planner import PlannedPath, PlanResult, Planner
+from uam_common.airspace import Airspace
+from uam_guidance.planner import PlannedPath, Planner, PlanResult
 
 
 @dataclass(frozen=True)

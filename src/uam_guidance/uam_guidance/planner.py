@@ -26,7 +26,7 @@ from typing import Protocol
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
 from uam_guidance.cost import joint_cost, pass_by_matrix
 from uam_guidance.prediction import predict_trajectories
@@ -355,7 +355,8 @@ class _BasePlanner:
         """
         started = time.perf_counter()
         ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
-        failures, paths = {}, {}
+        failures: dict[int, str] = {}
+        paths: dict[int, PlannedPath] = {}
         hits0, misses0 = self.cache.hits, self.cache.misses
         table = self._candidate_table(ids, o, d, failures)
         stats = {'method': self.name, 'time_s': float(time_s)}
@@ -496,7 +497,8 @@ class DirectPlanner(_BasePlanner):
     def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0) -> PlanResult:
         started = time.perf_counter()
         ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
-        failures, paths = {}, {}
+        failures: dict[int, str] = {}
+        paths: dict[int, PlannedPath] = {}
         ok, regions, _ = self._locate(ids, o, d, failures, check_closures=False)
         rows = np.flatnonzero(ok)
         for row in rows:
@@ -519,7 +521,8 @@ class DirectPlanner(_BasePlanner):
         reg = self.airspace.region_of(pts.reshape(-1, 3)).reshape(o.shape[0], n_samples)
         rows_r, rows_d = [], []
         for i in range(o.shape[0]):
-            seq, cnt = [], []
+            seq: list[int] = []
+            cnt: list[int] = []
             for r in reg[i]:
                 if seq and seq[-1] == r:
                     cnt[-1] += 1
@@ -534,8 +537,8 @@ class DirectPlanner(_BasePlanner):
             keep = [k for k, r in enumerate(seq) if r >= 0]
             rows_r.append([seq[k] for k in keep])
             rows_d.append([dist[k] for k in keep])
-        regions, dist = pass_by_matrix(rows_r, rows_d)
-        return joint_cost(self.airspace, regions, dist)
+        region_matrix, dist_matrix = pass_by_matrix(rows_r, rows_d)
+        return joint_cost(self.airspace, region_matrix, dist_matrix)
 
 
 _METHODS = {'direct': DirectPlanner, 'fast': FastPlanner, 'exhaustive': ExhaustivePlanner,

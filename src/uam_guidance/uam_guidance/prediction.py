@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_guidance.speed_rule import sigmoid_speed
 
 
@@ -111,7 +111,7 @@ def predict_trajectories(airspace: Airspace, waypoint_lists, time_step_s: float 
     arrived[same] = True
     arrival[same] = 0.0
     times, accumulation, active_counts = [], [], []
-    trace = [pos.copy()] if record_positions else None
+    trace: list[np.ndarray] = [pos.copy()] if record_positions else []
     t = 0.0
     step = 0
     while not arrived.all() and t < horizon_s - 1e-9:

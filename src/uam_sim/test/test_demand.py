@@ -5,7 +5,7 @@ import copy
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_sim.demand import cumulative_rate, generate_flights, poisson_departures
 from uam_sim.scenario import scenario_from_dict
 

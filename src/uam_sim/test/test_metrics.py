@@ -9,7 +9,8 @@ from uam_sim.metrics import MetricsRecorder
 
 def scripted_three():
     """A: (-200 + 10 t, 0) for t = 0..40; B: (200 - 10 t, 30) for t = 0..40 (both arrive at
-    t = 40); C: (-100 + 10 (t - 10), 500) for t = 10..30, never arrives. z = 500 m."""
+    t = 40); C: (-100 + 10 (t - 10), 500) for t = 10..30, never arrives. z = 500 m.
+    """
     def a(t):
         return np.array([-200.0 + 10.0 * t, 0.0, 500.0])
 

@@ -78,7 +78,7 @@ def test_first_step_spawns_at_origin_with_zero_velocity_and_direct_path():
     sim.end_step(traffic.ids, commands)
     expected_x = -600.0 + 20.0 * 1.0 - 20.0 * (1 - np.exp(-5.0)) / 5.0
     assert sim.positions[0, 0] == pytest.approx(expected_x)
-    for k in (1, 2):
+    for _k in (1, 2):
         assert sim.begin_step().ids.tolist() == [0]       # the second flight departs at 2.5 s
         sim.end_step([0], [[20.0, 0.0, 0.0]])
     assert sim.begin_step().ids.tolist() == [0, 1]

@@ -51,7 +51,8 @@ class RunResult:
 
 def _mfd_section(scenario: Scenario, series: dict) -> dict:
     """Edie samples of the measurement circle and, when they allow it, the G(N) fit and the
-    flow-density capacity figures (K_jam, K_cr, Q(K_cr)) of this one run."""
+    flow-density capacity figures (K_jam, K_cr, Q(K_cr)) of this one run.
+    """
     samples = mfd.edie_samples(scenario.dt_s, series['circle_accumulation'],
                                series['circle_distance_m'], series['circle_exits'],
                                scenario.metrics_window_s, scenario.measurement.area_m2)
@@ -149,7 +150,7 @@ def run(scenario: Scenario | str | pathlib.Path, strategy: str | None = None,
             writer = csv.DictWriter(handle, fieldnames=list(scalars))
             writer.writeheader()
             writer.writerow(scalars)
-        np.savez_compressed(run_dir / 'timeseries.npz', **series)
+        np.savez_compressed(run_dir / 'timeseries.npz', **series)  # type: ignore[arg-type]
         (run_dir / 'scenario.yaml').write_text(yaml.safe_dump(scenario.to_dict(),
                                                               sort_keys=False))
     return RunResult(metrics=metrics, run_dir=run_dir, timeseries=series)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_sim.scenario import Endpoint, Scenario
 
 _TRIES = 100
@@ -121,7 +121,7 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     root = np.random.SeedSequence(seed)
     time_seed, place_seed = root.spawn(2)
     stream_rngs = [np.random.default_rng(s) for s in time_seed.spawn(max(1, len(demand.inflow)))]
-    rows = []      # (departure_s, order, stream, flight spec or None)
+    rows: list[tuple] = []      # (departure_s, order, stream, flight spec or None)
     for index, stream in enumerate(demand.inflow):
         rng = stream_rngs[index]
         if stream.count is not None:

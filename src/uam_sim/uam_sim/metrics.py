@@ -65,10 +65,12 @@ class MetricsRecorder:
         self.los_events = 0
         self.excluded_agent_steps = 0
         self._los_pairs_prev = np.zeros(0, dtype=np.int64)
-        self._series = {key: [] for key in (
+        self._series: dict[str, list] = {key: [] for key in (
             'time_s', 'active', 'los_pairs', 'arrivals', 'circle_accumulation',
             'circle_distance_m', 'circle_exits', 'circle_entries', 'region_accumulation')}
-        self._traj_step, self._traj_id, self._traj_pos = [], [], []
+        self._traj_step: list[np.ndarray] = []
+        self._traj_id: list[np.ndarray] = []
+        self._traj_pos: list[np.ndarray] = []
 
     def add_flights(self, count: int) -> None:
         """Room for ``count`` more flights (submitted during the run), ids continuing on."""
@@ -197,7 +199,8 @@ class MetricsRecorder:
     def timeseries(self) -> dict[str, np.ndarray]:
         """Per-step series (time_s, active, region_accumulation (K, R), circle_*, los_pairs,
         arrivals), per-flight figures, and trajectories as flat rows (traj_step, traj_id,
-        traj_pos [m])."""
+        traj_pos [m]).
+        """
         series = self._series
         out = {key: np.asarray(series[key]) for key in series if key != 'region_accumulation'}
         out['region_accumulation'] = (np.vstack(series['region_accumulation'])

@@ -17,7 +17,7 @@ Schema (units in the key names; defaults in brackets):
     stop_when_all_arrived: bool     # [true] end early once every flight has arrived
     record_trajectories: bool       # [true] keep per-step positions in the time series
     energy_model: safadi | zeng2019 # ['safadi'] (energy.py)
-    airspace:                       # AirspaceConfig (uam_guidance.airspace); or preset: two_layer
+    airspace:                       # AirspaceConfig (uam_common.airspace); or preset: two_layer
       rings, region_radius_m, layers: [{z_m, z_min_m, z_max_m}], tubes: [[a, b]],
       critical_accumulation, max_speed_mps
     aircraft:                       # per-aircraft parameters
@@ -51,13 +51,13 @@ import copy
 from dataclasses import dataclass, field
 import math
 import pathlib
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import yaml
 
 from uam_avoidance.orca import OrcaParams
-from uam_guidance.airspace import Airspace, AirspaceConfig, LayerConfig
+from uam_common.airspace import Airspace, AirspaceConfig, LayerConfig
 from uam_guidance.manager import Closure
 
 STRATEGIES = ('baseline', 'guidance', 'exhaustive')
@@ -83,7 +83,7 @@ class Endpoint:
     """Where a stream's flights start or end: region(s) plus a spread, or a fixed point."""
 
     regions: tuple[int, ...] = ()            # region ids to pick from (uniformly)
-    point_m: tuple[float, float, float] | None = None
+    point_m: tuple[float, ...] | None = None      # (x, y, z) [m]
     spread_m: float = 0.0                    # uniform in a disc of this radius around the point
     z_m: float | None = None                 # fixed altitude; None = uniform in the band
 
@@ -97,7 +97,7 @@ class InflowSpec:
     destination: Endpoint
     profile: tuple[tuple[float, float], ...] = ()   # (t_s, rate_per_s) knots, piecewise linear
     count: int | None = None                 # fixed number of flights instead of a rate
-    departure_window_s: tuple[float, float] = (0.0, 0.0)
+    departure_window_s: tuple[float, ...] = (0.0, 0.0)   # (t0, t1) [s]
     min_trip_m: float = 0.0
 
 
@@ -105,8 +105,8 @@ class InflowSpec:
 class FlightSpec:
     """One explicit flight."""
 
-    origin_m: tuple[float, float, float]
-    destination_m: tuple[float, float, float]
+    origin_m: tuple[float, ...]        # (x, y, z) [m]
+    destination_m: tuple[float, ...]   # (x, y, z) [m]
     departure_s: float
 
 
@@ -131,7 +131,7 @@ class GuidanceParams:
 
 @dataclass(frozen=True)
 class MeasurementCircle:
-    centre_m: tuple[float, float] = (0.0, 0.0)
+    centre_m: tuple[float, ...] = (0.0, 0.0)     # (x, y) [m]
     radius_m: float = 400.0
 
     @property
@@ -192,7 +192,8 @@ class _Node:
         self.source = source
         self.used: set[str] = set()
 
-    def fail(self, key: str | None, expected: str, got: Any = None, show_got: bool = True):
+    def fail(self, key: str | int | None, expected: str, got: Any = None,
+             show_got: bool = True) -> NoReturn:
         where = self.child_path(key) if key is not None else (self.path or '<top level>')
         message = f'{self.source}: {where}: expected {expected}'
         if show_got:
@@ -335,7 +336,7 @@ def _airspace(node: _Node) -> AirspaceConfig:
 
 
 def _aircraft(node: _Node, dt_s: float) -> AircraftParams:
-    orca_kwargs = {'time_step_s': dt_s}
+    orca_kwargs: dict[str, Any] = {'time_step_s': dt_s}
     defaults = OrcaParams()
     for key in ('safety_radius_m', 'detection_radius_m', 'max_speed_mps', 'time_horizon_s'):
         orca_kwargs[key] = node.get(key, 'float', getattr(defaults, key), exclusive_minimum=0.0)
@@ -379,7 +380,7 @@ def _endpoint(node: _Node, airspace: Airspace, dim: int) -> Endpoint:
         return Endpoint(point_m=point, spread_m=spread, z_m=z_m)
     n_regions = airspace.n_regions
     if kinds[0] == 'region':
-        regions = (node.get('region', 'int'),)
+        regions: tuple[int, ...] = (node.get('region', 'int'),)
     else:
         value = node.get('regions', 'list' if isinstance(node.value['regions'], list) else 'str')
         if value == 'all':
@@ -420,7 +421,7 @@ def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: f
         node.fail(None, 'exactly one of rate_per_s, profile, count', sorted(node.value))
     profile: tuple[tuple[float, float], ...] = ()
     count = None
-    window = (0.0, 0.0)
+    window: tuple[float, ...] = (0.0, 0.0)
     if modes[0] == 'rate_per_s':
         rate = node.get('rate_per_s', 'float', minimum=0.0)
         start = node.get('start_s', 'float', 0.0, minimum=0.0)
@@ -430,7 +431,7 @@ def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: f
         profile = ((start, rate), (end, rate))
     elif modes[0] == 'profile':
         knots_node = node.child('profile', node.get('profile', 'list'))
-        knots = []
+        knots: list[tuple[float, float]] = []
         for k, knot in enumerate(knots_node.value):
             if (not isinstance(knot, list) or len(knot) != 2
                     or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in knot)):

@@ -23,26 +23,33 @@ import os
 import sys
 import time
 
+from builtin_interfaces.msg import Duration
+from geometry_msgs.msg import Point
 import numpy as np
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
-import yaml
-
-from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Point
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import ColorRGBA, String
-from uam_guidance import contract
-from uam_guidance.conversions import (commands_from_msg, flight_plans_to_msg, time_msg,
-                                      time_s_of, traffic_to_msg, xyz)
-from uam_guidance.parameters import declare_parameters
-from uam_interfaces.msg import Airspace as AirspaceMsg, Metrics, VelocityCommands
+from visualization_msgs.msg import Marker, MarkerArray
+import yaml
+
+from uam_common import contract
+from uam_common.conversions import (
+    commands_from_msg,
+    flight_plans_to_msg,
+    time_msg,
+    time_s_of,
+    traffic_to_msg,
+    xyz,
+)
+from uam_common.parameters import declare_parameters
+from uam_interfaces.msg import Airspace as AirspaceMsg
+from uam_interfaces.msg import Metrics, VelocityCommands
 from uam_interfaces.srv import SetRegionClosed, SubmitFlight
 from uam_sim.scenario import load_scenario
 from uam_sim.simulation import ARRIVED, Simulation
-from visualization_msgs.msg import Marker, MarkerArray
 
 PARAMETERS = {
     'scenario': ('', 'path of the scenario YAML (required)'),

@@ -24,11 +24,12 @@ commands arriving over DDS instead. ``Simulation.step(controller)`` is the whole
 """
 
 from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
 from uam_avoidance.agents import AvoidanceAgents
-from uam_guidance.airspace import Airspace
+from uam_common.airspace import Airspace
 from uam_sim.demand import FlightTable, generate_flights
 from uam_sim.kinematics import track_velocity
 from uam_sim.metrics import MetricsRecorder
@@ -64,7 +65,7 @@ class Simulation:
             airspace: an Airspace to share with the controller (built when None).
             flights: a ready flight table (drawn from the scenario and seed when None).
         """
-        overrides = {}
+        overrides: dict[str, Any] = {}
         if seed is not None and seed != scenario.seed:
             overrides['seed'] = int(seed)
         if strategy is not None and strategy != scenario.strategy:

@@ -18,8 +18,8 @@ import time
 
 import yaml
 
-from uam_sim.executables import executable_path, ExecutableNotFound
-from uam_sim.processes import ProcessGroup, ProcessSpec
+from uam_tools.executables import executable_path, ExecutableNotFound
+from uam_tools.processes import ProcessGroup, ProcessSpec
 
 DEFAULT_SCENARIO = 'config/scenarios/default.yaml'
 
@@ -37,7 +37,7 @@ def find_default_scenario():
 
 def node_parameters(scenario, args, run_dir, scenario_path):
     """Parameter YAML content for every node, derived from the scenario (one source of truth)."""
-    from uam_guidance.parameters import airspace_parameters, dataclass_parameters
+    from uam_common.parameters import airspace_parameters, dataclass_parameters
     airspace = airspace_parameters(scenario.airspace)
     aircraft = scenario.aircraft
     guidance = {'use_sim_time': True, 'planner': scenario.planner_method,
@@ -99,10 +99,10 @@ def build_parser():
     parser.add_argument('--rate', type=float, default=1.0,
                         help='realtime mode: simulated seconds per wall second')
     parser.add_argument('--deadline', type=float, default=10.0,
-                        help='lockstep mode: wall seconds to wait for a step\'s commands')
+                        help="lockstep mode: wall seconds to wait for a step's commands")
     parser.add_argument('--guidance-cmd', metavar='CMD',
-                        help="run this command as the guidance node instead of ours (it must "
-                             "honour the topic contract in the README)")
+                        help='run this command as the guidance node instead of ours (it must '
+                             'honour the topic contract in the README)')
     parser.add_argument('--guidance-sync', dest='guidance_sync', action='store_true',
                         default=None, help='hosts wait for /uam/guidance_status each step '
                         '(default: in lock-step mode with our guidance)')
@@ -137,7 +137,7 @@ def main(argv=None):
         # Lock-step waits for guidance at every step (determinism); in real time the agents
         # never block on the planner: they fly their current path until a new one arrives.
         args.guidance_sync = use_guidance and not external and args.mode == 'lockstep'
-    stamp = datetime.datetime.now(datetime.timezone.utc).strftime('%Y%m%dT%H%M%SZ')
+    stamp = datetime.datetime.now(datetime.UTC).strftime('%Y%m%dT%H%M%SZ')
     root = pathlib.Path(os.environ.get('UAM_ROOT', '.'))
     run_dir = pathlib.Path(args.out or root / 'runs' /
                            f'{scenario.name}-{scenario.strategy}-s{scenario.seed}-{stamp}')
@@ -153,7 +153,7 @@ def main(argv=None):
         specs = []
         ros = ['--ros-args', '--params-file', str(params_path)]
         if not args.no_record:
-            specs.append(ProcessSpec('recorder', [executable_path('uam_sim', 'recorder')] + ros
+            specs.append(ProcessSpec('recorder', [executable_path('uam_tools', 'recorder')] + ros
                                      + ['-p', f'output:={mcap_path}']))
         if external:
             specs.append(ProcessSpec('guidance', shlex.split(args.guidance_cmd)))
@@ -191,7 +191,7 @@ def main(argv=None):
     print(f'uam run: {outcome} after {wall_s:.1f} s; exit codes {codes}', flush=True)
     status = 0 if outcome == 'done' and not failed else 1
     if status == 0 and not args.no_record and not args.no_report:
-        from uam_sim import report
+        from uam_tools import report
         status = report.main([str(mcap_path), '--out', str(run_dir)]) or 0
     (run_dir / 'launcher.json').write_text(json.dumps(
         {'outcome': outcome, 'exit_codes': codes, 'wall_s': wall_s, 'hosts': args.hosts,

@@ -21,8 +21,8 @@ import time
 
 import yaml
 
-from uam_guidance import contract
-from uam_sim.recording import read_messages, recording_info, RecordingError
+from uam_common import contract
+from uam_tools.recording import read_messages, recording_info, RecordingError
 
 DEFAULT_DEPTH = 100
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}

@@ -308,7 +308,8 @@ def demand_scaled(data: dict, factor: float, name: str) -> dict:
 
 def _subcell_scenarios(profile: Profile) -> list[tuple[str, dict]]:
     """Static no-fly zone through R0, R1, R4 as triangular sub-cells (the spindle) and as the
-    union of whole hexagons, with the same demand: OD uniform over the ring-2 regions."""
+    union of whole hexagons, with the same demand: OD uniform over the ring-2 regions.
+    """
     base = _scenario_dict('no_fly_zone')
     base['duration_s'] = 1500.0
     ring2 = list(range(7, 19))
@@ -341,7 +342,7 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS) -> list[RunSpec]:
             data, source = _scenario_dict(stem_or_data), str(SCENARIO_DIR /
                                                             f'{stem_or_data}.yaml')
         else:
-            (name, data), source = stem_or_data, '<experiments>'
+            (_name, data), source = stem_or_data, '<experiments>'
         for strategy in strategies:
             for k, seed in enumerate(seeds):
                 keep = trajectories_for is None or k < trajectories_for
@@ -406,7 +407,7 @@ def resolve_experiments(names) -> tuple[str, ...]:
 # Time estimate
 
 def _estimate_run_s(spec: RunSpec, profile: Profile) -> float:
-    band = next((b for b in BANDS if spec.name.endswith('_' + b)), None)
+    band = next((b for b in BANDS if spec.name.endswith('_' + b)), '')
     base = _EST_RUN_S.get(spec.name, _EST_RUN_S.get(band, 2.0))
     if spec.experiment == 'motivating':       # not time-scaled; ends when all have arrived
         return base * min(1.0, float(spec.data['duration_s']) / spec.full_duration_s) + 0.05
@@ -426,7 +427,8 @@ def _estimate_gap_s(settings: GapSettings) -> float:
 def estimate_s(profile: Profile, specs: list[RunSpec], out: pathlib.Path, jobs: int,
                experiments=EXPERIMENTS) -> tuple[float, float]:
     """(estimated wall time of what is left [s], of the whole profile [s]) with ``jobs``,
-    including the report."""
+    including the report.
+    """
     left = sum(_estimate_run_s(s, profile) for s in specs if not s.done(out))
     whole = sum(_estimate_run_s(s, profile) for s in specs)
     if 'gap' in experiments:
@@ -510,7 +512,7 @@ def gap_size(n: int, settings: GapSettings) -> dict:
         improved_ms, fast_cost_s, exact_cost_s, improved_cost_s, joint_space, fast_paths,
         exact_paths}]} with paths as lists of waypoint lists [m].
     """
-    from uam_guidance.airspace import Airspace, AirspaceConfig
+    from uam_common.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
     airspace = Airspace(AirspaceConfig())
     z_m = float(airspace.centres[0, 2])
@@ -583,7 +585,7 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
     out = pathlib.Path(out)
     write_profile_marker(profile, out)
     specs = run_specs(profile, experiments)
-    todo = [(_execute, (s, str(out))) for s in specs if not s.done(out)]
+    todo: list[tuple] = [(_execute, (s, str(out))) for s in specs if not s.done(out)]
     skipped = [_key(s) for s in specs if s.done(out)]
     if 'gap' in experiments:
         for n in profile.gap.sizes:
@@ -685,7 +687,7 @@ def load_gap(out: pathlib.Path) -> list[dict]:
 
 
 def main(argv=None) -> int:      # pragma: no cover - thin alias of reproduce.main
-    from uam_sim import reproduce
+    from uam_experiments import reproduce
     return reproduce.main(argv)
 
 

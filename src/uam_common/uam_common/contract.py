@@ -12,7 +12,7 @@ snapshot; per-step streams are RELIABLE + VOLATILE with a queue deep enough for 
 
 import dataclasses
 
-from rclpy.qos import (DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy)
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 FRAME_ID = 'airspace'
 
@@ -95,7 +95,7 @@ def qos_to_rosbag2_yaml(qos):
     def duration(seconds=0, nanoseconds=0):
         return f'    sec: {seconds}\n    nsec: {nanoseconds}\n'
     unset = 2147483647
-    return ('- history: {h}\n  depth: {d}\n  reliability: {r}\n  durability: {u}\n'
+    return ('- history: {h}\n  depth: {d}\n  reliability: {r}\n  durability: {u}\n'  # noqa: UP032
             '  deadline:\n{dl}  lifespan:\n{ls}  liveliness: 1\n  liveliness_lease_duration:\n{ll}'
             '  avoid_ros_namespace_conventions: false\n').format(
                 h=int(qos.history), d=qos.depth, r=int(qos.reliability), u=int(qos.durability),

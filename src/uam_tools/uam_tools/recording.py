@@ -30,13 +30,13 @@ from mcap.reader import make_reader, NonSeekingReader
 from mcap.writer import CompressionType, IndexType, Writer
 import zstandard
 
-from uam_guidance import contract
+from uam_common import contract
 
 PROFILE = 'ros2'
 SCHEMA_ENCODING = 'ros2msg'
 MESSAGE_ENCODING = 'cdr'
 SEPARATOR = '=' * 80
-LIBRARY = 'uam_sim.recording'
+LIBRARY = 'uam_tools.recording'
 
 _PRIMITIVES = frozenset((
     'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
@@ -62,7 +62,7 @@ def _split_type(type_name):
     raise ValueError(f'message type {type_name!r}: expected "pkg/msg/Type" or "pkg/Type"')
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _msg_text(package, name):
     """The installed ``.msg`` text of ``package/name``."""
     try:
@@ -97,7 +97,7 @@ def _nested_types(package, text):
     return nested
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def message_definition(type_name):
     """Full ``ros2msg`` schema text of a message type, as rosbag2 stores it in MCAP.
 

@@ -2,8 +2,8 @@
 
 import argparse
 
-from uam_sim.executables import executable_path
-from uam_sim.processes import ProcessGroup, ProcessSpec
+from uam_tools.executables import executable_path
+from uam_tools.processes import ProcessGroup, ProcessSpec
 
 
 def main(argv=None):
@@ -13,9 +13,9 @@ def main(argv=None):
     parser.add_argument('--timeout', type=float, default=60.0)
     args = parser.parse_args(argv)
     specs = [
-        ProcessSpec('talker', [executable_path('uam_sim', 'smoke_talker'),
+        ProcessSpec('talker', [executable_path('uam_tools', 'smoke_talker'),
                                '--aircraft', str(args.aircraft)], required=True),
-        ProcessSpec('listener', [executable_path('uam_sim', 'smoke_listener'),
+        ProcessSpec('listener', [executable_path('uam_tools', 'smoke_listener'),
                                  '--count', str(args.count), '--timeout', str(args.timeout)],
                     required=True, until_exit=True),
     ]

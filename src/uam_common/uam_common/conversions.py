@@ -12,9 +12,15 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
 import numpy as np
 
-from uam_guidance.contract import FRAME_ID
-from uam_interfaces.msg import (FlightPath, FlightPaths, FlightPlan, FlightPlans, Traffic,
-                                VelocityCommands)
+from uam_common.contract import FRAME_ID
+from uam_interfaces.msg import (
+    FlightPath,
+    FlightPaths,
+    FlightPlan,
+    FlightPlans,
+    Traffic,
+    VelocityCommands,
+)
 
 
 def _f64(values):
@@ -51,8 +57,8 @@ class TrafficArrays:
     positions: np.ndarray    # (N, 3) [m]
     velocities: np.ndarray   # (N, 3) [m/s]
     regions: np.ndarray      # (N,) int64, -1 outside
-    arrived_ids: np.ndarray = None        # (K,) int64: arrived during the previous step
-    arrived_positions: np.ndarray = None  # (K, 3) [m]
+    arrived_ids: np.ndarray | None = None        # (K,) int64: arrived during the previous step
+    arrived_positions: np.ndarray | None = None  # (K, 3) [m]
 
 
 def traffic_to_msg(step, time_s, dt_s, ids, positions, velocities, regions, arrived_ids=(),
@@ -176,8 +182,9 @@ def paths_from_msg(msg):
 
 
 def airspace_to_msg(airspace, time_s=0.0):
-    """uam_interfaces/Airspace of an ``uam_guidance.airspace.Airspace`` and its current status."""
-    from uam_interfaces.msg import Airspace as AirspaceMsg, Layer, Region, Tube
+    """uam_interfaces/Airspace of an ``uam_common.airspace.Airspace`` and its current status."""
+    from uam_interfaces.msg import Airspace as AirspaceMsg
+    from uam_interfaces.msg import Layer, Region, Tube
     config = airspace.config
     msg = AirspaceMsg()
     msg.header.frame_id = FRAME_ID

@@ -5,7 +5,7 @@
 
 Prints the estimated run time up front (from per-run times measured on this machine), runs
 what is not done yet (resumable: finished runs are kept), then draws the figures and writes
-``<out>/report.md`` and ``<out>/report.html``. Experiments: see ``uam_sim.experiments``.
+``<out>/report.md`` and ``<out>/report.html``. Experiments: see ``uam_experiments.experiments``.
 """
 
 import argparse
@@ -14,7 +14,7 @@ import pathlib
 import sys
 import time
 
-from uam_sim import experiments
+from uam_experiments import experiments
 
 DEFAULT_OUT = 'runs/reproduce-{profile}'
 
@@ -26,9 +26,9 @@ def _minutes(seconds: float) -> str:
 def main(argv=None) -> int:
     """Command line; returns the exit status (0 ok, 1 some run failed, 2 bad arguments)."""
     parser = argparse.ArgumentParser(
-        prog='uam reproduce', description='Run the experiments of the paper\'s section 3 '
+        prog='uam reproduce', description="Run the experiments of the paper's section 3 "
         '(resumable) and write a Markdown + HTML report with figures and tables beside the '
-        'paper\'s values.')
+        "paper's values.")
     parser.add_argument('--profile', default='quick', metavar='NAME|FILE',
                         help='tiny | quick (< 15 min on 2 cores) | full, or a profile YAML file '
                         '(default quick)')
@@ -82,7 +82,7 @@ def main(argv=None) -> int:
         if timing_path.is_file():          # show the measured time of the command that ran
             made = [t for t in json.loads(timing_path.read_text()) if not t.get('report_only')]
             timing = made[-1] if made else None
-    from uam_sim import paper_report
+    from uam_experiments import paper_report
     report = paper_report.build_report(out, profile, gif=not args.no_gif, timing=timing,
                                        total_started=started)
     wall = time.perf_counter() - started
@@ -93,7 +93,7 @@ def main(argv=None) -> int:
     history = json.loads(timing_path.read_text()) if timing_path.is_file() else []
     entry = {'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
              'measured_s': wall, 'report_only': args.report_only, 'experiments': list(chosen)}
-    if not args.report_only:
+    if not args.report_only and timing is not None:
         entry.update({k: timing[k] for k in ('measured_runs_s', 'ran', 'skipped', 'failed')})
     history.append(entry)
     timing_path.write_text(json.dumps(history, indent=2) + '\n')

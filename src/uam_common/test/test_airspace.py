@@ -5,8 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from uam_guidance.airspace import (Airspace, AirspaceConfig, critical_density_per_km2,
-                                   LayerConfig)
+from uam_common.airspace import Airspace, AirspaceConfig, critical_density_per_km2, LayerConfig
 
 R = 250.0
 D = math.sqrt(3.0) * R
@@ -42,7 +41,7 @@ def test_numbering_rings_start_east_and_go_counter_clockwise(air):
 def test_graph_adjacency_and_tubes(air, two):
     assert air.graph.number_of_nodes() == 19
     assert air.graph.number_of_edges() == 42        # degrees 6 + 6*6 + 6*3 + 6*4 = 84
-    for u, v, data in air.graph.edges(data=True):
+    for _u, _v, data in air.graph.edges(data=True):
         assert data['weight'] == pytest.approx(D)
     assert sorted(air.graph.neighbors(0)) == [1, 2, 3, 4, 5, 6]
     assert two.n_regions == 38

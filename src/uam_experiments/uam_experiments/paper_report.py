@@ -1,11 +1,12 @@
 """The reproduction report: tables recomputed from the stored runs, beside the paper's values.
 
-``build_report(out, profile)`` reads ``<out>/runs`` (written by ``uam_sim.experiments``), draws
-every figure (``uam_sim.paper_figures``) into ``<out>/figures``, writes every table as CSV into
-``<out>/tables`` and a report ``<out>/report.md`` + ``<out>/report.html`` that shows each table
-and references each figure. Nothing in a table is typed in: our numbers come from the stored
-metrics.json / timeseries.npz / gap records every time the report is built; the paper's numbers
-are the constants in ``PAPER`` with the table or section they come from.
+``build_report(out, profile)`` reads ``<out>/runs`` (written by
+``uam_experiments.experiments``), draws every figure (``uam_experiments.paper_figures``) into
+``<out>/figures``, writes every table as CSV into ``<out>/tables`` and a report
+``<out>/report.md`` + ``<out>/report.html`` that shows each table and references each figure.
+Nothing in a table is typed in: our numbers come from the stored metrics.json / timeseries.npz /
+gap records every time the report is built; the paper's numbers are the constants in
+``PAPER`` with the table or section they come from.
 
 Agreement column: for an effect (a relative change) the *direction* agrees when our mean change
 has the paper's sign, the *size* agrees when our mean change is within a factor of 2 of the
@@ -24,7 +25,7 @@ import warnings
 
 import numpy as np
 
-from uam_sim import experiments as ex
+from uam_experiments import experiments as ex
 
 # The paper's numbers (Weng et al. 2025), each with where it is stated.
 PAPER = {
@@ -163,7 +164,7 @@ class Table:
 # Shared helpers on stored runs
 
 def _airspace(run):
-    from uam_guidance.airspace import Airspace
+    from uam_common.airspace import Airspace
     return Airspace(run.scenario().airspace)
 
 
@@ -237,9 +238,10 @@ def en_route_min_separation_m(series: dict, exclusion_m: float = EN_ROUTE_EXCLUS
     at departure and arrival. NaN without trajectories.
     """
     from scipy.spatial import cKDTree
-    steps, ids, pos = series.get('traj_step'), series.get('traj_id'), series.get('traj_pos')
+    steps = series.get('traj_step')
     if steps is None or not len(steps):
         return math.nan
+    ids, pos = series['traj_id'], series['traj_pos']
     origins, destinations = series['flight_origins_m'], series['flight_destinations_m']
     best = np.full(len(origins), np.inf)
     order = np.argsort(steps, kind='stable')
@@ -828,7 +830,7 @@ def section_gap(out, fig_dir):
                                                          improved_gaps},
                                           fig_dir / 'fig_gap_time_and_cost.png')))
     if picture is not None:
-        from uam_guidance.airspace import Airspace, AirspaceConfig
+        from uam_common.airspace import Airspace, AirspaceConfig
         n, s, k, g = picture
         figures.append(('fig_gap_paths.png', f'Optimal vs approximate joint paths at N = {n}: '
                         f'{k} aircraft differ (bold purple), cost gap {g:.2f} % (paper Fig. 16)',
@@ -841,7 +843,7 @@ def section_gap(out, fig_dir):
 
 
 def _figs():
-    from uam_sim import paper_figures
+    from uam_experiments import paper_figures
     return paper_figures
 
 
@@ -863,7 +865,8 @@ def _flatten(data, prefix=''):
 
 def parameter_tables(out) -> list[Table]:
     """Every parameter the stored runs used: the keys shared by all scenarios once, then per
-    scenario the keys that differ (demand, closures, layers...); plus resolved defaults."""
+    scenario the keys that differ (demand, closures, layers...); plus resolved defaults.
+    """
     from uam_avoidance.orca import OrcaParams
     scenarios = {}
     for exp in ex.EXPERIMENTS[:-1]:
@@ -909,7 +912,10 @@ def parameter_tables(out) -> list[Table]:
 
 def _markdown_to_html(markdown: str, title: str) -> str:
     """Enough Markdown for this report: headings, tables, images, lists, paragraphs."""
-    body, table, para, items = [], [], [], []
+    body: list[str] = []
+    table: list[str] = []
+    para: list[str] = []
+    items: list[str] = []
 
     def inline(text):
         text = html.escape(text)
@@ -934,7 +940,7 @@ def _markdown_to_html(markdown: str, title: str) -> str:
             body.append('<ul>' + ''.join(f'<li>{inline(i)}</li>' for i in items) + '</ul>')
             items.clear()
 
-    code = None
+    code: list[str] | None = None
     for line in markdown.splitlines():
         if line.startswith('```'):
             if code is None:
@@ -1085,11 +1091,12 @@ def build_report(out, profile, gif: bool = True, timing: dict | None = None,
              f'Profile: {profile.description}', '',
              'Every number in the tables below is recomputed from the stored runs under '
              '`runs/` each time this report is built (`uam reproduce --report-only`); the '
-             "paper's values are constants in `uam_sim/paper_report.py` with their table or "
+             "paper's values are constants in `uam_experiments/paper_report.py` with their "
+             'table or '
              'section. Spread is the sample standard deviation over seeds (the paper reports '
              'single runs). Changes are paired by seed (same demand realisation). '
              f'Agreement: direction = same sign as the paper; size = within a factor of '
-             f'{SIZE_FACTOR:g} of the paper\'s value.', '']
+             f"{SIZE_FACTOR:g} of the paper's value.", '']
     if profile.time_scale != 1.0 or profile.duration_cap_s is not None:
         lines += [f'**Shortened by this profile**: every time of the long scenarios (ramped '
                   f'intersections, near-critical, two-layer, no-fly zones) is multiplied by '

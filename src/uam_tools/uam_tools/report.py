@@ -39,11 +39,11 @@ def metrics_from_recording(path):
     Returns:
         (summary dict, timeseries dict, scenario) - the same figures as the batch runner.
     """
-    from uam_guidance.airspace import Airspace
-    from uam_guidance.conversions import commands_from_msg, traffic_from_msg
+    from uam_common.airspace import Airspace
+    from uam_common.conversions import commands_from_msg, traffic_from_msg
     from uam_sim.metrics import MetricsRecorder
-    from uam_sim.recording import read_decoded
     from uam_sim.scenario import scenario_from_dict
+    from uam_tools.recording import read_decoded
 
     scenario = None
     traffic = []
@@ -117,7 +117,8 @@ def plot_trajectories(timeseries, scenario, out_path):
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
-    from uam_guidance.airspace import Airspace
+
+    from uam_common.airspace import Airspace
     airspace = Airspace(scenario.airspace)
     fig, ax = plt.subplots(figsize=(7, 7))
     for region in range(airspace.n_regions):

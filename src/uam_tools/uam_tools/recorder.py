@@ -1,6 +1,6 @@
 """The ``recorder`` node: every contract topic to one MCAP file in the rosbag2 layout.
 
-Subscribes to the contract topics (``uam_guidance.contract``) with their contract QoS and
+Subscribes to the contract topics (``uam_common.contract``) with their contract QoS and
 ``raw=True`` (nothing is deserialized), and appends each message to the file as it arrives.
 
 Parameters:
@@ -26,14 +26,14 @@ import os
 import sys
 import time
 
-import rclpy
 from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
-from uam_guidance import contract
-from uam_sim.recording import RecordingError, Ros2McapWriter
+from uam_common import contract
+from uam_tools.recording import RecordingError, Ros2McapWriter
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
 RECORD_DEPTH = 100
@@ -41,7 +41,7 @@ RECORD_DEPTH = 100
 
 def default_output_path(now=None):
     """``runs/recording-<UTC timestamp>.mcap``, e.g. ``runs/recording-20250101T120000Z.mcap``."""
-    now = now or datetime.datetime.now(datetime.timezone.utc)
+    now = now or datetime.datetime.now(datetime.UTC)
     return os.path.join('runs', f'recording-{now.strftime("%Y%m%dT%H%M%SZ")}.mcap')
 
 
@@ -85,10 +85,10 @@ class Recorder(Node):
             raise RecordingError(f'recorder: topics {unknown} are not contract topics; known: '
                                  f'{sorted(TOPICS_BY_NAME)}')
         self.output = output or default_output_path()
-        self.writer = Ros2McapWriter(self.output, library='uam_sim.recorder')
+        self.writer = Ros2McapWriter(self.output, library='uam_tools.recorder')
         self.writer.add_metadata('uam_recording', {
-            'recorder': 'uam_sim.recorder',
-            'started_utc': datetime.datetime.now(datetime.timezone.utc).isoformat(),
+            'recorder': 'uam_tools.recorder',
+            'started_utc': datetime.datetime.now(datetime.UTC).isoformat(),
             'log_time': 'sim' if self.get_parameter('use_sim_time').value else 'wall',
             'topics': ' '.join(topic_names),
         })

@@ -10,14 +10,14 @@ import sys
 
 # name -> (module, one-line help). Each module has main(argv) -> exit status.
 COMMANDS = {
-    'run': ('uam_sim.launcher', 'run a scenario through the distributed ROS 2 system, '
+    'run': ('uam_tools.launcher', 'run a scenario through the distributed ROS 2 system, '
                                 'recorded to MCAP, with its report'),
     'batch': ('uam_sim.batch', 'run scenarios in-process (no ROS), several seeds in parallel'),
-    'report': ('uam_sim.report', 'metrics and figures from an MCAP recording alone'),
-    'replay': ('uam_sim.replay', 'republish an MCAP recording with /clock'),
-    'reproduce': ('uam_sim.reproduce', "run the paper's experiments and write the report "
-                                       '(figures and tables beside the paper\'s)'),
-    'smoke': ('uam_sim.smoke_run', 'two processes exchanging uam_interfaces messages over DDS'),
+    'report': ('uam_tools.report', 'metrics and figures from an MCAP recording alone'),
+    'replay': ('uam_tools.replay', 'republish an MCAP recording with /clock'),
+    'reproduce': ('uam_experiments.reproduce', "run the paper's experiments and write the report "
+                                       "(figures and tables beside the paper's)"),
+    'smoke': ('uam_tools.smoke_run', 'two processes exchanging uam_interfaces messages over DDS'),
 }
 
 

@@ -9,7 +9,7 @@ import dataclasses
 
 from rcl_interfaces.msg import ParameterDescriptor
 
-from uam_guidance.airspace import AirspaceConfig, LayerConfig
+from uam_common.airspace import AirspaceConfig, LayerConfig
 
 AIRSPACE_DESCRIPTIONS = {
     'airspace.rings': 'rings of hexagons around the centre region per layer (2 -> 19 regions)',

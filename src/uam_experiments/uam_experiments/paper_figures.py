@@ -1,7 +1,7 @@
 """The paper's section-3 figures from stored runs (matplotlib, Agg backend, PNG and one GIF).
 
 Each function takes plain arrays (what the stored runs hold) and an output path, draws one file
-and returns its path. Geometry comes from ``uam_guidance.airspace.Airspace`` (hexagons and
+and returns its path. Geometry comes from ``uam_common.airspace.Airspace`` (hexagons and
 triangular sub-cells drawn from its vertices, never re-derived here).
 """
 
@@ -10,8 +10,8 @@ import pathlib
 import matplotlib
 
 matplotlib.use('Agg')
-import matplotlib.pyplot as plt  # noqa: E402
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
+import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 STRATEGY_STYLE = {'baseline': {'color': '#d62728', 'marker': 'o', 'label': 'baseline (ORCA only)'},
@@ -118,7 +118,7 @@ def heatmap_rows(airspace, rows, times_s, window_s, out_path, title) -> pathlib.
     fig.suptitle(title, fontsize=9)
     fig.tight_layout(rect=(0, 0, 0.93, 0.97))
     cax = fig.add_axes((0.94, 0.1, 0.012, 0.8))
-    fig.colorbar(image, cax=cax, label='mean aircraft in region')
+    fig.colorbar(image, cax=cax, label='mean aircraft in region')  # type: ignore[arg-type]
     return _save(fig, out_path)
 
 
@@ -209,7 +209,7 @@ def trajectory_panels(airspace, panels, out_path, title, z_range=None, closed_re
             xy = pos[:, :2] + offsets[layer]
             same = (ids[1:] == ids[:-1]) & (layer[1:] == layer[:-1])
             segments = np.stack([xy[:-1][same], xy[1:][same]], axis=1)
-            lines = LineCollection(segments, cmap='viridis', norm=norm, linewidths=0.8,
+            lines = LineCollection(list(segments), cmap='viridis', norm=norm, linewidths=0.8,
                                    alpha=0.85)
             lines.set_array(0.5 * (pos[:-1, 2][same] + pos[1:, 2][same]))
             ax.add_collection(lines)
@@ -278,7 +278,8 @@ def gap_plots(sizes, times_ms, gaps_pct, out_path) -> pathlib.Path:
 def path_difference(airspace, exact_paths, fast_paths, origins, destinations, out_path,
                     title) -> pathlib.Path:
     """The optimal and the approximate joint paths side by side; aircraft whose paths differ
-    are drawn bold purple."""
+    are drawn bold purple.
+    """
     differ = [not np.allclose(np.asarray(a), np.asarray(b)) if np.shape(a) == np.shape(b)
               else True for a, b in zip(exact_paths, fast_paths)]
     fig, axes = plt.subplots(1, 2, figsize=(10, 5))
@@ -330,7 +331,8 @@ def no_fly_timeline(time_s, per_region, inside, window, out_path, title) -> path
 def subcell_picture(airspace, closed_subcells, freed_regions, panels, out_path,
                     title) -> pathlib.Path:
     """Region division with the triangular no-fly zone (red) and the airspace it keeps usable
-    compared with closing whole hexagons (green), beside sampled trajectories."""
+    compared with closing whole hexagons (green), beside sampled trajectories.
+    """
     fig, axes = plt.subplots(1, 1 + len(panels), figsize=(5.0 * (1 + len(panels)), 5.0))
     ax = axes[0]
     draw_regions(ax, airspace, labels=True)
