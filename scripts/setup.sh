@@ -18,6 +18,23 @@ quiet="${UAM_SETUP_QUIET:-0}"
 say() { echo "[setup] $*" >&2; }
 note() { [ "$quiet" = 1 ] || say "$@"; }
 die() { echo "[setup] ERROR: $*" >&2; exit 1; }
+# pip's and colcon's output goes to a log; the terminal gets one line per phase with its time.
+setup_log="${UAM_SETUP_LOG:-$root/log/setup.log}"
+setup_started=$SECONDS
+phase() {  # phase NAME COMMAND...: run a phase quietly, report its time, show the log on failure
+  local name=$1 started=$SECONDS status=0
+  shift
+  mkdir -p "$(dirname "$setup_log")"
+  say "$name ..."
+  echo "==== $(date -u +%FT%TZ) $name: $*" >> "$setup_log"
+  "$@" >> "$setup_log" 2>&1 || status=$?
+  if [ "$status" -ne 0 ]; then
+    echo "[setup] $name FAILED after $((SECONDS - started)) s; the end of $setup_log:" >&2
+    tail -n 40 "$setup_log" >&2
+    return "$status"
+  fi
+  say "$name: done in $((SECONDS - started)) s"
+}
 
 # ---- 1. prerequisites: stop at once, naming what is missing and how to get it -------------
 command -v "$python" >/dev/null 2>&1 \
@@ -48,12 +65,11 @@ note "ROS 2 Jazzy: ${ros_mode} (Python $pyver)"
 
 # ---- 3. the virtual environment ------------------------------------------------------------
 if [ ! -x "$venv/bin/python" ]; then
-  say "creating $venv"
   if [ "$ros_mode" = system ]; then
     # rclpy and the message packages of the system install must stay importable.
-    "$python" -m venv --system-site-packages "$venv"
+    phase "creating $venv" "$python" -m venv --system-site-packages "$venv"
   else
-    "$python" -m venv "$venv"
+    phase "creating $venv" "$python" -m venv "$venv"
   fi
 fi
 mkdir -p "$stamps"
@@ -65,9 +81,9 @@ install_if_changed() {  # name, requirement file
   local name=$1 req=$2 want
   want="$(hash_of "$req")-$pyver"
   if [ "$(cat "$stamps/$name" 2>/dev/null)" != "$want" ]; then
-    say "installing $name ($req)"
-    "$vpy" -m pip install --disable-pip-version-check -q -r "$req" \
-      || die "pip could not install $req (see above). Is PyPI reachable?"
+    phase "installing $name ($(basename "$req"))" \
+      "$vpy" -m pip install --disable-pip-version-check --progress-bar off -r "$req" \
+      || die "pip could not install $req (see above; whole log: $setup_log). Is PyPI reachable?"
     echo "$want" > "$stamps/$name"
   else
     note "$name: up to date"
@@ -90,7 +106,8 @@ fi
 if [ "$ros_mode" = wheels ]; then
   want="$(hash_of "$root/requirements/ros-jazzy-wheels.txt" "$root/scripts/fix_wheel_paths.py")-$pyver"
   if [ "$(cat "$stamps/path-fix" 2>/dev/null)" != "$want" ]; then
-    "$vpy" "$root/scripts/fix_wheel_paths.py" "$venv" >&2
+    "$vpy" "$root/scripts/fix_wheel_paths.py" "$venv" >> "$setup_log" 2>&1 \
+      || die "fixing the wheels' CMake paths failed (log: $setup_log)"
     echo "$want" > "$stamps/path-fix"
   else
     note "wheel path fix: up to date"
@@ -110,12 +127,14 @@ flock 9
 src_hash="$(cd "$root" && find src colcon.meta -type f -not -path '*/__pycache__/*' \
   -not -name '*.pyc' -print0 | sort -z | xargs -0 sha256sum | sha256sum | cut -d' ' -f1)-$ros_mode-$pyver"
 if [ "$(cat "$stamps/colcon" 2>/dev/null)" != "$src_hash" ] || [ ! -f "$root/install/setup.bash" ]; then
-  say "colcon build"
-  (cd "$root" && colcon --log-base log build --symlink-install \
-      --metas colcon.meta --event-handlers console_cohesion- summary+ >&2) \
+  (cd "$root" && phase "colcon build ($(ls -d src/*/ | wc -l) packages)" colcon --log-base log \
+      build --symlink-install --metas colcon.meta --event-handlers console_cohesion+ summary+) \
     || die "colcon build failed (see above; logs in $root/log/latest_build)."
   echo "$src_hash" > "$stamps/colcon"
 else
   note "colcon build: up to date"
 fi
 echo "$ros_mode" > "$stamps/ros-mode"
+if [ $((SECONDS - setup_started)) -gt 1 ]; then
+  say "workspace ready in $((SECONDS - setup_started)) s (details: $setup_log)"
+fi
