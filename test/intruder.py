@@ -1,0 +1,70 @@
+"""An attacker on the run's DDS domain: answers every /uam/traffic it sees with commands.
+
+For each traffic message it receives it publishes, as if it were avoidance host 0, a zero
+velocity for every aircraft of that step (a plausible command: it freezes every flight). Runs
+until SIGINT/SIGTERM or ``--timeout``; then writes what it saw and sent as JSON to ``--report``.
+Started by test/test_security.py with whatever transport environment the test gives it.
+"""
+
+import argparse
+import json
+import signal
+import sys
+import time
+
+import numpy as np
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+
+from uam_common import contract
+from uam_common.conversions import commands_to_msg
+from uam_interfaces.msg import Traffic, VelocityCommands
+
+
+class Intruder(Node):
+    def __init__(self):
+        super().__init__('intruder')
+        self.traffic_seen = 0
+        self.commands_sent = 0
+        self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
+                                               contract.COMMANDS.qos)
+        self.create_subscription(Traffic, contract.TRAFFIC.name, self.on_traffic,
+                                 contract.TRAFFIC.qos)
+
+    def on_traffic(self, msg):
+        self.traffic_seen += 1
+        ids = np.asarray(msg.aircraft_ids, dtype=np.int64)
+        if len(ids) == 0:
+            return
+        time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        self.publisher.publish(commands_to_msg(msg.step, time_s, 'avoidance_host_0', ids,
+                                               np.zeros((len(ids), 3))))
+        self.commands_sent += 1
+
+
+def main():
+    parser = argparse.ArgumentParser(prog='intruder')
+    parser.add_argument('--report', required=True, help='JSON file written at exit')
+    parser.add_argument('--timeout', type=float, default=300.0, help='stop after [s]')
+    args, ros_args = parser.parse_known_args()
+    signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
+    rclpy.init(args=ros_args)
+    node = Intruder()
+    deadline = time.monotonic() + args.timeout
+    try:
+        while rclpy.ok() and time.monotonic() < deadline:
+            rclpy.spin_once(node, timeout_sec=0.1)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        with open(args.report, 'w', encoding='utf-8') as out:
+            json.dump({'traffic_seen': node.traffic_seen,
+                       'commands_sent': node.commands_sent}, out)
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
