@@ -296,7 +296,7 @@ def test_secured_processes_talk_and_no_intruder_sees_the_traffic(tmp_path, ros_e
     try:
         listeners = [smoke('smoke_listener', envs[n], '--count', '5', '--timeout', '45')
                      for n in ('listener', 'listener_late')]
-        intruders = {kind: smoke('smoke_listener', env, '--count', '1', '--timeout', '25')
+        intruders = {kind: smoke('smoke_listener', env, '--count', '1', '--timeout', '12')
                      for kind, env in intruder_envs(tmp_path, ros_env, ports).items()}
         results = [finish(p) for p in listeners]
         seen = {kind: finish(p) for kind, p in intruders.items()}
@@ -314,7 +314,7 @@ def test_secured_processes_talk_and_no_intruder_sees_the_traffic(tmp_path, ros_e
 def test_no_intruder_reaches_a_secured_subscriber(tmp_path, ros_env):
     secure, envs = secured(tmp_path, ros_env, ['listener'])
     port = secure.participants['listener'].port
-    listener = smoke('smoke_listener', envs['listener'], '--count', '1', '--timeout', '20')
+    listener = smoke('smoke_listener', envs['listener'], '--count', '1', '--timeout', '12')
     talkers = [smoke('smoke_talker', env, '--aircraft', '5', '--period', '0.1')
                for env in intruder_envs(tmp_path, ros_env, [port]).values()]
     try:

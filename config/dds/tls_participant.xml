@@ -29,6 +29,8 @@
         <listening_ports>
           <port>40001</port>                                             <!-- FILLED -->
         </listening_ports>
+        <!-- Without it Nagle's algorithm meets delayed ACKs: ~40 ms per lock-step exchange. -->
+        <enable_tcp_nodelay>true</enable_tcp_nodelay>
         <tls>
           <cert_chain_file>cert.pem</cert_chain_file>                    <!-- FILLED -->
           <private_key_file>key.pem</private_key_file>                   <!-- FILLED -->

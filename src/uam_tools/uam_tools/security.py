@@ -6,12 +6,14 @@ No rclpy. Two back ends, chosen by what the installed ROS 2 can do (:func:`detec
   runs in its own SROS2 enclave (``ROS_SECURITY_KEYSTORE``, ``ROS_SECURITY_ENCLAVE_OVERRIDE``,
   ``ROS_SECURITY_STRATEGY=Enforce``): authentication, access control and encryption by DDS
   Security itself.
-- ``tls``: the PyPI wheels, whose Fast DDS has no DDS Security plugins but does have TLS over
-  TCP (it links OpenSSL). Every process gets a Fast DDS XML profile
-  (``FASTDDS_DEFAULT_PROFILES_FILE``) with one TCPv4 transport, TLS on, mutual certificate
-  verification (``VERIFY_PEER`` + ``VERIFY_FAIL_IF_NO_PEER_CERT`` against the run's CA), and the
-  builtin UDP and shared-memory transports off: a participant without a certificate of this
-  run cannot open a connection to any process of it, so it neither sees nor sends anything.
+- ``tls``: the PyPI wheels, whose Fast DDS 2.14 has no DDS Security plugins but does have TLS
+  over TCP (it links OpenSSL). Every process gets a Fast DDS XML profile
+  (``FASTRTPS_DEFAULT_PROFILES_FILE``) with one TCPv4 transport, TLS on, the builtin UDP and
+  shared-memory transports off, and an OpenSSL configuration (``OPENSSL_CONF``) that makes both
+  ends of every connection present a certificate signed by the run's CA (Fast DDS alone does not
+  ask the connecting side for one: config/dds/openssl.cnf says why). A participant without such
+  a certificate cannot open a connection to any process of the run, so it neither sees nor
+  sends anything.
 
 Where neither works, :func:`detect_backend` raises :class:`SecurityUnavailable` saying why.
 
@@ -23,10 +25,10 @@ The TLS transport uses ``cert.pem``, ``key.pem`` and ``identity_ca.cert.pem`` of
 
 Ports (TLS back end): TCP has no multicast discovery, so every participant is told where the
 others listen. Each process of a run listens on its own TCP port on the loopback address (free
-ports chosen by the kernel when the run is prepared) and lists every other process of the run
-as an initial peer; the map is written to ``<run>/dds/secure_run.json``. Only the processes
-named when the run is prepared are peers: a tool that should join later needs its own enclave
-and port, i.e. a new prepared run.
+ports chosen by the kernel when the run is prepared), and process k dials processes 0..k-1: one
+connection per pair (Fast DDS 2.14 drops both when two participants dial each other). The map is
+written to ``<run>/dds/secure_run.json``. Only the processes named when the run is prepared take
+part; ``python -m uam_tools.security exec RUN NAME -- CMD`` starts one of them by hand.
 
 The launcher's side::
 
