@@ -1,4 +1,4 @@
-"""MCAP recording and replay: rosbag2 layout, independent readers, real recorder/replay runs."""
+"""Recording and replay: rosbag2 layout, independent readers, real recorder/replay runs."""
 
 import datetime
 import hashlib
@@ -20,7 +20,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 
 from uam_common import contract
-from uam_tools import recording, replay
+from uam_tools import bag_format, recording, replay
+from uam_tools.bag_writer import repair_file, Ros2McapWriter
 from uam_tools.executables import executable_path
 from uam_tools.recorder import default_output_path
 from uam_tools.smoke import expected_traffic
@@ -84,7 +85,7 @@ def test_unknown_type_names_the_type():
 
 def test_every_contract_type_decodes_in_both_independent_readers(tmp_path):
     path = tmp_path / 'all.mcap'
-    with recording.Ros2McapWriter(path) as writer:
+    with Ros2McapWriter(path) as writer:
         for index, topic in enumerate(contract.TOPICS):
             writer.add_topic(topic.name, topic.type_name, topic.qos)
             msg = (expected_traffic(7, 3) if topic is contract.TRAFFIC
@@ -99,11 +100,12 @@ def test_every_contract_type_decodes_in_both_independent_readers(tmp_path):
         assert {c.message_encoding for c in summary.channels.values()} == {'cdr'}
         assert summary.chunk_indexes and summary.chunk_indexes[0].compression == 'zstd'
         for channel in summary.channels.values():
-            qos_text = contract.qos_to_rosbag2_yaml(
-                next(t.qos for t in contract.TOPICS if t.name == channel.topic))
-            assert channel.metadata['offered_qos_profiles'] == qos_text
+            topic = next(t for t in contract.TOPICS if t.name == channel.topic)
+            assert channel.metadata['offered_qos_profiles'] == bag_format.qos_profiles_yaml(
+                [bag_format.qos_profile(topic.qos)])
+            assert channel.metadata['topic_type_hash'].startswith('RIHS01_')
         assert {m.name: dict(m.metadata) for m in reader.iter_metadata()} == {
-            'scenario': {'name': 'unit'}}
+            'rosbag2': {'ROS_DISTRO': bag_format.ros_distro()}, 'scenario': {'name': 'unit'}}
     decoded = {m.channel.topic: m.ros_msg for m in read_ros2_messages(str(path))}
     assert sorted(decoded) == sorted(t.name for t in contract.TOPICS)
     assert_traffic_equals_traffic(decoded[contract.TRAFFIC.name], expected_traffic(7, 3))
@@ -118,7 +120,7 @@ def test_every_contract_type_decodes_in_both_independent_readers(tmp_path):
 
 def test_read_messages_is_in_log_time_order_and_filters_topics(tmp_path):
     path = tmp_path / 'order.mcap'
-    with recording.Ros2McapWriter(path) as writer:
+    with Ros2McapWriter(path) as writer:
         writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.TRAFFIC.qos)
         writer.add_topic('/clock', contract.CLOCK_TOPIC.type_name, contract.CLOCK)
         for step in (2, 0, 1):      # written out of order: readers sort by log time
@@ -134,7 +136,7 @@ def test_read_messages_is_in_log_time_order_and_filters_topics(tmp_path):
 
 
 def test_topic_registered_twice_with_another_type_is_refused(tmp_path):
-    with recording.Ros2McapWriter(tmp_path / 'x.mcap') as writer:
+    with Ros2McapWriter(tmp_path / 'x.mcap') as writer:
         writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.STREAM)
         with pytest.raises(ValueError, match='/uam/traffic'):
             writer.add_topic('/uam/traffic', 'std_msgs/msg/String', contract.STREAM)
@@ -142,30 +144,42 @@ def test_topic_registered_twice_with_another_type_is_refused(tmp_path):
 
 def test_recording_cut_short_is_reported_incomplete_and_readable_up_to_the_damage(tmp_path):
     path = tmp_path / 'killed.mcap'
-    with recording.Ros2McapWriter(path, chunk_size=1) as writer:    # one chunk per message
+    with Ros2McapWriter(path, chunk_size=1) as writer:    # one chunk per message
         writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.STREAM)
         for step in range(5):
-            writer.write('/uam/traffic', serialize_message(expected_traffic(step, 4)), step)
+            writer.write('/uam/traffic', serialize_message(expected_traffic(step, 3)), step)
     with open(path, 'rb') as stream:
         last_chunk = make_reader(stream).get_summary().chunk_indexes[-1]
     # What a SIGKILL leaves: the last chunk half written, no summary, no footer.
     path.write_bytes(path.read_bytes()[:last_chunk.chunk_start_offset + 20])
 
     info = recording.recording_info(path)
-    assert not info.complete and 'no summary' in info.damage
+    assert not info.complete and 'not closed' in info.damage
     assert info.topics['/uam/traffic'].message_count == 4
     with pytest.raises(recording.RecordingError, match='incomplete'):
         list(recording.read_messages(path))
     steps = [msg.step for _, _, msg in recording.read_decoded(path, allow_incomplete=True)]
     assert steps == [0, 1, 2, 3]
+    # Repaired (cut after its last whole record, ended) it opens in rosbags again.
+    assert repair_file(path) and not repair_file(path)
+    with AnyReader([path]) as reader:
+        assert [int(reader.deserialize(raw, c.msgtype).step)
+                for c, _, raw in reader.messages()] == [0, 1, 2, 3]
 
 
 @pytest.mark.parametrize('qos', [contract.LATCHED, contract.STREAM, contract.CLOCK],
                          ids=['latched', 'stream', 'clock'])
 def test_replay_reads_back_the_recorded_qos(qos):
-    parsed = replay.qos_from_rosbag2_yaml(contract.qos_to_rosbag2_yaml(qos))
+    parsed = replay.qos_from_rosbag2_yaml(
+        bag_format.qos_profiles_yaml([bag_format.qos_profile(qos)]))
     for policy in ('history', 'depth', 'reliability', 'durability'):
         assert getattr(parsed, policy) == getattr(qos, policy), policy
+
+
+def test_replay_reads_the_legacy_integer_qos_of_older_bags():
+    legacy = ('- history: 1\n  depth: 1\n  reliability: 1\n  durability: 1\n  deadline:\n'
+              '    sec: 2147483647\n    nsec: 4294967295\n  liveliness: 1\n')
+    assert replay.qos_from_rosbag2_yaml(legacy) == contract.LATCHED
 
 
 def test_replay_qos_fallbacks():
@@ -192,7 +206,7 @@ def test_replay_of_missing_or_non_mcap_file_names_it(tmp_path, capsys):
 
 def test_replay_of_unknown_topic_lists_the_recorded_ones(tmp_path, capsys):
     path = tmp_path / 'one.mcap'
-    with recording.Ros2McapWriter(path) as writer:
+    with Ros2McapWriter(path) as writer:
         writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.STREAM)
     assert replay.main([str(path), '--topics', '/nope']) == 1
     err = capsys.readouterr().err
@@ -275,7 +289,7 @@ def record_smoke_traffic(env, path, min_messages, stop_signal=signal.SIGINT):
 
 @pytest.mark.system
 def test_recorder_writes_a_rosbag2_mcap_that_independent_readers_decode(ros_env, tmp_path):
-    path = tmp_path / 'runs' / 'smoke.mcap'       # parent directory created by the recorder
+    path = tmp_path / 'runs' / 'smoke'       # the bag directory, created by the recorder
     status, out = record_smoke_traffic(ros_env, path, min_messages=30)
     assert status == 0, '\n'.join(out)
     final = re.search(r'^recorder: wrote (\d+) messages to (\S+) ', out[-1])
@@ -286,7 +300,9 @@ def test_recorder_writes_a_rosbag2_mcap_that_independent_readers_decode(ros_env,
     assert recording.topic_counts(path)['/uam/traffic'] == printed
     assert sum(recording.topic_counts(path).values()) == printed
 
-    with open(path, 'rb') as stream:
+    files = sorted(path.glob('*.mcap'))
+    assert [f.name for f in files] == ['smoke_0.mcap']
+    with open(files[0], 'rb') as stream:
         reader = make_reader(stream)
         assert reader.get_header().profile == 'ros2'
         summary = reader.get_summary()
@@ -308,7 +324,7 @@ def test_recorder_writes_a_rosbag2_mcap_that_independent_readers_decode(ros_env,
     # Nothing lost between the first and the last message the recorder received.
     assert steps == list(range(steps[0], steps[0] + printed))
 
-    decoded = list(read_ros2_messages(str(path)))
+    decoded = list(read_ros2_messages(str(files[0])))
     assert len(decoded) == printed
     for message in decoded:
         assert message.channel.topic == '/uam/traffic'
@@ -352,7 +368,7 @@ LISTENER = textwrap.dedent('''
 
 @pytest.mark.system
 def test_replay_republishes_the_recorded_traffic_byte_for_byte(ros_env, tmp_path):
-    path = tmp_path / 'smoke.mcap'
+    path = tmp_path / 'smoke'
     status, out = record_smoke_traffic(ros_env, path, min_messages=20,
                                        stop_signal=signal.SIGTERM)
     assert status == 0, '\n'.join(out)
@@ -389,7 +405,7 @@ def test_replay_republishes_the_recorded_traffic_byte_for_byte(ros_env, tmp_path
 def test_recorder_with_unwritable_output_fails_naming_the_path(ros_env, tmp_path):
     blocker = tmp_path / 'a_file'
     blocker.write_text('')
-    output = blocker / 'run.mcap'
+    output = blocker / 'bag'
     proc = subprocess.run([executable_path('uam_tools', 'recorder'), '--ros-args', '-p',
                            f'output:={output}'], env=ros_env, capture_output=True, text=True,
                           timeout=60)
@@ -399,14 +415,14 @@ def test_recorder_with_unwritable_output_fails_naming_the_path(ros_env, tmp_path
 
 @pytest.mark.system
 def test_replay_executable_rejects_a_missing_file(ros_env, tmp_path):
-    missing = tmp_path / 'nowhere.mcap'
+    missing = tmp_path / 'nowhere'
     proc = subprocess.run([executable_path('uam_tools', 'replay'), str(missing)], env=ros_env,
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode != 0
-    assert str(missing) in proc.stderr and 'no such file' in proc.stderr
+    assert str(missing) in proc.stderr and 'no such file or directory' in proc.stderr
 
 
 def test_default_output_is_a_utc_stamped_file_under_runs():
     when = datetime.datetime(2025, 3, 4, 5, 6, 7, tzinfo=datetime.UTC)
     assert pathlib.PurePath(default_output_path(when)) == pathlib.PurePath(
-        'runs/recording-20250304T050607Z.mcap')
+        'runs/recording-20250304T050607Z')

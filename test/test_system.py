@@ -85,7 +85,7 @@ def test_guidance_changes_the_trajectories(lockstep_runs):
     base = sorted_trajectories(np.load(lockstep_runs['baseline'][0] / 'timeseries.npz'))
     guided = sorted_trajectories(np.load(lockstep_runs['guidance'][0] / 'timeseries.npz'))
     assert len(base[0]) != len(guided[0]) or not np.allclose(base[2], guided[2])
-    paths = recorded(lockstep_runs['guidance'][0] / 'run.mcap', '/uam/paths')
+    paths = recorded(lockstep_runs['guidance'][0], '/uam/paths')
     assert paths and paths[-1].method == 'fast'
     assert any(len(p.region_ids) > 0 for msg in paths for p in msg.paths)
 
@@ -98,8 +98,8 @@ def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):
     assert line, done.stdout[-2000:]
     printed = {t: int(n) for t, n in re.findall(r'(/[\w/]+): (\d+)', line.group(2))}
     counts = {}
-    with AnyReader([out / 'run.mcap'], default_typestore=get_typestore(Stores.ROS2_JAZZY)) \
-            as reader:
+    # The run directory is a rosbag2 bag: rosbags opens it as one.
+    with AnyReader([out], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as reader:
         for connection, _timestamp, raw in reader.messages():
             reader.deserialize(raw, connection.msgtype)       # every message decodes
             counts[connection.topic] = counts.get(connection.topic, 0) + 1
@@ -119,8 +119,8 @@ def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):
 def test_replay_republishes_the_same_traffic(lockstep_runs, ros_env, tmp_path):
     from uam_tools.executables import executable_path
     from uam_tools.recording import read_messages
-    source = lockstep_runs['baseline'][0] / 'run.mcap'
-    copy = tmp_path / 'replayed.mcap'
+    source = lockstep_runs['baseline'][0]
+    copy = tmp_path / 'replayed'
     recorder = subprocess.Popen(
         [executable_path('uam_tools', 'recorder'), '--ros-args', '-p', f'output:={copy}',
          '-p', 'topics:=["/uam/traffic"]'], env=ros_env, stdout=subprocess.PIPE,
@@ -149,7 +149,7 @@ def test_external_guidance_drives_the_run_without_ours(ros_env, tmp_path):
     import json
     summary = json.loads((tmp_path / 'summary.json').read_text())
     assert summary['trips_completed'] == summary['flights_scheduled'] > 10
-    paths = recorded(tmp_path / 'run.mcap', '/uam/paths')
+    paths = recorded(tmp_path, '/uam/paths')
     assert paths and all(msg.method == 'example-detour' for msg in paths)
     # The aircraft flew the user's detours: they pass nearer the detour waypoint (120 m to
     # the right of the straight line's midpoint) than the midpoint of their direct route.
@@ -233,18 +233,17 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
     assert summary['trips_completed'] == summary['flights_scheduled']   # the submitted one too
 
     from uam_common.conversions import time_s_of
-    airspace = recorded(tmp_path / 'run.mcap', '/uam/airspace')
+    airspace = recorded(tmp_path, '/uam/airspace')
     closing = [m for m in airspace if m.regions[0].closed]
     assert closing, 'guidance never published R0 closed'
     # guidance's last handled step when the service closed R0
     handled_step = round(time_s_of(closing[0].header.stamp) / 1.0)
     assert handled_step >= closed_at_step - 5
-    paths = recorded(tmp_path / 'run.mcap', '/uam/paths')
+    paths = recorded(tmp_path, '/uam/paths')
     replans = [m for m in paths if m.valid_from_step > handled_step]
     assert replans, 'no replan after the closure'
     replan = replans[0]
-    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path / 'run.mcap',
-                                                             '/uam/traffic')}
+    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path, '/uam/traffic')}
     at_replan = traffic[replan.valid_from_step]
     inside_at_replan = set(at_replan.ids[at_replan.regions == 0].tolist())
     for aircraft_id, (_waypoints, regions) in paths_from_msg(replan).items():
@@ -311,7 +310,7 @@ def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_
     for pid in children:
         assert not pathlib.Path(f'/proc/{pid}').exists() or \
             'Z' in pathlib.Path(f'/proc/{pid}/stat').read_text().split()[2], f'{pid} still runs'
-    info = recording_info(tmp_path / 'run.mcap')
+    info = recording_info(tmp_path)
     assert info.complete and info.topics['/uam/traffic'].message_count > 0
 
 
@@ -332,8 +331,7 @@ def test_scheduled_no_fly_zone_is_applied_through_the_service_as_in_batch(ros_en
     r = sorted_trajectories(reference.timeseries)
     np.testing.assert_array_equal(d[1], r[1])
     np.testing.assert_allclose(d[2], r[2], rtol=0, atol=1e-6)
-    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path / 'run.mcap',
-                                                             '/uam/traffic')}
+    traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path, '/uam/traffic')}
     inside_at_close = set(traffic[40].ids[traffic[40].regions == 0].tolist())
     entered = set()
     for step in range(41, 140):

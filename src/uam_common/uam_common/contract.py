@@ -88,16 +88,3 @@ def message_class(type_name):
     import importlib
     package, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
-
-
-def qos_to_rosbag2_yaml(qos):
-    """The ``offered_qos_profiles`` text rosbag2 stores in an MCAP channel's metadata."""
-    def duration(seconds=0, nanoseconds=0):
-        return f'    sec: {seconds}\n    nsec: {nanoseconds}\n'
-    unset = 2147483647
-    return ('- history: {h}\n  depth: {d}\n  reliability: {r}\n  durability: {u}\n'  # noqa: UP032
-            '  deadline:\n{dl}  lifespan:\n{ls}  liveliness: 1\n  liveliness_lease_duration:\n{ll}'
-            '  avoid_ros_namespace_conventions: false\n').format(
-                h=int(qos.history), d=qos.depth, r=int(qos.reliability), u=int(qos.durability),
-                dl=duration(unset, 4294967295), ls=duration(unset, 4294967295),
-                ll=duration(unset, 4294967295))

@@ -109,6 +109,10 @@ def build_parser():
     parser.add_argument('--no-guidance-sync', dest='guidance_sync', action='store_false')
     parser.add_argument('--out', metavar='DIR', help='run directory (default runs/<name>-<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record to MCAP')
+    parser.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
+                        help='split the bag into a new file at this size (0 = never)')
+    parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
+                        help='split the bag into a new file after S seconds (0 = never)')
     parser.add_argument('--no-report', action='store_true', help='skip the report at the end')
     parser.add_argument('--timeout', type=float, default=None,
                         help='stop everything after this many wall seconds (exit 1)')
@@ -148,13 +152,17 @@ def main(argv=None):
     params_path.write_text(yaml.dump(node_parameters(scenario, args, run_dir.resolve(),
                                                      str(scenario_path.resolve())),
                                      Dumper=_NoAliasDumper, sort_keys=False))
-    mcap_path = run_dir / 'run.mcap'
     try:
         specs = []
         ros = ['--ros-args', '--params-file', str(params_path)]
         if not args.no_record:
+            # The run directory is the bag; a restarted recorder continues it (resume).
+            guidance = 'external' if external else 'ours' if scenario.uses_guidance else 'none'
+            bag = [f'output:={run_dir}', 'resume:=true', f'max_bag_size:={args.max_bag_size}',
+                   f'max_bag_duration_s:={float(args.max_bag_duration)}',
+                   f'custom_data:={json.dumps([f"uam.guidance={guidance}"])}']
             specs.append(ProcessSpec('recorder', [executable_path('uam_tools', 'recorder')] + ros
-                                     + ['-p', f'output:={mcap_path}']))
+                                     + [a for p in bag for a in ('-p', p)]))
         if external:
             specs.append(ProcessSpec('guidance', shlex.split(args.guidance_cmd)))
         elif scenario.uses_guidance:
@@ -192,7 +200,7 @@ def main(argv=None):
     status = 0 if outcome == 'done' and not failed else 1
     if status == 0 and not args.no_record and not args.no_report:
         from uam_tools import report
-        status = report.main([str(mcap_path), '--out', str(run_dir)]) or 0
+        status = report.main([str(run_dir), '--out', str(run_dir)]) or 0
     (run_dir / 'launcher.json').write_text(json.dumps(
         {'outcome': outcome, 'exit_codes': codes, 'wall_s': wall_s, 'hosts': args.hosts,
          'mode': args.mode, 'external_guidance': args.guidance_cmd}, indent=2))

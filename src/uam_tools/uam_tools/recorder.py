@@ -1,24 +1,34 @@
-"""The ``recorder`` node: every contract topic to one MCAP file in the rosbag2 layout.
+"""The ``recorder`` node: the contract topics into a rosbag2 (Jazzy) bag of MCAP files.
 
 Subscribes to the contract topics (``uam_common.contract``) with their contract QoS and
-``raw=True`` (nothing is deserialized), and appends each message to the file as it arrives.
+``raw=True``, checks each message (``message_problem``) and appends the good ones to the bag as
+they arrive (``bag_writer.BagWriter``: crash-safe, split by size or duration).
 
 Parameters:
-    output (string): the .mcap file; '' = ``runs/recording-<UTC timestamp>.mcap`` under the
-        working directory. Parent directories are created.
+    output (string): the bag directory; '' = ``runs/recording-<UTC timestamp>`` under the
+        working directory. Created if missing; other files in it are left alone.
     topics (string[]): contract topic names to record; default all of ``contract.TOPICS``.
     progress_period_s (double): period of the progress line on stdout [s]; 0 = none.
+    flush_period_s (double): longest time a received message waits in memory [s]: what a
+        SIGKILL of the recorder can lose.
+    max_bag_size (int): split the bag into a new file when the current one reaches this size
+        [bytes]; 0 = never (``ros2 bag record --max-bag-size``).
+    max_bag_duration_s (double): split when the current file spans this much time [s]; 0 =
+        never (``ros2 bag record --max-bag-duration``).
+    resume (bool): if ``output`` already holds a bag, continue it in a new file (a restarted
+        recorder); else that is an error.
+    custom_data (string[]): ``KEY=VALUE`` entries for the bag's ``custom_data``
+        (``ros2 bag record --custom-data``).
 
 Message times: ``log_time`` is the receive time read from the node clock [ns]: wall time (UNIX
 epoch) by default, simulation time when the node runs with ``use_sim_time:=true`` (then messages
 received before the first ``/clock`` are stamped 0). ``publish_time`` is the publisher's source
 timestamp from the middleware [ns, wall time].
 
-Stopping: SIGINT, SIGTERM or an external ``rclpy`` shutdown end the spin; the file is then
-finished (open chunk, summary, indexes, footer) and a final line
-``recorder: wrote N messages to PATH (topic: n, ...)`` is printed. Every message whose callback
-ran is in the file. A SIGKILL loses the open chunk and the summary (``mcap recover`` rebuilds
-the rest).
+Stopping: SIGINT, SIGTERM or an external ``rclpy`` shutdown end the spin; the bag is then
+closed (summary of the last file, ``metadata.yaml`` marked closed) and a final line
+``recorder: wrote N messages to PATH (topic: n, ...)`` is printed. A SIGKILL loses at most the
+last ``flush_period_s`` of messages; what is on disk stays readable.
 """
 
 import datetime
@@ -26,29 +36,47 @@ import os
 import sys
 import time
 
-from rcl_interfaces.msg import ParameterDescriptor, ParameterType
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from uam_common import contract
-from uam_tools.recording import RecordingError, Ros2McapWriter
+from uam_tools.bag_writer import BagTopic, BagWriter, FLUSH_PERIOD_S
+from uam_tools.recording import RecordingError
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
 RECORD_DEPTH = 100
+REJECTED_KEY = 'uam.rejected'
+# Topics whose messages are checked before they are written: the project's own interfaces, what
+# a report is computed from. /clock and /uam/markers are recorded as received (decoding every
+# MarkerArray would cost the recorder milliseconds per step and nothing reads them back).
+CHECKED_TOPICS = frozenset(t.name for t in contract.TOPICS
+                           if t.type_name.startswith('uam_interfaces/')) | {contract.SCENARIO.name}
 
 
 def default_output_path(now=None):
-    """``runs/recording-<UTC timestamp>.mcap``, e.g. ``runs/recording-20250101T120000Z.mcap``."""
+    """``runs/recording-<UTC timestamp>``, e.g. ``runs/recording-20250101T120000Z``."""
     now = now or datetime.datetime.now(datetime.UTC)
-    return os.path.join('runs', f'recording-{now.strftime("%Y%m%dT%H%M%SZ")}.mcap')
+    return os.path.join('runs', f'recording-{now.strftime("%Y%m%dT%H%M%SZ")}')
 
 
 def format_counts(counts):
     """``'/uam/traffic: 12, /clock: 12'`` for the topics with messages (or 'none')."""
     text = ', '.join(f'{topic}: {n}' for topic, n in counts.items() if n)
     return text or 'none'
+
+
+def parse_custom_data(entries):
+    """``['KEY=VALUE', ...]`` -> dict; raises ValueError naming an entry without '='."""
+    data = {}
+    for entry in entries:
+        key, sep, value = entry.partition('=')
+        if not sep or not key:
+            raise ValueError(f'recorder: custom_data entry {entry!r}: expected KEY=VALUE')
+        data[key] = value
+    return data
 
 
 def recording_qos(qos):
@@ -62,69 +90,151 @@ def recording_qos(qos):
                       reliability=qos.reliability, durability=qos.durability)
 
 
+def message_problem(topic, data, message_type):
+    """Why a received message must not reach the bag, or None if it may.
+
+    The bag is the record a report is computed from, so what is written must be what the
+    simulator could accept. Checked here, for ``CHECKED_TOPICS``: the bytes deserialize as the
+    topic's type. The content
+    checks of every contract message (array lengths, finiteness, ids, steps) belong to the
+    shared validation of ``uam_common`` and are applied here once it exists
+    (``_content_problem``).
+
+    Args:
+        topic: the topic name.
+        data: the CDR bytes as received.
+        message_type: the topic's message class.
+
+    Returns:
+        A short reason (``'undecodable'``, or the validation's reason), or None.
+    """
+    from rclpy.serialization import deserialize_message
+
+    if topic not in CHECKED_TOPICS:
+        return None
+    try:
+        msg = deserialize_message(data, message_type)
+    except Exception:  # noqa: BLE001 - whatever the type support raises, the bytes are bad
+        return 'undecodable'
+    return _content_problem(topic, msg)
+
+
+def _content_problem(topic, msg):
+    """Content validation of a contract message: the hook for ``uam_common.validation``."""
+    try:
+        from uam_common import validation
+    except ImportError:
+        return None
+    check = getattr(validation, 'message_problem', None)
+    return check(topic, msg) if check is not None else None
+
+
 class Recorder(Node):
-    """Writes every message of the chosen contract topics to an MCAP file as it arrives."""
+    """Writes every good message of the chosen contract topics to a bag as it arrives."""
 
     def __init__(self, **kwargs):
         super().__init__('recorder', **kwargs)
-        output = self.declare_parameter(
-            'output', '', ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING, read_only=True,
-                description='MCAP file to write; empty = runs/recording-<UTC timestamp>.mcap'
-            )).value
-        topic_names = self.declare_parameter(
-            'topics', [topic.name for topic in contract.TOPICS], ParameterDescriptor(
-                type=ParameterType.PARAMETER_STRING_ARRAY, read_only=True,
-                description='contract topics to record (default: all of them)')).value
-        progress_period_s = self.declare_parameter(
-            'progress_period_s', 5.0, ParameterDescriptor(
-                type=ParameterType.PARAMETER_DOUBLE, read_only=True,
-                description='period of the progress line on stdout [s]; 0 = none')).value
+
+        def declare(name, default, kind, description, **ranges):
+            return self.declare_parameter(name, default, ParameterDescriptor(
+                type=kind, read_only=True, description=description, **ranges)).value
+
+        output = declare('output', '', ParameterType.PARAMETER_STRING,
+                         'bag directory to write; empty = runs/recording-<UTC timestamp>')
+        topic_names = declare('topics', [topic.name for topic in contract.TOPICS],
+                              ParameterType.PARAMETER_STRING_ARRAY,
+                              'contract topics to record (default: all of them)')
+        progress_period_s = declare(
+            'progress_period_s', 5.0, ParameterType.PARAMETER_DOUBLE,
+            'period of the progress line on stdout [s]; 0 = none',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=3600.0)])
+        flush_period_s = declare(
+            'flush_period_s', FLUSH_PERIOD_S, ParameterType.PARAMETER_DOUBLE,
+            'longest time a received message waits in memory before it is on disk [s]',
+            floating_point_range=[FloatingPointRange(from_value=0.01, to_value=60.0)])
+        max_bag_size = declare(
+            'max_bag_size', 0, ParameterType.PARAMETER_INTEGER,
+            'split into a new file when the current one reaches this size [bytes]; 0 = never',
+            integer_range=[IntegerRange(from_value=0, to_value=2**62)])
+        max_bag_duration_s = declare(
+            'max_bag_duration_s', 0.0, ParameterType.PARAMETER_DOUBLE,
+            'split into a new file when the current one spans this much time [s]; 0 = never',
+            floating_point_range=[FloatingPointRange(from_value=0.0, to_value=1e9)])
+        resume = declare('resume', False, ParameterType.PARAMETER_BOOL,
+                         'continue a bag already in output in a new file (restarted recorder)')
+        custom_entries = declare('custom_data', [''], ParameterType.PARAMETER_STRING_ARRAY,
+                                 'KEY=VALUE entries for the custom_data of metadata.yaml')
         unknown = [name for name in topic_names if name not in TOPICS_BY_NAME]
         if unknown:
             raise RecordingError(f'recorder: topics {unknown} are not contract topics; known: '
                                  f'{sorted(TOPICS_BY_NAME)}')
+        custom_data = parse_custom_data(e for e in custom_entries if e)
+        custom_data.setdefault('uam.recorder', 'uam_tools.recorder')
         self.output = output or default_output_path()
-        self.writer = Ros2McapWriter(self.output, library='uam_tools.recorder')
-        self.writer.add_metadata('uam_recording', {
-            'recorder': 'uam_tools.recorder',
-            'started_utc': datetime.datetime.now(datetime.UTC).isoformat(),
-            'log_time': 'sim' if self.get_parameter('use_sim_time').value else 'wall',
-            'topics': ' '.join(topic_names),
-        })
+        started_utc = datetime.datetime.now(datetime.UTC).isoformat()
+        topics = [TOPICS_BY_NAME[name] for name in dict.fromkeys(topic_names)]
+        self.bag = BagWriter(
+            self.output, [BagTopic(t.name, t.type_name, t.qos) for t in topics],
+            max_bag_size_bytes=max_bag_size, max_bag_duration_s=max_bag_duration_s,
+            flush_period_s=flush_period_s, resume=resume, custom_data=custom_data,
+            library='uam_tools.recorder',
+            file_metadata={'uam_recording': {
+                'recorder': 'uam_tools.recorder', 'started_utc': started_utc,
+                'log_time': 'sim' if self.get_parameter('use_sim_time').value else 'wall',
+                'topics': ' '.join(t.name for t in topics)}})
+        self.rejected = {}                 # (topic, reason) -> count
         self._started = time.monotonic()
         self.subscriptions_by_topic = {}
-        for name in dict.fromkeys(topic_names):      # once each, in the order given
-            topic = TOPICS_BY_NAME[name]
-            self.writer.add_topic(topic.name, topic.type_name, topic.qos)
-            self.subscriptions_by_topic[name] = self.create_subscription(
-                contract.message_class(topic.type_name), topic.name, self._callback(topic.name),
+        for topic in topics:
+            message_type = contract.message_class(topic.type_name)
+            self.subscriptions_by_topic[topic.name] = self.create_subscription(
+                message_type, topic.name, self._callback(topic.name, message_type),
                 recording_qos(topic.qos), raw=True)
+        # Flush an idle open chunk on time even when no message arrives.
+        self.flush_timer = self.create_timer(min(flush_period_s / 2, 0.5), self.bag.poll)
         self.progress_timer = None
         if progress_period_s > 0:
             self.progress_timer = self.create_timer(progress_period_s, self.print_progress)
-        print(f'recorder: recording {len(self.subscriptions_by_topic)} topics to {self.output}',
+        starts = self.bag.custom_data.get('uam.recorder_starts', '1')
+        print(f'recorder: recording {len(self.subscriptions_by_topic)} topics to {self.output} '
+              f'(file {os.path.basename(self.bag.current_file)}'
+              f'{f", recorder start {starts} of this bag" if starts != "1" else ""})',
               flush=True)
 
-    def _callback(self, topic):
+    def _callback(self, topic, message_type):
         def on_message(data, info):
+            problem = message_problem(topic, data, message_type)
+            if problem is not None:
+                key = (topic, problem)
+                if key not in self.rejected:
+                    self.get_logger().warning(f'{topic}: message rejected ({problem}); not '
+                                              f'recorded (logged once per topic and reason)')
+                self.rejected[key] = self.rejected.get(key, 0) + 1
+                self.bag.set_custom_data(REJECTED_KEY, self.rejected_text())
+                return
             # Receive time from the node clock (wall or sim time); source timestamp as publish.
-            self.writer.write(topic, data, self.get_clock().now().nanoseconds,
-                              info.get('source_timestamp') or None)
+            self.bag.write(topic, data, self.get_clock().now().nanoseconds,
+                           info.get('source_timestamp') or None)
         return on_message
+
+    def rejected_text(self):
+        """``'/uam/traffic undecodable: 2, ...'`` (or '')."""
+        return ', '.join(f'{topic} {reason}: {n}' for (topic, reason), n in self.rejected.items())
 
     def print_progress(self):
         elapsed_s = time.monotonic() - self._started
-        print(f'recorder: {elapsed_s:.1f} s, {self.writer.message_count} messages '
-              f'({format_counts(self.writer.counts)})', flush=True)
+        print(f'recorder: {elapsed_s:.1f} s, {self.bag.message_count} messages '
+              f'({format_counts(self.bag.counts)})', flush=True)
 
     def finish(self):
-        """Finish the file (summary, indexes, footer) and print the final count line."""
-        if self.writer.closed:
+        """Close the bag (summary, metadata) and print the final count line."""
+        if self.bag.closed:
             return
-        self.writer.close()
-        print(f'recorder: wrote {self.writer.message_count} messages to {self.output} '
-              f'({format_counts(self.writer.counts)})', flush=True)
+        self.bag.close()
+        rejected = f'; rejected {self.rejected_text()}' if self.rejected else ''
+        splits = f', {len(self.bag.files)} files' if len(self.bag.files) > 1 else ''
+        print(f'recorder: wrote {self.bag.message_count} messages to {self.output} '
+              f'({format_counts(self.bag.counts)}){splits}{rejected}', flush=True)
 
 
 def main(args=None):
@@ -132,7 +242,7 @@ def main(args=None):
     rclpy.init(args=args)
     try:
         node = Recorder()
-    except (RecordingError, LookupError) as error:
+    except (RecordingError, LookupError, ValueError) as error:
         print(str(error) if str(error).startswith('recorder:') else f'recorder: {error}',
               file=sys.stderr, flush=True)
         rclpy.try_shutdown()

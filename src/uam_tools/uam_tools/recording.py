@@ -1,46 +1,30 @@
-"""ROS 2 MCAP recordings in the rosbag2 layout: write, read, decode, summarise. No node code.
+"""Reading ROS 2 recordings: rosbag2 (Jazzy) bag directories of MCAP files, or one MCAP file.
 
-Layout written (what ``ros2 bag record -s mcap`` writes, so rosbag2, Foxglove, ``rosbags`` and
-``mcap-ros2-support`` open it):
-
-- header profile ``ros2``;
-- one schema per message type: name ``pkg/msg/Type``, encoding ``ros2msg``, data the type's
-  ``.msg`` text followed, for every nested type (recursively, once each), by a line of 80 ``=``,
-  ``MSG: pkg/Type`` and that type's ``.msg`` text;
-- one channel per topic: message encoding ``cdr``, metadata ``offered_qos_profiles`` (the
-  rosbag2 YAML of the publisher QoS; rosbag2 reads it to choose the QoS of ``ros2 bag play``);
-- messages: the CDR bytes as received, ``log_time`` = receive time [ns], ``publish_time`` =
-  publisher's source timestamp when known [ns];
-- zstd-compressed chunks with message indexes, then a summary (statistics, schemas, channels,
-  chunk indexes, metadata indexes) and footer, written when the file is closed.
-
-The ``.msg`` texts are read from the ament index (``share/<pkg>/msg/<Type>.msg``), so the
-definitions always match the installed interfaces.
+A recording is a **bag directory** as ``ros2 bag record -s mcap`` writes it: ``metadata.yaml``
+and the storage files ``<name>_0.mcap``, ``<name>_1.mcap``, ... (``bag_format`` says what they
+hold; ``bag_writer`` writes them). ``ros2 bag info/play DIR``, ``rosbags`` on the directory,
+Foxglove and ``mcap-ros2-support`` on the files open it. The readers here
+(``recording_info``, ``read_messages``, ``read_decoded``, ``topic_counts``) take a bag
+directory or a single ``.mcap`` file, and read an unfinished recording (its recorder killed) as
+far as it is on disk: a file without summary is scanned, a file that ends inside a record up to
+that record, a file that ``metadata.yaml`` does not list yet is found by its name.
 """
 
 import dataclasses
-import functools
 import os
-import re
 import struct
 
-from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 from mcap.exceptions import EndOfFile, McapError
-from mcap.reader import make_reader, NonSeekingReader
-from mcap.writer import CompressionType, IndexType, Writer
+from mcap.reader import make_reader
+from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
 import zstandard
 
-from uam_common import contract
+from uam_tools import bag_format
+from uam_tools.bag_format import message_definition  # noqa: F401 - part of this module's API
 
-PROFILE = 'ros2'
-SCHEMA_ENCODING = 'ros2msg'
-MESSAGE_ENCODING = 'cdr'
-SEPARATOR = '=' * 80
-LIBRARY = 'uam_tools.recording'
-
-_PRIMITIVES = frozenset((
-    'bool', 'byte', 'char', 'float32', 'float64', 'int8', 'uint8', 'int16', 'uint16', 'int32',
-    'uint32', 'int64', 'uint64', 'string', 'wstring'))
+STATE_KEY = 'uam.state'           # custom_data: 'recording' until the recorder closes the bag
+STARTS_KEY = 'uam.recorder_starts'
 
 
 class RecordingError(ValueError):
@@ -52,218 +36,7 @@ _READ_ERRORS = (McapError, EOFError, ValueError, AssertionError, KeyError, Index
                 struct.error, zstandard.ZstdError)
 
 
-def _split_type(type_name):
-    """``'pkg/msg/Type'`` or ``'pkg/Type'`` -> ``('pkg', 'Type')``."""
-    parts = type_name.split('/')
-    if len(parts) == 3 and parts[1] == 'msg':
-        return parts[0], parts[2]
-    if len(parts) == 2:
-        return parts[0], parts[1]
-    raise ValueError(f'message type {type_name!r}: expected "pkg/msg/Type" or "pkg/Type"')
-
-
-@functools.cache
-def _msg_text(package, name):
-    """The installed ``.msg`` text of ``package/name``."""
-    try:
-        share = get_package_share_directory(package)
-    except (PackageNotFoundError, ValueError) as error:
-        raise LookupError(f'message type {package}/{name}: package {package!r} is not in the '
-                          f'ament index (is the workspace sourced?)') from error
-    path = os.path.join(share, 'msg', f'{name}.msg')
-    try:
-        with open(path, encoding='utf-8') as msg_file:
-            return msg_file.read()
-    except OSError as error:
-        raise LookupError(f'message type {package}/{name}: no definition at {path}') from error
-
-
-def _nested_types(package, text):
-    """Message types (``(pkg, Type)``) of the fields of a ``.msg`` text, in field order."""
-    nested = []
-    for line in text.splitlines():
-        line = line.split('#', 1)[0].strip()
-        if not line:
-            continue
-        field_type = line.split()[0]
-        base = re.sub(r'\[.*\]$', '', field_type)   # T[], T[3], T[<=3]
-        base = re.sub(r'<=\d+$', '', base)         # string<=10
-        if base in _PRIMITIVES:
-            continue
-        if '/' in base:
-            nested.append(_split_type(base))
-        else:
-            nested.append((package, base))          # same-package reference
-    return nested
-
-
-@functools.cache
-def message_definition(type_name):
-    """Full ``ros2msg`` schema text of a message type, as rosbag2 stores it in MCAP.
-
-    Args:
-        type_name: ``'pkg/msg/Type'`` (or ``'pkg/Type'``), e.g. ``'uam_interfaces/msg/Traffic'``.
-
-    Returns:
-        The type's ``.msg`` text, then for every nested type used (depth first, each once) a
-        line of 80 ``=``, a line ``MSG: pkg/Type`` and that type's ``.msg`` text.
-
-    Raises:
-        LookupError: the type or one of its nested types has no installed ``.msg`` file (the
-            message names the type and the path searched).
-    """
-    package, name = _split_type(type_name)
-    root_text = _msg_text(package, name)
-    parts = [root_text if root_text.endswith('\n') else root_text + '\n']
-    seen = {(package, name)}
-    pending = list(reversed(_nested_types(package, root_text)))
-    while pending:
-        dep = pending.pop()
-        if dep in seen:
-            continue
-        seen.add(dep)
-        text = _msg_text(*dep)
-        parts.append(f'{SEPARATOR}\nMSG: {dep[0]}/{dep[1]}\n')
-        parts.append(text if text.endswith('\n') else text + '\n')
-        pending.extend(reversed(_nested_types(dep[0], text)))
-    return ''.join(parts)
-
-
-class Ros2McapWriter:
-    """Writes a ROS 2 MCAP file in the rosbag2 layout; a context manager whose exit finishes it.
-
-    Example::
-
-        with Ros2McapWriter('run.mcap') as writer:
-            writer.add_topic('/uam/traffic', 'uam_interfaces/msg/Traffic', contract.STREAM)
-            writer.write('/uam/traffic', cdr_bytes, log_time_ns)
-
-    Nothing is readable by index until ``close()`` (or the ``with`` exit) wrote the summary and
-    footer; messages are buffered in the open chunk (at most ``chunk_size`` bytes) until then.
-    """
-
-    def __init__(self, path, chunk_size=1024 * 1024, library=LIBRARY):
-        """Create (truncate) ``path`` and write the MCAP header.
-
-        Args:
-            path: output file; missing parent directories are created.
-            chunk_size: uncompressed chunk size before a chunk is compressed and written [bytes].
-            library: the library string of the MCAP header.
-
-        Raises:
-            RecordingError: the file cannot be created (the message names the path and why).
-        """
-        self.path = os.fspath(path)
-        parent = os.path.dirname(os.path.abspath(self.path))
-        try:
-            os.makedirs(parent, exist_ok=True)
-        except FileExistsError as error:
-            raise RecordingError(f'cannot write recording {self.path}: {error.filename} exists '
-                                 f'and is not a directory') from error
-        except OSError as error:
-            raise RecordingError(f'cannot write recording {self.path}: cannot create its '
-                                 f'directory {error.filename or parent} '
-                                 f'({error.strerror or error})') from error
-        try:
-            self._stream = open(self.path, 'wb')
-        except OSError as error:
-            raise RecordingError(f'cannot write recording {self.path}: {error.strerror or error}'
-                                 ) from error
-        self._writer = Writer(self._stream, chunk_size=chunk_size,
-                              compression=CompressionType.ZSTD, index_types=IndexType.ALL)
-        self._writer.start(profile=PROFILE, library=library)
-        self._schemas = {}        # type name -> schema id
-        self._channels = {}       # topic -> (channel id, type name)
-        self._sequence = {}       # topic -> next sequence number
-        self.counts = {}          # topic -> messages written
-        self.closed = False
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc_info):
-        self.close()
-        return False
-
-    @property
-    def message_count(self):
-        """Messages written so far, all topics."""
-        return sum(self.counts.values())
-
-    def add_topic(self, topic, type_name, qos, metadata=None):
-        """Register a topic (channel) and its type (schema, once per type).
-
-        Args:
-            topic: absolute topic name, e.g. ``'/uam/traffic'``.
-            type_name: ``'pkg/msg/Type'``.
-            qos: the publisher's ``rclpy.qos.QoSProfile`` (stored as ``offered_qos_profiles``).
-            metadata: extra channel metadata (str -> str).
-
-        Returns:
-            The channel id.
-
-        Raises:
-            ValueError: the topic is already registered with another type.
-            LookupError: the type's definition is not installed.
-        """
-        if topic in self._channels:
-            channel_id, known_type = self._channels[topic]
-            if known_type != type_name:
-                raise ValueError(f'topic {topic}: already recorded as {known_type}, '
-                                 f'not {type_name}')
-            return channel_id
-        if type_name not in self._schemas:
-            self._schemas[type_name] = self._writer.register_schema(
-                name=type_name, encoding=SCHEMA_ENCODING,
-                data=message_definition(type_name).encode('utf-8'))
-        channel_metadata = {'offered_qos_profiles': contract.qos_to_rosbag2_yaml(qos)}
-        channel_metadata.update(metadata or {})
-        channel_id = self._writer.register_channel(
-            topic=topic, message_encoding=MESSAGE_ENCODING, schema_id=self._schemas[type_name],
-            metadata=channel_metadata)
-        self._channels[topic] = (channel_id, type_name)
-        self._sequence[topic] = 0
-        self.counts[topic] = 0
-        return channel_id
-
-    def write(self, topic, cdr_bytes, log_time_ns, publish_time_ns=None):
-        """Append one serialized message.
-
-        Args:
-            topic: a topic registered with ``add_topic``.
-            cdr_bytes: the CDR-serialized message, as received.
-            log_time_ns: receive time [ns since the epoch of the recorder's clock].
-            publish_time_ns: publish time [ns]; ``log_time_ns`` when None.
-
-        Raises:
-            KeyError: the topic was not registered.
-        """
-        try:
-            channel_id, _ = self._channels[topic]
-        except KeyError:
-            raise KeyError(f'topic {topic}: not registered with add_topic') from None
-        log_time_ns = int(log_time_ns)
-        self._writer.add_message(
-            channel_id=channel_id, log_time=log_time_ns, data=bytes(cdr_bytes),
-            publish_time=log_time_ns if publish_time_ns is None else int(publish_time_ns),
-            sequence=self._sequence[topic])
-        self._sequence[topic] += 1
-        self.counts[topic] += 1
-
-    def add_metadata(self, name, data):
-        """Write a metadata record (str -> str), e.g. the scenario or the recorder's settings."""
-        self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
-
-    def close(self):
-        """Write the open chunk, the summary and the footer, and close the file (idempotent)."""
-        if self.closed:
-            return
-        self.closed = True
-        try:
-            self._writer.finish()
-        finally:
-            self._stream.close()
-
+# ---------------------------------------------------------------------------------- reading
 
 @dataclasses.dataclass(frozen=True)
 class TopicInfo:
@@ -273,26 +46,27 @@ class TopicInfo:
         type_name: schema name, ``'pkg/msg/Type'``.
         message_count: messages recorded on it.
         offered_qos_profiles: the channel's rosbag2 QoS YAML ('' if absent).
+        type_hash: the channel's ``topic_type_hash`` (RIHS01; '' if absent).
     """
 
     type_name: str
     message_count: int
     offered_qos_profiles: str
+    type_hash: str = ''
 
 
 @dataclasses.dataclass(frozen=True)
-class RecordingInfo:
-    """What a recording holds.
+class FileInfo:
+    """One MCAP file of a recording.
 
     Attributes:
         path: the file.
-        profile: MCAP header profile (``'ros2'`` for the rosbag2 layout).
+        profile: MCAP header profile (``'ros2'``).
         topics: topic -> ``TopicInfo``.
         start_ns, end_ns: log times of the first and last message [ns] (0 when empty).
         metadata: metadata record name -> its str -> str map.
-        complete: False when the file has no readable summary and footer (a recorder that was
-            killed): then the figures come from a scan of the messages before the damage.
-        damage: what was wrong with an incomplete file ('' when complete).
+        complete: the file has its summary (it was closed); else the figures come from a scan.
+        damage: what an incomplete file lacks or where it breaks ('' when complete).
     """
 
     path: str
@@ -308,22 +82,52 @@ class RecordingInfo:
     def message_count(self):
         return sum(t.message_count for t in self.topics.values())
 
+
+@dataclasses.dataclass(frozen=True)
+class RecordingInfo:
+    """What a recording (a bag directory or one MCAP file) holds.
+
+    Attributes:
+        path: the bag directory or the file.
+        profile: MCAP header profile of the (first) file.
+        topics: topic -> ``TopicInfo`` over all files.
+        start_ns, end_ns: log times of the first and last message [ns] (0 when empty).
+        metadata: the MCAP metadata records of the first file (name -> str -> str).
+        complete: every file has its summary and the recorder closed the bag; False for a
+            recording whose recorder was killed (what is on disk is still readable).
+        damage: why it is not complete ('' when complete).
+        files: the ``FileInfo`` of every file, in order.
+        custom_data: the bag's ``custom_data`` ({} for a single file).
+        is_bag: a bag directory (with or without ``metadata.yaml``), not a single file.
+    """
+
+    path: str
+    profile: str
+    topics: dict
+    start_ns: int
+    end_ns: int
+    metadata: dict
+    complete: bool = True
+    damage: str = ''
+    files: tuple = ()
+    custom_data: dict = dataclasses.field(default_factory=dict)
+    is_bag: bool = False
+
+    @property
+    def message_count(self):
+        return sum(t.message_count for t in self.topics.values())
+
     @property
     def duration_s(self):
         return (self.end_ns - self.start_ns) * 1e-9
 
-
-def _open(path):
-    path = os.fspath(path)
-    if not os.path.exists(path):
-        raise FileNotFoundError(f'recording {path}: no such file')
-    if os.path.isdir(path):
-        raise RecordingError(f'recording {path}: is a directory, expected an .mcap file')
-    try:
-        return open(path, 'rb')
-    except OSError as error:
-        raise RecordingError(f'recording {path}: cannot open: {error.strerror or error}'
-                             ) from error
+    @property
+    def recorder_starts(self):
+        """How many recorders wrote the bag (1 + restarts)."""
+        try:
+            return int(self.custom_data.get(STARTS_KEY, 1))
+        except ValueError:
+            return 1
 
 
 def _not_mcap(path, error):
@@ -333,6 +137,16 @@ def _not_mcap(path, error):
 
 def _describe(error):
     return f'{type(error).__name__}: {error}' if str(error) else type(error).__name__
+
+
+def _open_file(path):
+    if not os.path.exists(path):
+        raise FileNotFoundError(f'recording {path}: no such file or directory')
+    try:
+        return open(path, 'rb')
+    except OSError as error:
+        raise RecordingError(f'recording {path}: cannot open: {error.strerror or error}'
+                             ) from error
 
 
 def _seeking_reader(path, stream):
@@ -345,20 +159,25 @@ def _seeking_reader(path, stream):
     try:
         summary = reader.get_summary()
     except _READ_ERRORS:
-        return reader, header, None, 'no summary or footer'
+        return reader, header, None, 'not closed: no footer'
     if summary is None or summary.statistics is None:
-        return reader, header, None, 'no summary statistics'
+        return reader, header, None, 'not closed: no summary'
     return reader, header, summary, ''
 
 
 def _scan(stream):
-    """Messages in file order up to the first damage: yields (schema, channel, message).
+    """Records of the data section in file order, up to the first damage.
 
-    Returns (through StopIteration.value) the damage text, '' if the file ended cleanly.
+    Yields Schema, Channel, Message and Metadata records. Returns (through
+    StopIteration.value) the damage text, '' if the data section ended cleanly.
     """
     stream.seek(0)
     try:
-        yield from NonSeekingReader(stream).iter_messages(log_time_order=False)
+        for record in StreamReader(stream).records:
+            if isinstance(record, (Schema, Channel, Message, Metadata)):
+                yield record
+            elif isinstance(record, (DataEnd, Footer)):
+                return ''
     except EndOfFile:
         return 'the file ends inside a record'
     except _READ_ERRORS as error:
@@ -366,18 +185,37 @@ def _scan(stream):
     return ''
 
 
-def recording_info(path):
-    """Summary of a recording: profile, topics with types and counts, time range, metadata.
+def _scan_messages(stream, wanted=None):
+    """(schema, channel, message) of a file without summary, in file order; returns damage."""
+    schemas, channels = {}, {}
+    scan = _scan(stream)
+    while True:
+        try:
+            record = next(scan)
+        except StopIteration as stop:
+            return stop.value
+        if isinstance(record, Schema):
+            schemas[record.id] = record
+        elif isinstance(record, Channel):
+            channels[record.id] = record
+        elif isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None or (wanted is not None and channel.topic not in wanted):
+                continue
+            yield schemas.get(channel.schema_id), channel, record
 
-    A file without a readable summary (a recorder that was killed) is scanned up to the first
-    damage instead, and reported with ``complete=False``.
+
+def file_info(path):
+    """``FileInfo`` of one MCAP file (scanned when it has no summary).
 
     Raises:
         FileNotFoundError: no such file.
-        RecordingError: not an MCAP file (the message names the file).
+        RecordingError: a directory, or not an MCAP file.
     """
     path = os.fspath(path)
-    with _open(path) as stream:
+    if os.path.isdir(path):
+        raise RecordingError(f'recording {path}: is a directory, expected an .mcap file')
+    with _open_file(path) as stream:
         reader, header, summary, damage = _seeking_reader(path, stream)
         if summary is not None:
             try:
@@ -394,65 +232,142 @@ def recording_info(path):
             scan = _scan(stream)
             while True:
                 try:
-                    schema, channel, message = next(scan)
+                    record = next(scan)
                 except StopIteration as stop:
                     damage = f'{damage}; {stop.value}' if stop.value else damage
                     break
-                channels[channel.id] = channel
-                if schema is not None:
-                    schemas[schema.id] = schema
-                counts[channel.id] = counts.get(channel.id, 0) + 1
-                start_ns = message.log_time if start_ns is None else min(start_ns,
-                                                                         message.log_time)
-                end_ns = message.log_time if end_ns is None else max(end_ns, message.log_time)
+                if isinstance(record, Schema):
+                    schemas[record.id] = record
+                elif isinstance(record, Channel):
+                    channels[record.id] = record
+                elif isinstance(record, Metadata):
+                    metadata[record.name] = dict(record.metadata)
+                elif isinstance(record, Message):
+                    counts[record.channel_id] = counts.get(record.channel_id, 0) + 1
+                    time_ns = record.log_time
+                    start_ns = time_ns if start_ns is None else min(start_ns, time_ns)
+                    end_ns = time_ns if end_ns is None else max(end_ns, time_ns)
     topics = {}
     for channel_id, channel in channels.items():
         schema = schemas.get(channel.schema_id)
         topics[channel.topic] = TopicInfo(
             type_name=schema.name if schema is not None else '',
             message_count=counts.get(channel_id, 0),
-            offered_qos_profiles=channel.metadata.get('offered_qos_profiles', ''))
-    return RecordingInfo(path=path, profile=header.profile, topics=topics,
-                         start_ns=start_ns or 0, end_ns=end_ns or 0, metadata=metadata,
-                         complete=summary is not None, damage=damage)
+            offered_qos_profiles=channel.metadata.get('offered_qos_profiles', ''),
+            type_hash=channel.metadata.get('topic_type_hash', ''))
+    return FileInfo(path=path, profile=header.profile, topics=topics, start_ns=start_ns or 0,
+                    end_ns=end_ns or 0, metadata=metadata, complete=summary is not None,
+                    damage=damage)
+
+
+def bag_files(directory):
+    """(storage files of a bag directory in order, its metadata or None, problems).
+
+    The files are those ``metadata.yaml`` lists, then any ``<name>_<i>.mcap`` it does not list
+    yet (a recorder killed between creating a file and listing it); without ``metadata.yaml``
+    every ``.mcap`` file of the directory (a directory of loose recordings).
+
+    Raises:
+        RecordingError: the metadata is unreadable, or there is no storage file at all.
+    """
+    directory = os.fspath(directory)
+    metadata_path = os.path.join(directory, bag_format.METADATA_FILE)
+    name = os.path.basename(os.path.normpath(os.path.abspath(directory)))
+    problems = []
+    information = None
+    listed = []
+    if os.path.exists(metadata_path):
+        try:
+            with open(metadata_path, encoding='utf-8') as text:
+                information = bag_format.parse_metadata(text.read(), metadata_path)
+        except OSError as error:
+            raise RecordingError(f'recording {directory}: cannot read {metadata_path}: '
+                                 f'{error.strerror or error}') from error
+        except bag_format.MetadataError as error:
+            raise RecordingError(f'recording {directory}: {error}') from error
+        if information['storage_identifier'] != bag_format.STORAGE_IDENTIFIER:
+            raise RecordingError(f'recording {directory}: storage '
+                                 f'{information["storage_identifier"]!r}; only mcap is read')
+        for relative in information['relative_file_paths']:
+            listed.append(os.path.basename(str(relative)))
+        missing = [f for f in listed if not os.path.isfile(os.path.join(directory, f))]
+        if missing:
+            problems.append(f'files listed but missing: {", ".join(missing)}')
+        listed = [f for f in listed if f not in missing]
+        unlisted = sorted((bag_format.storage_file_index(f, name), f)
+                          for f in os.listdir(directory)
+                          if bag_format.storage_file_index(f, name) is not None
+                          and f not in listed)
+        if unlisted:
+            problems.append(f'files not yet listed in {bag_format.METADATA_FILE}: '
+                            f'{", ".join(f for _, f in unlisted)}')
+        listed += [f for _, f in unlisted]
+    else:
+        loose = [f for f in os.listdir(directory) if f.endswith(bag_format.STORAGE_EXTENSION)]
+        listed = sorted(loose, key=lambda f: (bag_format.storage_file_index(f, name) is None,
+                                              bag_format.storage_file_index(f, name) or 0, f))
+        if listed:
+            problems.append(f'no {bag_format.METADATA_FILE}')
+    if not listed:
+        raise RecordingError(f'recording {directory}: not a bag (no {bag_format.METADATA_FILE} '
+                             f'and no {bag_format.STORAGE_EXTENSION} file)')
+    return [os.path.join(directory, f) for f in listed], information, problems
+
+
+def recording_info(path):
+    """What a recording holds: topics with types and counts, time range, files, completeness.
+
+    Args:
+        path: a bag directory (a run directory is one) or a single ``.mcap`` file.
+
+    Raises:
+        FileNotFoundError: no such file or directory.
+        RecordingError: not a bag or not an MCAP file (the message names it).
+    """
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f'recording {path}: no such file or directory')
+    if not os.path.isdir(path):
+        info = file_info(path)
+        return RecordingInfo(path=path, profile=info.profile, topics=info.topics,
+                             start_ns=info.start_ns, end_ns=info.end_ns, metadata=info.metadata,
+                             complete=info.complete, damage=info.damage, files=(info,))
+    file_paths, information, problems = bag_files(path)
+    files = tuple(file_info(f) for f in file_paths)
+    custom_data = dict((information or {}).get('custom_data') or {})
+    topics = {}
+    for info in files:
+        for topic, t in info.topics.items():
+            known = topics.get(topic)
+            topics[topic] = t if known is None else dataclasses.replace(
+                known, message_count=known.message_count + t.message_count)
+    with_messages = [f for f in files if f.message_count]
+    reasons = list(problems)
+    if custom_data.get(STATE_KEY, 'closed') != 'closed':
+        reasons.insert(0, 'unfinished: the recorder did not close the bag (killed, or still '
+                          'recording)')
+    reasons += [f'{os.path.basename(f.path)}: {f.damage}' for f in files if not f.complete]
+    return RecordingInfo(
+        path=path, profile=files[0].profile, topics=topics,
+        start_ns=min((f.start_ns for f in with_messages), default=0),
+        end_ns=max((f.end_ns for f in with_messages), default=0), metadata=files[0].metadata,
+        complete=not reasons, damage='; '.join(reasons), files=files, custom_data=custom_data,
+        is_bag=True)
 
 
 def topic_counts(path):
-    """Messages per topic of a recording (from its summary): ``{topic: count}``."""
+    """Messages per topic of a recording: ``{topic: count}``."""
     return {topic: info.message_count for topic, info in recording_info(path).topics.items()}
 
 
-def read_messages(path, topics=None, allow_incomplete=False):
-    """Messages of a recording in log-time order, undecoded.
-
-    Args:
-        path: the .mcap file.
-        topics: topic names to read (None: all).
-        allow_incomplete: for a file without summary (a recorder that was killed), yield the
-            messages before the damage in file order (the recorder's arrival order) instead of
-            raising.
-
-    Yields:
-        ``(topic, type_name, log_time_ns, cdr_bytes)``.
-
-    Raises:
-        FileNotFoundError: no such file.
-        RecordingError: not an MCAP file, corrupt, or incomplete without ``allow_incomplete``
-            (the message names the file).
-    """
-    path = os.fspath(path)
-    wanted = None if topics is None else set(topics)
-    with _open(path) as stream:
-        reader, _, summary, damage = _seeking_reader(path, stream)
+def _file_messages(path, wanted):
+    """(topic, type, log time, data) of one file: log-time order, or file order if unfinished."""
+    with _open_file(path) as stream:
+        reader, _, summary, _ = _seeking_reader(path, stream)
         if summary is None:
-            if not allow_incomplete:
-                raise RecordingError(f'recording {path}: incomplete, {damage} (was the recorder '
-                                     f'killed?); only the messages before the damage can be '
-                                     f'read (allow_incomplete=True)')
-            for schema, channel, message in _scan(stream):
-                if wanted is None or channel.topic in wanted:
-                    yield (channel.topic, schema.name if schema is not None else '',
-                           message.log_time, message.data)
+            for schema, channel, message in _scan_messages(stream, wanted):
+                yield (channel.topic, schema.name if schema is not None else '',
+                       message.log_time, message.data)
             return
         try:
             messages = reader.iter_messages(topics=None if wanted is None else list(wanted),
@@ -464,8 +379,38 @@ def read_messages(path, topics=None, allow_incomplete=False):
             raise _not_mcap(path, error) from error
 
 
+def read_messages(path, topics=None, allow_incomplete=False):
+    """Messages of a recording, undecoded, file after file.
+
+    Within a closed file the messages come in log-time order, within an unfinished one in file
+    (arrival) order; the files of a bag follow each other in the order of the bag.
+
+    Args:
+        path: a bag directory or one ``.mcap`` file.
+        topics: topic names to read (None: all).
+        allow_incomplete: read an unfinished recording (its recorder was killed): every message
+            on disk, up to any damage; without it such a recording raises.
+
+    Yields:
+        ``(topic, type_name, log_time_ns, cdr_bytes)``.
+
+    Raises:
+        FileNotFoundError: no such file or directory.
+        RecordingError: not a bag or MCAP file, corrupt, or unfinished without
+            ``allow_incomplete`` (the message names the recording).
+    """
+    path = os.fspath(path)
+    info = recording_info(path)
+    if not info.complete and not allow_incomplete:
+        raise RecordingError(f'recording {path}: incomplete, {info.damage}; what is on disk can '
+                             f'be read (allow_incomplete=True)')
+    wanted = None if topics is None else set(topics)
+    for file in info.files:
+        yield from _file_messages(file.path, wanted)
+
+
 def read_decoded(path, topics=None, allow_incomplete=False):
-    """Messages of a recording in log-time order, deserialized with rclpy.
+    """Messages of a recording, deserialized with rclpy.
 
     Args: as ``read_messages``.
 
@@ -474,6 +419,8 @@ def read_decoded(path, topics=None, allow_incomplete=False):
         ``contract.message_class`` (the types must be installed).
     """
     from rclpy.serialization import deserialize_message
+
+    from uam_common import contract
 
     classes = {}
     for topic, type_name, log_time_ns, data in read_messages(path, topics, allow_incomplete):

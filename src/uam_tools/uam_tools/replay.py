@@ -1,4 +1,4 @@
-"""``replay PATH``: republish an MCAP recording on its topics, with its timing, at 1x or scaled.
+"""``replay PATH``: republish a recording (a bag directory or one MCAP file) with its timing.
 
 Every recorded message is published on its topic with its type and the contract QoS (topics not
 in the contract: the QoS in the channel's ``offered_qos_profiles``, else reliable/volatile/keep
@@ -9,10 +9,13 @@ running with ``use_sim_time`` see simulation time advance at ``rate`` x the reco
 Before the first message, the replay waits (up to ``--wait-subscribers`` s) until every topic
 it publishes has a subscriber, so a listener started just before does not miss the start.
 
+A bag split into several files is replayed file after file, as one recording.
+
 Usage: ``replay PATH [--rate R] [--topics T ...] [--start-delay S] [--wait-subscribers S]
 [--ros-args ...]`` (also ``uam replay ...``). Exit status: 0 after the last message, 1 on bad
-input (missing or non-MCAP file, unknown topic, type not installed), 130 when interrupted. A
-recording without summary (its recorder was killed) is replayed up to the damage, with a warning.
+input (missing file or directory, not a bag or MCAP file, unknown topic, type not installed),
+130 when interrupted. An unfinished recording (its recorder was killed) is replayed as far as it
+is on disk, with a warning.
 """
 
 import argparse
@@ -22,6 +25,7 @@ import time
 import yaml
 
 from uam_common import contract
+from uam_tools import bag_format
 from uam_tools.recording import read_messages, recording_info, RecordingError
 
 DEFAULT_DEPTH = 100
@@ -42,27 +46,13 @@ def replay_offset_s(log_time_ns, first_log_time_ns, rate):
 def qos_from_rosbag2_yaml(text):
     """QoSProfile from a channel's ``offered_qos_profiles`` (first profile), or None if unusable.
 
-    Only history, depth, reliability and durability are taken; system-default or unknown values
-    (0, 3) fall back to keep last / reliable / volatile.
+    Both forms are read: rosbag2 version 9 (policies by name) and version 8 (rmw integers).
     """
-    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
-
     try:
-        profiles = yaml.safe_load(text)
-        profile = profiles[0] if isinstance(profiles, list) else profiles
-        history = int(profile.get('history', 1))
-        depth = int(profile.get('depth', DEFAULT_DEPTH)) or DEFAULT_DEPTH
-        reliability = int(profile.get('reliability', 1))
-        durability = int(profile.get('durability', 2))
-    except (yaml.YAMLError, TypeError, ValueError, AttributeError, IndexError, KeyError):
+        profiles = bag_format.parse_offered_qos_profiles(text)
+        return bag_format.qos_from_profile(profiles[0], default_depth=DEFAULT_DEPTH)
+    except (yaml.YAMLError, ValueError, IndexError, TypeError, AttributeError):
         return None
-    return QoSProfile(
-        history=HistoryPolicy.KEEP_ALL if history == 2 else HistoryPolicy.KEEP_LAST,
-        depth=depth,
-        reliability=(ReliabilityPolicy.BEST_EFFORT if reliability == 2
-                     else ReliabilityPolicy.RELIABLE),
-        durability=(DurabilityPolicy.TRANSIENT_LOCAL if durability == 1
-                    else DurabilityPolicy.VOLATILE))
 
 
 def topic_qos(topic, type_name, offered_qos_profiles):
@@ -78,9 +68,9 @@ def topic_qos(topic, type_name, offered_qos_profiles):
 
 def _parser():
     parser = argparse.ArgumentParser(
-        prog='replay', description='Republish an MCAP recording (rosbag2 layout) on its topics '
-        'with its recorded timing; /clock included.')
-    parser.add_argument('path', help='the .mcap file')
+        prog='replay', description='Republish a recording (rosbag2 bag directory or one MCAP '
+        'file) on its topics with its recorded timing; /clock included.')
+    parser.add_argument('path', help='a bag directory (a run directory) or an .mcap file')
     parser.add_argument('--rate', type=float, default=1.0,
                         help='speed factor: 2 = twice as fast (default 1)')
     parser.add_argument('--topics', nargs='+', metavar='TOPIC',
@@ -121,8 +111,7 @@ def main(argv=None):
             return _fail(f'recording {args.path}: incomplete ({info.damage}) and no message is '
                          f'readable')
         print(f'replay: WARNING recording {args.path} is incomplete ({info.damage}); replaying '
-              f'the {info.message_count} messages before the damage, in file order',
-              file=sys.stderr, flush=True)
+              f'the {info.message_count} messages on disk', file=sys.stderr, flush=True)
     topics = list(info.topics) if args.topics is None else list(dict.fromkeys(args.topics))
     missing = [t for t in topics if t not in info.topics]
     if missing:

@@ -1,11 +1,15 @@
-"""``uam report``: the run's metrics and figures from an MCAP recording alone.
+"""``uam report``: the run's metrics and figures from a recording alone.
 
-Everything comes from the recording: the scenario from ``/uam/scenario``, the aircraft from
-``/uam/traffic`` (each step's positions, plus the final positions of the aircraft that arrived,
-which the traffic of the next step carries), exclusions from ``/uam/commands``. The figures are
-computed by the same ``MetricsRecorder`` the batch runner and the simulator use, so a recording
-reproduces the run's numbers exactly. Writes ``report.md``, ``metrics.json`` and PNG figures
-(trajectories, regional accumulation over time) into the output directory.
+The recording is a bag directory (a run directory is one, however many files it was split
+into) or a single MCAP file. Everything comes from it: the scenario from ``/uam/scenario``, the
+aircraft from ``/uam/traffic`` (each step's positions, plus the final positions of the aircraft
+that arrived, which the traffic of the next step carries), exclusions from ``/uam/commands``,
+who guided the run from the bag's ``custom_data`` and ``/uam/paths``. The figures are computed
+by the same ``MetricsRecorder`` the batch runner and the simulator use, so a recording
+reproduces the run's numbers exactly. An unfinished recording (its recorder was killed) is
+reported as far as it is on disk, and the report says so. Writes ``report.md``,
+``metrics.json`` and PNG figures (trajectories coloured by altitude, regional accumulation over
+time) into the output directory.
 """
 
 import argparse
@@ -33,28 +37,60 @@ class ReportError(ValueError):
     """The recording cannot give a report (the message names the file and what is missing)."""
 
 
+GUIDANCE_KEY = 'uam.guidance'          # custom_data written by the launcher: ours/external/none
+GUIDANCE_COMMAND_KEY = 'uam.guidance_command'
+
+
+def guidance_label(strategy, custom_data, path_methods):
+    """Who guided the run, for titles and tables.
+
+    Args:
+        strategy: the scenario's strategy ('baseline', 'guidance', 'exhaustive').
+        custom_data: the bag's ``custom_data`` (the launcher says ``uam.guidance``).
+        path_methods: the ``method`` of every recorded ``/uam/paths`` message, in order.
+
+    Returns:
+        e.g. ``'guidance'``, ``'baseline'``, ``'external guidance (example-detour)'``.
+    """
+    methods = ', '.join(dict.fromkeys(m for m in path_methods if m))
+    if custom_data.get(GUIDANCE_KEY) == 'external':
+        return f'external guidance ({methods})' if methods else 'external guidance'
+    return strategy
+
+
 def metrics_from_recording(path):
     """Replay a recording through MetricsRecorder.
 
+    Args:
+        path: a bag directory or one MCAP file.
+
     Returns:
-        (summary dict, timeseries dict, scenario) - the same figures as the batch runner.
+        (summary dict, timeseries dict, scenario) - the same figures as the batch runner, and
+        in the summary what the recording is: ``recording_complete``, ``recording_damage``,
+        ``recorder_starts``, ``recording_files``, ``guidance_label``.
     """
     from uam_common.airspace import Airspace
     from uam_common.conversions import commands_from_msg, traffic_from_msg
     from uam_sim.metrics import MetricsRecorder
     from uam_sim.scenario import scenario_from_dict
-    from uam_tools.recording import read_decoded
+    from uam_tools.recording import read_decoded, recording_info
 
+    info = recording_info(path)
     scenario = None
-    traffic = []
+    traffic = {}
     excluded_per_step = {}
+    path_methods = []
     first_wall = last_wall = None
-    for topic, log_time_ns, msg in read_decoded(path, topics=['/uam/scenario', '/uam/traffic',
-                                                              '/uam/commands']):
+    for topic, log_time_ns, msg in read_decoded(
+            path, topics=['/uam/scenario', '/uam/traffic', '/uam/commands', '/uam/paths'],
+            allow_incomplete=True):
         if topic == '/uam/scenario' and scenario is None:
             scenario = scenario_from_dict(yaml.safe_load(msg.data), source=f'{path}:/uam/scenario')
+        elif topic == '/uam/paths':
+            path_methods.append(str(msg.method))
         elif topic == '/uam/traffic':
-            traffic.append(traffic_from_msg(msg))
+            state = traffic_from_msg(msg)
+            traffic.setdefault(state.step, state)       # a step sent twice counts once
             first_wall = log_time_ns if first_wall is None else first_wall
             last_wall = log_time_ns
         elif topic == '/uam/commands':
@@ -65,7 +101,7 @@ def metrics_from_recording(path):
     if len(traffic) < 2:
         raise ReportError(f'{path}: {len(traffic)} /uam/traffic messages; a report needs the '
                           'traffic of at least one step and the state after it')
-    traffic.sort(key=lambda t: t.step)
+    traffic = [traffic[step] for step in sorted(traffic)]
     airspace = Airspace(scenario.airspace)
     recorder = MetricsRecorder(
         n_flights=_flight_count(scenario, traffic), dt_s=scenario.dt_s,
@@ -92,7 +128,11 @@ def metrics_from_recording(path):
     summary = recorder.summary(sim_time_s=sim_time_s, wall_s=wall_s)
     summary.update({'scenario': scenario.name, 'strategy': scenario.strategy,
                     'seed': scenario.seed, 'dim': scenario.dim, 'source': str(path),
-                    'traffic_messages': len(traffic), 'step_gaps': gaps})
+                    'traffic_messages': len(traffic), 'step_gaps': gaps,
+                    'recording_complete': info.complete, 'recording_damage': info.damage,
+                    'recorder_starts': info.recorder_starts, 'recording_files': len(info.files),
+                    'guidance_label': guidance_label(scenario.strategy, info.custom_data,
+                                                     path_methods)})
     return summary, recorder.timeseries(), scenario
 
 
@@ -113,14 +153,22 @@ def _fmt(value):
     return str(value)
 
 
-def plot_trajectories(timeseries, scenario, out_path):
+def plot_trajectories(timeseries, scenario, out_path, label=None):
+    """Every aircraft's ground track over the hexagons of the lowest layer, coloured by altitude.
+
+    Each track segment takes the colour of its mean altitude [m] on one scale, shown by the
+    colour bar; when every aircraft flew at one altitude (a 2D scenario) the tracks are drawn
+    in one colour and the title gives that altitude instead.
+    """
     import matplotlib
     matplotlib.use('Agg')
+    from matplotlib.collections import LineCollection
+    from matplotlib.colors import Normalize
     import matplotlib.pyplot as plt
 
     from uam_common.airspace import Airspace
     airspace = Airspace(scenario.airspace)
-    fig, ax = plt.subplots(figsize=(7, 7))
+    fig, ax = plt.subplots(figsize=(7.6, 7))
     for region in range(airspace.n_regions):
         if airspace.region_layer[region] != 0:
             continue
@@ -128,40 +176,62 @@ def plot_trajectories(timeseries, scenario, out_path):
         ax.fill(vertices[:, 0], vertices[:, 1], facecolor='none', edgecolor='0.7', lw=0.8)
         ax.text(*airspace.centres[region, :2], f'R{region}', ha='center', va='center',
                 fontsize=7, color='0.5')
-    ids, pos = timeseries['traj_id'], timeseries['traj_pos']
+    ids, pos = timeseries['traj_id'], np.asarray(timeseries['traj_pos'], dtype=float)
+    colour_note = 'no aircraft'
     if len(ids):
         order = np.lexsort((timeseries['traj_step'], ids))
-        ids, pos = ids[order], pos[order]
-        splits = np.flatnonzero(np.diff(ids)) + 1
+        ids, pos = ids[order], pos[order].reshape(-1, 3)
+        # One segment between consecutive samples of the same aircraft.
+        same = ids[1:] == ids[:-1]
+        segments = np.stack([pos[:-1, :2], pos[1:, :2]], axis=1)[same]
+        altitude = 0.5 * (pos[:-1, 2] + pos[1:, 2])[same]
         z_lo, z_hi = float(pos[:, 2].min()), float(pos[:, 2].max())
-        cmap = plt.get_cmap('viridis')
-        for track in np.split(pos, splits):
-            z = (track[:, 2].mean() - z_lo) / (z_hi - z_lo) if z_hi > z_lo else 0.5
-            ax.plot(track[:, 0], track[:, 1], lw=0.8, color=cmap(z), alpha=0.8)
+        if z_hi - z_lo >= 1.0:
+            lines = LineCollection(segments, cmap='viridis', norm=Normalize(z_lo, z_hi),
+                                   linewidths=0.9, alpha=0.85)
+            lines.set_array(altitude)
+            ax.add_collection(lines)
+            fig.colorbar(lines, ax=ax, shrink=0.8, label='altitude z [m]')
+            colour_note = 'colour = altitude'
+        else:
+            ax.add_collection(LineCollection(segments, colors='tab:blue', linewidths=0.9,
+                                             alpha=0.8))
+            colour_note = f'all at altitude {0.5 * (z_lo + z_hi):.0f} m'
+        ax.autoscale_view()
     ax.set_aspect('equal')
     ax.set_xlabel('x east [m]')
     ax.set_ylabel('y north [m]')
-    ax.set_title(f'{scenario.name} ({scenario.strategy}): trajectories, colour = altitude')
+    ax.set_title(f'{scenario.name} ({label or scenario.strategy}): trajectories, {colour_note}')
     fig.tight_layout()
     fig.savefig(out_path, dpi=110)
     plt.close(fig)
 
 
-def plot_accumulation(timeseries, scenario, out_path):
+def plot_accumulation(timeseries, scenario, out_path, label=None):
+    """Aircraft per region over simulation time: one row per region id (integer ticks)."""
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import MaxNLocator
+
+    from uam_common.airspace import Airspace
     acc = timeseries['region_accumulation']
-    fig, ax = plt.subplots(figsize=(9, 4))
+    fig, ax = plt.subplots(figsize=(9, 4.5))
     if acc.size:
         image = ax.imshow(acc.T, aspect='auto', origin='lower', cmap='magma_r',
                           extent=(timeseries['time_s'][0],
                                   timeseries['time_s'][-1] + scenario.dt_s,
                                   -0.5, acc.shape[1] - 0.5), interpolation='nearest')
-        fig.colorbar(image, ax=ax, label='aircraft in region')
+        colour_bar = fig.colorbar(image, ax=ax, label='aircraft in region')
+        colour_bar.locator = MaxNLocator(integer=True)
+        colour_bar.update_ticks()
+        layers = Airspace(scenario.airspace).region_layer
+        for boundary in np.flatnonzero(np.diff(layers)) + 0.5:   # between two layers
+            ax.axhline(boundary, color='0.4', lw=0.8, ls='--')
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel('simulation time [s]')
     ax.set_ylabel('region id')
-    ax.set_title(f'{scenario.name} ({scenario.strategy}): regional accumulation')
+    ax.set_title(f'{scenario.name} ({label or scenario.strategy}): regional accumulation')
     fig.tight_layout()
     fig.savefig(out_path, dpi=110)
     plt.close(fig)
@@ -171,13 +241,16 @@ def write_report(summary, timeseries, scenario, out_dir, sim_summary=None):
     out_dir = pathlib.Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     figures = {'trajectories.png': plot_trajectories, 'accumulation.png': plot_accumulation}
+    label = summary.get('guidance_label') or scenario.strategy
     for name, plot in figures.items():
-        plot(timeseries, scenario, out_dir / name)
+        plot(timeseries, scenario, out_dir / name, label=label)
     clean = {k: (None if isinstance(v, float) and not math.isfinite(v) else v)
              for k, v in summary.items()}
     (out_dir / 'metrics.json').write_text(json.dumps(clean, indent=2, default=float) + '\n')
-    lines = [f'# Run report: {scenario.name} ({scenario.strategy}, seed {scenario.seed})', '',
-             f'Computed from the recording `{summary["source"]}` alone.', '',
+    lines = [f'# Run report: {scenario.name} ({label}, seed {scenario.seed})', '',
+             f'Computed from the recording `{summary["source"]}` alone.', '']
+    lines += _recording_notes(summary)
+    lines += [
              '| metric | value |' + (' simulator |' if sim_summary else ''),
              '|---|---|' + ('---|' if sim_summary else '')]
     for key, label in TABLE_KEYS:
@@ -195,10 +268,27 @@ def write_report(summary, timeseries, scenario, out_dir, sim_summary=None):
     return out_dir / 'report.md'
 
 
+def _recording_notes(summary):
+    """Lines saying what is unusual about the recording: unfinished, restarted, gaps."""
+    notes = []
+    if not summary.get('recording_complete', True):
+        notes.append(f'**Unfinished recording**: {summary.get("recording_damage")}. The report '
+                     f'covers what is on disk: {summary["traffic_messages"]} traffic steps.')
+    if summary.get('recorder_starts', 1) > 1:
+        notes.append(f'The recorder was started {summary["recorder_starts"]} times (restarted '
+                     f'after a failure); the bag has {summary.get("recording_files")} files.')
+    if summary.get('step_gaps'):
+        notes.append(f'{summary["step_gaps"]} gaps in the recorded traffic steps (steps '
+                     f'missing from the recording are not in the figures).')
+    return [*notes, ''] if notes else []
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(prog='uam report', description=__doc__.splitlines()[0])
-    parser.add_argument('recording', help='an MCAP file written by the recorder')
-    parser.add_argument('--out', help='output directory (default: beside the recording)')
+    parser.add_argument('recording', help='a bag directory (a run directory) or one .mcap '
+                        'file written by the recorder')
+    parser.add_argument('--out', help='output directory (default: the bag directory, or '
+                        'beside the file)')
     args = parser.parse_args(argv)
     path = pathlib.Path(args.recording)
     try:
@@ -206,12 +296,14 @@ def main(argv=None):
     except (ReportError, OSError, ValueError) as exc:
         print(f'uam report: {exc}', file=sys.stderr)
         return 1
-    out_dir = pathlib.Path(args.out) if args.out else path.parent
+    out_dir = pathlib.Path(args.out) if args.out else (path if path.is_dir() else path.parent)
     sim_summary = None
     if (out_dir / 'summary.json').is_file():
         sim_summary = json.loads((out_dir / 'summary.json').read_text())
     report = write_report(summary, timeseries, scenario, out_dir, sim_summary)
     print(f'\n== report of {path} ==')
+    for note in _recording_notes(summary)[:-1]:
+        print(f'  {note.replace("**", "")}')
     for key, label in TABLE_KEYS:
         if key in summary:
             print(f'  {label:44s} {_fmt(summary[key])}')
