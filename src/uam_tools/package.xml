@@ -3,7 +3,7 @@
 <package format="3">
   <name>uam_tools</name>
   <version>0.1.0</version>
-  <description>The uam command line and what runs around the nodes: the launcher and process supervision, the MCAP recorder, replay, run reports and the DDS smoke test.</description>
+  <description>The uam command line and what runs around the nodes: the launcher and process supervision, the rosbag2/MCAP recorder, replay, the Foxglove live view, run reports and the DDS smoke test.</description>
   <maintainer email="maintainers@uam-atm.dev">uam-atm maintainers</maintainer>
   <license>Apache-2.0</license>
 
@@ -19,8 +19,13 @@
   <exec_depend>python3-matplotlib</exec_depend>
   <exec_depend>python3-mcap</exec_depend>
   <exec_depend>python3-zstandard</exec_depend>
+  <exec_depend>python3-scipy</exec_depend>
+  <exec_depend>python3-foxglove-sdk</exec_depend>
   <test_depend>python3-pytest</test_depend>
   <test_depend>python3-hypothesis</test_depend>
+  <test_depend>python3-rosbags</test_depend>
+  <test_depend>python3-websockets</test_depend>
+  <test_depend>python3-protobuf</test_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -35,6 +35,7 @@ setup(
             'uam = uam_tools.cli:main',
             'recorder = uam_tools.recorder:main',
             'replay = uam_tools.replay:main',
+            'live_view = uam_tools.live_view:main',
             'smoke_talker = uam_tools.smoke:talker_main',
             'smoke_listener = uam_tools.smoke:listener_main',
         ],

@@ -109,6 +109,9 @@ def build_parser():
     parser.add_argument('--no-guidance-sync', dest='guidance_sync', action='store_false')
     parser.add_argument('--out', metavar='DIR', help='run directory (default runs/<name>-<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record to MCAP')
+    parser.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
+                        help='serve the run live to Foxglove (the live_view node) on PORT '
+                        '(default 8765)')
     parser.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
                         help='split the bag into a new file at this size (0 = never)')
     parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
@@ -163,6 +166,9 @@ def main(argv=None):
                    f'custom_data:={json.dumps([f"uam.guidance={guidance}"])}']
             specs.append(ProcessSpec('recorder', [executable_path('uam_tools', 'recorder')] + ros
                                      + [a for p in bag for a in ('-p', p)]))
+        if args.foxglove is not None:
+            specs.append(ProcessSpec('live_view', [executable_path('uam_tools', 'live_view'),
+                                                   '--ros-args', '-p', f'port:={args.foxglove}']))
         if external:
             specs.append(ProcessSpec('guidance', shlex.split(args.guidance_cmd)))
         elif scenario.uses_guidance:

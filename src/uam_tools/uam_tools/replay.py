@@ -11,11 +11,14 @@ it publishes has a subscriber, so a listener started just before does not miss t
 
 A bag split into several files is replayed file after file, as one recording.
 
+With ``--foxglove [PORT]`` the ``live_view`` node runs beside the replay (a child process,
+stopped at the end), so the Foxglove app shows it live.
+
 Usage: ``replay PATH [--rate R] [--topics T ...] [--start-delay S] [--wait-subscribers S]
-[--ros-args ...]`` (also ``uam replay ...``). Exit status: 0 after the last message, 1 on bad
-input (missing file or directory, not a bag or MCAP file, unknown topic, type not installed),
-130 when interrupted. An unfinished recording (its recorder was killed) is replayed as far as it
-is on disk, with a warning.
+[--foxglove [PORT]] [--ros-args ...]`` (also ``uam replay ...``). Exit status: 0 after the last
+message, 1 on bad input (missing file or directory, not a bag or MCAP file, unknown topic, type
+not installed), 130 when interrupted. An unfinished recording (its recorder was killed) is
+replayed as far as it is on disk, with a warning.
 """
 
 import argparse
@@ -82,6 +85,9 @@ def _parser():
                         '(default 2)')
     parser.add_argument('--progress-period', type=float, default=5.0, metavar='S',
                         help='progress line every S seconds, 0 = none (default 5)')
+    parser.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
+                        help='serve the replay live to Foxglove (the live_view node) on PORT '
+                        '(default 8765; 0 = any free port)')
     return parser
 
 
@@ -126,7 +132,35 @@ def main(argv=None):
         except (ImportError, AttributeError, ValueError) as error:
             return _fail(f'{args.path}: topic {topic}: message type {type_name!r} is not '
                          f'installed ({error})')
-    return _replay(args, info, topics, classes, ros_args)
+    live_view = _start_live_view(args.foxglove, ros_args) if args.foxglove is not None else None
+    try:
+        return _replay(args, info, topics, classes, ros_args)
+    finally:
+        if live_view is not None:
+            _stop(live_view)
+
+
+def _start_live_view(port, ros_args):
+    """The live_view node as a child process serving Foxglove on ``port``."""
+    import subprocess
+
+    from uam_tools.executables import executable_path
+    extra = ros_args[1:] if ros_args else []
+    return subprocess.Popen([executable_path('uam_tools', 'live_view'), '--ros-args', '-p',
+                             f'port:={int(port)}', *extra])
+
+
+def _stop(process, timeout_s=10.0):
+    import signal
+    import subprocess
+
+    if process.poll() is None:
+        process.send_signal(signal.SIGINT)
+        try:
+            process.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()
 
 
 def _replay(args, info, topics, classes, ros_args):
