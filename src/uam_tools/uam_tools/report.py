@@ -50,11 +50,12 @@ def guidance_label(strategy, custom_data, path_methods):
         path_methods: the ``method`` of every recorded ``/uam/paths`` message, in order.
 
     Returns:
-        e.g. ``'guidance'``, ``'baseline'``, ``'external guidance (example-detour)'``.
+        e.g. ``'guidance'``, ``'baseline'``, ``'external guidance: example-detour'`` (with the
+        ``method`` its paths name).
     """
     methods = ', '.join(dict.fromkeys(m for m in path_methods if m))
     if custom_data.get(GUIDANCE_KEY) == 'external':
-        return f'external guidance ({methods})' if methods else 'external guidance'
+        return f'external guidance: {methods}' if methods else 'external guidance'
     return strategy
 
 
@@ -159,6 +160,10 @@ def plot_trajectories(timeseries, scenario, out_path, label=None):
     Each track segment takes the colour of its mean altitude [m] on one scale, shown by the
     colour bar; when every aircraft flew at one altitude (a 2D scenario) the tracks are drawn
     in one colour and the title gives that altitude instead.
+
+    Returns:
+        What the colour shows, as in the title (``'colour = altitude'``,
+        ``'all at altitude 500 m'``).
     """
     import matplotlib
     matplotlib.use('Agg')
@@ -205,10 +210,15 @@ def plot_trajectories(timeseries, scenario, out_path, label=None):
     fig.tight_layout()
     fig.savefig(out_path, dpi=110)
     plt.close(fig)
+    return colour_note
 
 
 def plot_accumulation(timeseries, scenario, out_path, label=None):
-    """Aircraft per region over simulation time: one row per region id (integer ticks)."""
+    """Aircraft per region over simulation time: one row per region id (integer ticks).
+
+    Returns:
+        The region-id ticks of the y axis.
+    """
     import matplotlib
     matplotlib.use('Agg')
     import matplotlib.pyplot as plt
@@ -225,16 +235,21 @@ def plot_accumulation(timeseries, scenario, out_path, label=None):
         colour_bar = fig.colorbar(image, ax=ax, label='aircraft in region')
         colour_bar.locator = MaxNLocator(integer=True)
         colour_bar.update_ticks()
-        layers = Airspace(scenario.airspace).region_layer
+        layers = np.asarray(Airspace(scenario.airspace).region_layer)
         for boundary in np.flatnonzero(np.diff(layers)) + 0.5:   # between two layers
             ax.axhline(boundary, color='0.4', lw=0.8, ls='--')
+            ax.text(timeseries['time_s'][0], boundary + 0.3,
+                    f' layer {layers[int(boundary + 0.5)]} above', fontsize=8, color='0.3',
+                    va='bottom')
     ax.yaxis.set_major_locator(MaxNLocator(integer=True))
     ax.set_xlabel('simulation time [s]')
     ax.set_ylabel('region id')
     ax.set_title(f'{scenario.name} ({label or scenario.strategy}): regional accumulation')
     fig.tight_layout()
     fig.savefig(out_path, dpi=110)
+    ticks = [float(t) for t in ax.get_yticks() if -0.5 <= t <= max(acc.shape[1] - 0.5, 0)]
     plt.close(fig)
+    return ticks
 
 
 def write_report(summary, timeseries, scenario, out_dir, sim_summary=None):
