@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 import warnings
 
@@ -285,7 +286,7 @@ def test_kill_9_of_the_recorder_keeps_all_but_the_last_second(ros_env, tmp_path)
     try:
         deadline = time.monotonic() + 60
         for line in recorder.stdout:
-            match = re.search(r'/uam/traffic: (\d+)\)', line)
+            match = re.search(r'/uam/traffic: (\d+)[,)]', line)
             if (match and int(match.group(1)) >= 60) or time.monotonic() > deadline:
                 break
         killed_ns = time.time_ns()
@@ -318,16 +319,22 @@ def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ro
                                                                                tmp_path):
     """plus_2d in lock-step (about a minute of stepping): the recorder killed after 4 s of it."""
     launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml')
+    # Read its output all along: a full pipe would stall the launcher's log pumps and with them
+    # every process it started (the recorder too).
     lines = []
+    pump = threading.Thread(target=lambda: lines.extend(launcher.stdout), daemon=True)
+    pump.start()
     try:
-        for line in launcher.stdout:               # wait until the simulation steps
-            lines.append(line)
-            if 'steps/s' in line:
-                break
+        deadline = time.monotonic() + 120
+        while not any('steps/s' in line for line in list(lines)):    # the simulation steps
+            assert time.monotonic() < deadline and launcher.poll() is None, ''.join(lines)
+            time.sleep(0.1)
         time.sleep(4.0)
         killed_ns = time.time_ns()
         os.kill(_child_pid(launcher.pid, 'recorder'), signal.SIGKILL)
-        output, _ = launcher.communicate(timeout=120)
+        launcher.wait(timeout=120)
+        pump.join(timeout=30)
+        output = ''
     finally:
         if launcher.poll() is None:
             launcher.kill()
@@ -337,7 +344,7 @@ def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ro
     info = recording.recording_info(tmp_path)
     assert not info.complete
     steps = our_steps(tmp_path)
-    assert len(steps) > 20 and steps == list(range(len(steps)))
+    assert len(steps) > 20 and steps == list(range(len(steps))), ''.join(lines)[-4000:]
     assert steps == rosbags_steps(tmp_path)
     assert killed_ns - info.end_ns < 1.5e9, 'more than the last second was lost'
     report = subprocess.run([sys.executable, '-m', 'uam_tools.cli', 'report', str(tmp_path)],

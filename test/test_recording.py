@@ -426,3 +426,28 @@ def test_default_output_is_a_utc_stamped_file_under_runs():
     when = datetime.datetime(2025, 3, 4, 5, 6, 7, tzinfo=datetime.UTC)
     assert pathlib.PurePath(default_output_path(when)) == pathlib.PurePath(
         'runs/recording-20250304T050607Z')
+
+
+def test_the_recorder_refuses_what_does_not_decode_and_what_validation_rejects():
+    from uam_tools import recorder
+    traffic_type = contract.message_class(contract.TRAFFIC.type_name)
+    assert recorder.message_problem('/uam/traffic', b'\x00\x01', traffic_type)[0] == \
+        'undecodable'
+    good = serialize_message(expected_traffic(3, 5))
+    assert recorder.message_problem('/uam/traffic', good, traffic_type)[0] is None
+    # /clock and /uam/markers are written as received (decoding markers would cost too much).
+    assert recorder.message_problem('/uam/markers', b'\x00', traffic_type)[0] is None
+    if recorder.validation is None:
+        pytest.skip('uam_common.validation is not installed: content checks are not applied')
+    import yaml
+
+    from uam_sim.scenario import load_scenario
+    scenario_type = contract.message_class(contract.SCENARIO.type_name)
+    scenario = load_scenario(str(pathlib.Path(__file__).parents[1] / 'config' / 'scenarios'
+                                 / 'default.yaml'))
+    limits, airspace = recorder.limits_of_scenario(
+        scenario_type(data=yaml.safe_dump(scenario.to_dict())))
+    bad = expected_traffic(3, 5)
+    bad.positions[0] = float('nan')
+    assert recorder.message_problem('/uam/traffic', serialize_message(bad), traffic_type,
+                                    limits, airspace)[0] is not None

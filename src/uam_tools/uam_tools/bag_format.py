@@ -25,6 +25,7 @@ import functools
 import json
 import os
 import re
+import textwrap
 
 from ament_index_python.packages import get_package_share_directory, PackageNotFoundError
 import yaml
@@ -339,9 +340,34 @@ def bag_metadata(topics, files, custom_data=None, distro=None):
     return {'rosbag2_bagfile_information': information}
 
 
+def _block(value):
+    return yaml.dump(value, Dumper=_IndentedDumper, sort_keys=False, default_flow_style=False)
+
+
+@functools.lru_cache(maxsize=1024)
+def _topic_block(topic_metadata_json):
+    """The YAML of one ``topics_with_message_count`` entry but its count (rendered once)."""
+    entry = [{'topic_metadata': json.loads(topic_metadata_json)}]
+    return textwrap.indent(_block(entry), '    ')
+
+
 def dump_metadata(metadata):
-    """``metadata.yaml`` text of a ``bag_metadata`` dict."""
-    return yaml.dump(metadata, Dumper=_IndentedDumper, sort_keys=False, default_flow_style=False)
+    """``metadata.yaml`` text of a ``bag_metadata`` dict.
+
+    The same text as one ``yaml.dump`` of it; the topics' entries, which do not change while a
+    bag is written, are rendered once (the metadata is rewritten after every flush).
+    """
+    information = metadata['rosbag2_bagfile_information']
+    parts = ['rosbag2_bagfile_information:\n']
+    for key, value in information.items():
+        if key == 'topics_with_message_count' and value:
+            parts.append('  topics_with_message_count:\n')
+            for entry in value:
+                parts.append(_topic_block(json.dumps(entry['topic_metadata'])))
+                parts.append(f'      message_count: {int(entry["message_count"])}\n')
+        else:
+            parts.append(textwrap.indent(_block({key: value}), '  '))
+    return ''.join(parts)
 
 
 class MetadataError(ValueError):

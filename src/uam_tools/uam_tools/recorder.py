@@ -41,10 +41,21 @@ import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
+import yaml
 
+# Imported here, not in the callbacks: a second of imports inside the first callback would
+# stall the recorder while a lock-step simulator runs ahead (and its keep-last history drops).
 from uam_common import contract
+from uam_common.airspace import Airspace
+from uam_sim.scenario import scenario_from_dict, ScenarioError
 from uam_tools.bag_writer import BagTopic, BagWriter, FLUSH_PERIOD_S
 from uam_tools.recording import RecordingError
+
+try:    # the shared message checks of every node (uam_common.validation), where installed
+    from uam_common import validation
+except ImportError:
+    validation = None
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
 RECORD_DEPTH = 100
@@ -90,43 +101,55 @@ def recording_qos(qos):
                       reliability=qos.reliability, durability=qos.durability)
 
 
-def message_problem(topic, data, message_type):
+def message_problem(topic, data, message_type, limits=None, airspace=None):
     """Why a received message must not reach the bag, or None if it may.
 
-    The bag is the record a report is computed from, so what is written must be what the
-    simulator could accept. Checked here, for ``CHECKED_TOPICS``: the bytes deserialize as the
-    topic's type. The content
-    checks of every contract message (array lengths, finiteness, ids, steps) belong to the
-    shared validation of ``uam_common`` and are applied here once it exists
-    (``_content_problem``).
+    The bag is the record a report is computed from, so what is written must be what the nodes
+    could accept. Checked, for ``CHECKED_TOPICS``: the bytes deserialize as the topic's type,
+    and, once the run's scenario is known (``limits``, ``airspace``), the stateless checks of
+    ``uam_common.validation`` (lengths, finiteness, ids, plausible positions and speeds) that
+    every node applies.
 
     Args:
         topic: the topic name.
         data: the CDR bytes as received.
         message_type: the topic's message class.
+        limits: the run's ``validation.Limits``, None before the scenario is known.
+        airspace: the run's ``Airspace`` (for ``/uam/airspace``), or None.
 
     Returns:
-        A short reason (``'undecodable'``, or the validation's reason), or None.
+        ``(reason, detail, message)``: the reason a short code (``'undecodable'`` or one of
+        ``validation.REASONS``), None when the message may be written; the message decoded
+        (None if not checked or undecodable).
     """
-    from rclpy.serialization import deserialize_message
-
     if topic not in CHECKED_TOPICS:
-        return None
+        return None, '', None
     try:
         msg = deserialize_message(data, message_type)
-    except Exception:  # noqa: BLE001 - whatever the type support raises, the bytes are bad
-        return 'undecodable'
-    return _content_problem(topic, msg)
+    except Exception as error:  # noqa: BLE001 - whatever the type support raises, bytes are bad
+        return 'undecodable', str(error), None
+    if limits is None or validation is None:
+        return None, '', msg
+    rejection = validation.check_message(topic, msg, limits, airspace)
+    if rejection is not None:
+        return rejection.reason, rejection.detail, msg
+    return None, '', msg
 
 
-def _content_problem(topic, msg):
-    """Content validation of a contract message: the hook for ``uam_common.validation``."""
+def limits_of_scenario(msg):
+    """(Limits, Airspace) of a ``/uam/scenario`` message; raises ValueError if it is not one.
+
+    Limits is None where ``uam_common.validation`` is not installed.
+    """
     try:
-        from uam_common import validation
-    except ImportError:
-        return None
-    check = getattr(validation, 'message_problem', None)
-    return check(topic, msg) if check is not None else None
+        scenario = scenario_from_dict(yaml.safe_load(msg.data), source='/uam/scenario')
+    except (yaml.YAMLError, ScenarioError, TypeError, AttributeError) as error:
+        raise ValueError(f'not a scenario: {error}') from error
+    airspace = Airspace(scenario.airspace)
+    if validation is None:
+        return None, airspace
+    return validation.Limits.from_airspace(airspace, scenario.aircraft.orca.max_speed_mps,
+                                dt_s=scenario.dt_s), airspace
 
 
 class Recorder(Node):
@@ -183,6 +206,8 @@ class Recorder(Node):
                 'log_time': 'sim' if self.get_parameter('use_sim_time').value else 'wall',
                 'topics': ' '.join(t.name for t in topics)}})
         self.rejected = {}                 # (topic, reason) -> count
+        self.limits = None                 # the run's validation limits, from /uam/scenario
+        self.airspace = None
         self._started = time.monotonic()
         self.subscriptions_by_topic = {}
         for topic in topics:
@@ -203,12 +228,18 @@ class Recorder(Node):
 
     def _callback(self, topic, message_type):
         def on_message(data, info):
-            problem = message_problem(topic, data, message_type)
+            problem, detail, msg = message_problem(topic, data, message_type, self.limits,
+                                                   self.airspace)
+            if problem is None and topic == contract.SCENARIO.name and self.airspace is None:
+                try:
+                    self.limits, self.airspace = limits_of_scenario(msg)
+                except ValueError as error:
+                    problem, detail = 'bad_value', str(error)
             if problem is not None:
                 key = (topic, problem)
                 if key not in self.rejected:
-                    self.get_logger().warning(f'{topic}: message rejected ({problem}); not '
-                                              f'recorded (logged once per topic and reason)')
+                    self.get_logger().warning(f'{topic}: message rejected ({problem}: {detail}); '
+                                              f'not recorded (logged once per topic and reason)')
                 self.rejected[key] = self.rejected.get(key, 0) + 1
                 self.bag.set_custom_data(REJECTED_KEY, self.rejected_text())
                 return
