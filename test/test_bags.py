@@ -317,8 +317,11 @@ def run_uam(env, out_dir, scenario, *args, timeout=240):
 @pytest.mark.system
 def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ros_env,
                                                                                tmp_path):
-    """plus_2d in lock-step (about a minute of stepping): the recorder killed after 4 s of it."""
-    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml')
+    """plus_2d in lock-step (about a minute of stepping), a new bag file every second.
+
+    The recorder is killed after 4 s of it; every reader reads the split, unfinished bag.
+    """
+    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml', '--max-bag-duration', '1')
     # Read its output all along: a full pipe would stall the launcher's log pumps and with them
     # every process it started (the recorder too).
     lines = []
@@ -334,18 +337,17 @@ def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ro
         os.kill(_child_pid(launcher.pid, 'recorder'), signal.SIGKILL)
         launcher.wait(timeout=120)
         pump.join(timeout=30)
-        output = ''
     finally:
         if launcher.poll() is None:
             launcher.kill()
             launcher.wait()
     files = list(tmp_path.glob('*.mcap'))
-    assert files and all(f.stat().st_size > 0 for f in files), ''.join(lines) + output
+    assert len(files) >= 3 and all(f.stat().st_size > 0 for f in files), ''.join(lines)
     info = recording.recording_info(tmp_path)
     assert not info.complete
     steps = our_steps(tmp_path)
     assert len(steps) > 20 and steps == list(range(len(steps))), ''.join(lines)[-4000:]
-    assert steps == rosbags_steps(tmp_path)
+    assert steps == rosbags_steps(tmp_path) == mcap_steps(tmp_path)
     assert killed_ns - info.end_ns < 1.5e9, 'more than the last second was lost'
     report = subprocess.run([sys.executable, '-m', 'uam_tools.cli', 'report', str(tmp_path)],
                             env=ros_env, capture_output=True, text=True, timeout=120)
