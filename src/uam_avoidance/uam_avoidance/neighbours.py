@@ -13,8 +13,9 @@ round trip per agent.
 
 import math
 
-from numba import njit
 import numpy as np
+
+from uam_guidance.numba_cache import njit_cached
 
 # At most this many cells per axis, so the int64 cell key cannot overflow (2**60 < 2**63).
 MAX_CELLS_PER_AXIS = 1 << 20
@@ -30,7 +31,7 @@ class Grid:
                                   float(radius_m), int(dim))
 
 
-@njit(cache=True)
+@njit_cached
 def build_grid(positions, valid, radius_m, dim):
     """Sort the valid rows of ``positions`` (N, 3) [m] into grid cells.
 
@@ -78,7 +79,7 @@ def build_grid(positions, valid, radius_m, dim):
     return rows[perm], keys[perm], origin, cell, shape
 
 
-@njit(cache=True)
+@njit_cached
 def cell_index(x, lo, cell, count):
     """Cell index of coordinate x along one axis, clamped into [0, count)."""
     idx = int(math.floor((x - lo) / cell))
@@ -89,7 +90,7 @@ def cell_index(x, lo, cell, count):
     return idx
 
 
-@njit(cache=True)
+@njit_cached
 def cell_key(point, origin, cell, shape, dim):
     """Cell key (x fastest) of a point [m]."""
     ix = cell_index(point[0], origin[0], cell, shape[0])
@@ -100,7 +101,7 @@ def cell_key(point, origin, cell, shape, dim):
     return ix + shape[0] * (iy + shape[1] * iz)
 
 
-@njit(cache=True)
+@njit_cached
 def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
     """Write into ``out`` the rows in the cells around ``point``; return how many.
 
@@ -136,7 +137,7 @@ def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
     return n_out
 
 
-@njit(cache=True)
+@njit_cached
 def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, cell, shape):
     n = positions.shape[0]
     counts = np.zeros(n + 1, dtype=np.int64)

@@ -6,12 +6,12 @@ a velocity command; the single-agent call and the batch both run it, so they agr
 
 import math
 
-from numba import njit
 import numpy as np
 
 from uam_avoidance.neighbours import build_grid, gather_candidates
 from uam_avoidance.orca_lp import lp2_2d, lp3_2d, lp3_3d, lp4_3d, penetration_2d, \
     penetration_3d
+from uam_guidance.numba_cache import njit_cached
 
 # Relative slack on the minimal maximal penetration when the goal breaks ties in the fallback:
 # the tie-break program must be feasible at the fallback's own result despite rounding.
@@ -27,14 +27,9 @@ DEGENERATE_W = 1e-12
 GOLDEN = 0.6180339887498949
 # A command further than this (relative) outside the speed bound is pulled back onto it.
 SPEED_SLACK_REL = 1e-12
-# numba's on-disk cache of this module is keyed by the hash of this file only, and the kernels
-# here compile orca_lp / neighbours in: bump this after changing either, or the cached kernels
-# keep running the old code. (2: lp2_3d accepts touching antiparallel planes. 3: geofence
-# half-planes as hard constraints.)
-KERNEL_DEPENDENCIES_REVISION = 3
 
 
-@njit(cache=True)
+@njit_cached
 def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id, sel_j):
     """Nearest ``max_nb`` candidates within r_d, ordered by (distance, id); returns the count."""
     r_d_sq = r_d * r_d
@@ -72,7 +67,7 @@ def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, s
     return n_sel
 
 
-@njit(cache=True)
+@njit_cached
 def _line_2d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_d, row):
     """ORCA half-plane of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
     rpx = q[0] - p[0]
@@ -136,7 +131,7 @@ def _line_2d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, 
     out_d[row, 2] = 0.0
 
 
-@njit(cache=True)
+@njit_cached
 def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_n, row):
     """ORCA half-space of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
     rp0 = q[0] - p[0]
@@ -222,7 +217,7 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
     out_n[row, 2] = n2
 
 
-@njit(cache=True)
+@njit_cached
 def _fence_rows(dim, fence, use_fence, pp, pn, row):
     """Geofence half-planes n . v_xy <= offset (rows of ``fence``: n_x, n_y, offset; a NaN
     offset marks an unused row) as hard lines / planes from row ``row``; returns the next row.
@@ -252,7 +247,7 @@ def _fence_rows(dim, fence, use_fence, pp, pn, row):
     return row
 
 
-@njit(cache=True)
+@njit_cached
 def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s, tau, dt,
                       v_max, has_band, z_lo, z_hi, fence, use_fence, pp, pn):
     """ORCA lines (2D) or planes (3D) of the selected neighbours into pp/pn; returns n_hard.
@@ -299,7 +294,7 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
     return n_hard
 
 
-@njit(cache=True)
+@njit_cached
 def _clip_speed(out, v_max):
     """Pull ``out`` back onto the speed bound when rounding left it outside by more than
     SPEED_SLACK_REL: the programs lose digits when the constraints lie orders of magnitude
@@ -312,7 +307,7 @@ def _clip_speed(out, v_max):
             out[c] *= scale
 
 
-@njit(cache=True)
+@njit_cached
 def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
                 r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi, fence,
                 sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
@@ -438,7 +433,7 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
     return feasible, n_sel, fence_dropped
 
 
-@njit(cache=True)
+@njit_cached
 def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
               max_nb, bias, has_band, z_lo, z_hi, fence):
     """Single-agent entry: all given neighbours are candidates.
@@ -458,7 +453,7 @@ def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
     return out, feasible, dropped
 
 
-@njit(cache=True)
+@njit_cached
 def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
                 bias, has_band, bands, has_fences, fences, out, feasible, n_used,
                 fence_dropped):
@@ -500,7 +495,7 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
         fence_dropped[r] = d
 
 
-@njit(cache=True)
+@njit_cached
 def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt, max_nb,
                     has_band, z_lo, z_hi, fence):
     """The constraints solve_one would use (for tests): (points, normals-or-directions, n_hard).

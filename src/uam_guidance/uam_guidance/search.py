@@ -22,21 +22,13 @@ fleets this search is for.) A solution replaces the incumbent only when it is ch
 a relative 1e-12, so the exact cost never exceeds Alg. 4's and ties keep Alg. 4's choice.
 """
 
-import numba
 import numpy as np
 
-from uam_guidance.speed_rule import EXPONENT_CAP
+from uam_guidance.numba_cache import njit_cached
+from uam_guidance.speed_rule import inverse_sigmoid_speed, inverse_sigmoid_speed_scalar
 
 
-@numba.njit(cache=True, inline='always')
-def _inv_speed(count, ncr, vmax):
-    x = count - ncr
-    if x > EXPONENT_CAP:
-        x = EXPONENT_CAP
-    return (1.0 + np.exp(x)) / vmax
-
-
-@numba.njit(cache=True)
+@njit_cached
 def _marginal(i, k, cand_regions, cand_dist, counts, sums, ncr, vmax):
     total = 0.0
     for j in range(cand_regions.shape[2]):
@@ -45,12 +37,12 @@ def _marginal(i, k, cand_regions, cand_dist, counts, sums, ncr, vmax):
             break
         c = counts[j, r]
         s = sums[j, r]
-        total += ((s + cand_dist[i, k, j]) * _inv_speed(c + 1, ncr[r], vmax[r])
-                  - s * _inv_speed(c, ncr[r], vmax[r]))
+        total += ((s + cand_dist[i, k, j]) * inverse_sigmoid_speed_scalar(c + 1, ncr[r], vmax[r])
+                  - s * inverse_sigmoid_speed_scalar(c, ncr[r], vmax[r]))
     return total
 
 
-@numba.njit(cache=True)
+@njit_cached
 def _apply(i, k, sign, cand_regions, cand_dist, counts, sums):
     for j in range(cand_regions.shape[2]):
         r = cand_regions[i, k, j]
@@ -63,7 +55,7 @@ def _apply(i, k, sign, cand_regions, cand_dist, counts, sums):
             sums[j, r] += sign * cand_dist[i, k, j]
 
 
-@numba.njit(cache=True)
+@njit_cached
 def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
     """Alg. 4: assign aircraft in ``order``, each to its candidate of least marginal cost.
 
@@ -95,7 +87,7 @@ def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
     return choice, total
 
 
-@numba.njit(cache=True)
+@njit_cached
 def improve_choice(order, choice, cand_regions, cand_dist, n_cand, ncr, vmax, passes):
     """Best-response sweeps after Alg. 4 (an extension; the paper stops at Alg. 4).
 
@@ -136,11 +128,12 @@ def improve_choice(order, choice, cand_regions, cand_dist, n_cand, ncr, vmax, pa
     for j in range(m):
         for r in range(ncr.size):
             if counts[j, r] > 0:
-                total += sums[j, r] * _inv_speed(counts[j, r], ncr[r], vmax[r])
+                total += sums[j, r] * inverse_sigmoid_speed_scalar(counts[j, r], ncr[r],
+                                                                vmax[r])
     return choice, total, changed
 
 
-@numba.njit(cache=True)
+@njit_cached
 def branch_and_bound(order, cand_regions, cand_dist, n_cand, ncr, vmax, init_choice,
                      init_cost, max_nodes, prune):
     """Exact minimum of J over the joint decision (see the module docstring).
@@ -252,5 +245,5 @@ def joint_cost_of_choice(choice, cand_regions, cand_dist, ncr, vmax) -> float:
     flat = (cols * ncr.size + np.where(valid, regions, 0))[valid]
     counts = np.bincount(flat, minlength=m * ncr.size).reshape(m, ncr.size)
     safe = np.where(valid, regions, 0)
-    x = np.minimum(counts[cols, safe] - ncr[safe], EXPONENT_CAP)
-    return float(np.where(valid, dist * (1.0 + np.exp(x)) / vmax[safe], 0.0).sum())
+    inv_v = inverse_sigmoid_speed(counts[cols, safe], ncr[safe], vmax[safe])
+    return float(np.where(valid, dist * inv_v, 0.0).sum())

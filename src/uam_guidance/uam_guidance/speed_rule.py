@@ -8,6 +8,8 @@ for an empty region with a large N_cr. The exponent is capped at ``EXPONENT_CAP`
 
 import numpy as np
 
+from uam_guidance.numba_cache import njit_cached
+
 EXPONENT_CAP = 500.0
 
 
@@ -26,7 +28,18 @@ def sigmoid_speed(accumulation, critical_accumulation, max_speed_mps) -> np.ndar
     return np.asarray(max_speed_mps, dtype=float) / (1.0 + np.exp(x))
 
 
+def _inverse_speed(accumulation, critical_accumulation, max_speed_mps):
+    # the one formula of 1 / V: numpy arrays here, scalars in the numba kernels
+    x = np.minimum(accumulation - critical_accumulation, EXPONENT_CAP)
+    return (1.0 + np.exp(x)) / max_speed_mps
+
+
 def inverse_sigmoid_speed(accumulation, critical_accumulation, max_speed_mps) -> np.ndarray:
-    """1 / V of eq. 3 [s/m] (no division by a tiny speed)."""
-    x = np.minimum(np.asarray(accumulation, dtype=float) - critical_accumulation, EXPONENT_CAP)
-    return (1.0 + np.exp(x)) / np.asarray(max_speed_mps, dtype=float)
+    """1 / V of eq. 3 [s/m] (no division by a tiny speed), vectorised (broadcasting)."""
+    return _inverse_speed(np.asarray(accumulation, dtype=float), critical_accumulation,
+                          np.asarray(max_speed_mps, dtype=float))
+
+
+# The same for scalars inside numba kernels (uam_guidance.search): accumulation [aircraft],
+# N_cr [aircraft], V_max [m/s] -> 1 / V [s/m].
+inverse_sigmoid_speed_scalar = njit_cached(inline='always')(_inverse_speed)
