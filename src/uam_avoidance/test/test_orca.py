@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from uam_avoidance import orca_kernels
-from uam_avoidance.orca import _orca_velocity, orca_batch, orca_velocity, OrcaParams
+from uam_avoidance.orca import _orca_velocity, integrate_rvo2, orca_batch, orca_velocity, \
+    OrcaParams
 
 from fleets import random_fleet
 
@@ -227,17 +228,6 @@ def test_infeasible_commands_minimise_the_maximal_penetration(seed, dim, with_ba
     assert lower - 1e-6 <= ours <= upper + 1e-6 + 1e-6 * abs(upper)
 
 
-def test_infeasible_fallback_still_heads_for_the_goal():
-    """Squeezed between two opposed neighbours, the fallback slides along the free direction."""
-    params = OrcaParams(symmetry_breaking_rad=0.0)
-    nb_pos = [[0, 60, 500], [0, -60, 500]]
-    nb_vel = [[0, -20, 0], [0, 20, 0]]
-    cmd, feasible, _ = _orca_velocity(
-        0, [0, 0, 500], [0, 0, 0], [20, 0, 0], [1, 2], nb_pos, nb_vel, params)
-    assert not feasible
-    assert cmd[0] > 5.0  # plain RVO2's fallback would return a velocity ignoring the goal
-
-
 # ------------------------------------------------------------------------- symmetry, shapes
 
 @FAST
@@ -346,6 +336,59 @@ def test_agent_index_selects_rows():
     assert np.array_equal(part.velocities, full.velocities[[4, 0, 29]])
 
 
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(fleet, st.booleans())
+def test_threads_and_subsets_give_the_same_bits(case, tie_break):
+    """Multi-threaded == single-threaded == any subset of agents (agent_index), bit for bit:
+    the distributed hosts compute subsets and must equal the batch runner."""
+    seed, n, dim, box, tau, max_nb, with_band = case
+    params = OrcaParams(time_horizon_s=tau, max_neighbors=max_nb, goal_tie_break=tie_break)
+    ids, pos, vel, pref, bands = random_fleet(seed, 3 * n, dim, box / 2, with_band)
+    one = orca_batch(ids, pos, vel, pref, params, dim=dim, z_bands=bands)
+    two = orca_batch(ids, pos, vel, pref, params, dim=dim, z_bands=bands, threads=2)
+    assert np.array_equal(one.velocities, two.velocities)
+    assert np.array_equal(one.feasible, two.feasible)
+    assert np.array_equal(one.n_neighbours, two.n_neighbours)
+    subset = np.random.default_rng(seed).permutation(3 * n)[:n]
+    for threads in (1, 2):
+        part = orca_batch(ids, pos, vel, pref, params, dim=dim, z_bands=bands,
+                          agent_index=subset, threads=threads)
+        assert np.array_equal(part.velocities, one.velocities[subset])
+        assert np.array_equal(part.feasible, one.feasible[subset])
+
+
+def test_threads_must_be_a_positive_integer():
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(ValueError, match='threads'):
+            orca_batch([1], np.zeros((1, 3)), np.zeros((1, 3)), np.zeros((1, 3)), OrcaParams(),
+                       threads=bad)
+
+
+# ------------------------------------------------------------------------- reference mode
+
+def test_rvo2_reference_switches_every_extension_off():
+    ref = OrcaParams.rvo2_reference(time_horizon_s=3.0)
+    assert ref.time_horizon_s == 3.0
+    assert (ref.symmetry_breaking_rad, ref.goal_tie_break, ref.altitude_band,
+            ref.geofence) == (0.0, False, False, False)
+    ids, pos, vel, pref, bands = random_fleet(8, 40, 3, 250.0, True)
+    fences = np.full((40, 1, 3), np.nan)
+    fences[:, 0] = [1.0, 0.0, -0.5]          # would push everyone west
+    with_all = orca_batch(ids, pos, vel, pref, ref, dim=3, z_bands=bands, fences=fences)
+    without = orca_batch(ids, pos, vel, pref, ref, dim=3)
+    assert np.array_equal(with_all.velocities, without.velocities)   # band, fence ignored
+    plain = OrcaParams(time_horizon_s=3.0, symmetry_breaking_rad=0.0, goal_tie_break=False)
+    assert np.array_equal(without.velocities,
+                          orca_batch(ids, pos, vel, pref, plain, dim=3).velocities)
+
+
+def test_integrate_rvo2_takes_the_command_as_velocity():
+    p = np.array([[0.0, 0.0, 500.0], [10.0, 0.0, 500.0]])
+    v = np.array([[1.0, 2.0, 0.0], [-3.0, 0.0, 0.5]])
+    p2, v2 = integrate_rvo2(p, v, 2.0)
+    assert np.array_equal(p2, p + 2.0 * v) and np.array_equal(v2, v) and v2 is not v
+
+
 def test_neighbour_selection_nearest_first_ties_by_id():
     params = OrcaParams(max_neighbors=1, symmetry_breaking_rad=0.0)
     p, v, pref = [0, 0, 500], [10, 0, 0], [10, 0, 0]
@@ -438,7 +481,8 @@ def test_symmetric_ring_does_not_deadlock():
     ('safety_radius_m', -1.0), ('detection_radius_m', -5.0), ('detection_radius_m', 0.0),
     ('max_speed_mps', 0.0), ('time_horizon_s', float('nan')), ('time_step_s', -1.0),
     ('max_neighbors', -1), ('max_neighbors', 2.5), ('symmetry_breaking_rad', -0.1),
-    ('safety_radius_m', float('inf'))])
+    ('safety_radius_m', float('inf')), ('goal_tie_break', 1), ('altitude_band', 'yes'),
+    ('geofence', None)])
 def test_params_reject_bad_values(field, value):
     with pytest.raises(ValueError, match=field):
         OrcaParams(**{field: value})

@@ -14,11 +14,12 @@ docs/orca.md. No rclpy here: numpy in, numpy out, SI units, ENU frame ``airspace
 from dataclasses import dataclass
 import math
 
+import numba
 import numpy as np
 
 from uam_avoidance import orca_kernels
 
-__all__ = ['OrcaParams', 'OrcaBatchResult', 'orca_velocity', 'orca_batch']
+__all__ = ['OrcaParams', 'OrcaBatchResult', 'orca_velocity', 'orca_batch', 'integrate_rvo2']
 
 
 @dataclass(frozen=True)
@@ -36,12 +37,26 @@ class OrcaParams:
         max_neighbors: at most this many nearest neighbours are used (ties by id).
         time_step_s: control period [s]; resolves pairs that already overlap within one step,
             and scales the altitude band into v_z bounds.
+
+    Extensions beyond the reference (RVO2 / RVO2-3D), each switched by its own field;
+    ``OrcaParams.rvo2_reference()`` switches them all off:
+
         symmetry_breaking_rad: when the agent has neighbours, its preferred velocity is
             rotated about the vertical by a fixed angle in [-this, this) drawn from its id
             (golden-ratio sequence; deterministic, order-independent). Exactly symmetric
             scenes (rings) are equilibria of plain ORCA that deadlock for ever; this breaks
             them (docs/orca.md). 0 = plain ORCA, where mirrored scenes give exactly mirrored
             commands; otherwise commands move by at most about angle * |v_pref|.
+        goal_tie_break: when the program is infeasible, the reference's fallback (minimal
+            maximal penetration) ignores the preferred velocity. With this on, the fallback's
+            ties are broken towards it: among the velocities whose maximal penetration does
+            not exceed the fallback's (+1e-10 m/s), the closest to the preferred one. Off by
+            default: measured in docs/orca.md, it lengthens the paths of dense crossing
+            flows about 2.5-fold and lowers their separation.
+        altitude_band: 3D: enforce the ``z_band(s)`` given to the calls as hard bounds on
+            v_z (False: ignore them, as the reference has no band).
+        geofence: enforce the ``fences`` given to the calls as hard half-planes (False:
+            ignore them).
     """
 
     safety_radius_m: float = 50.0
@@ -51,6 +66,21 @@ class OrcaParams:
     max_neighbors: int = 32
     time_step_s: float = 1.0
     symmetry_breaking_rad: float = 0.05
+    goal_tie_break: bool = False
+    altitude_band: bool = True
+    geofence: bool = True
+
+    @classmethod
+    def rvo2_reference(cls, **overrides):
+        """The reference's algorithm (RVO2 v2.0.3 / RVO2-3D v1.1.0): every extension off.
+
+        Pair with :func:`integrate_rvo2` (p <- p + v dt with v = the command) to compare
+        with the reference like for like (docs/orca.md). ``overrides`` set other fields.
+        """
+        fields = {'symmetry_breaking_rad': 0.0, 'goal_tie_break': False,
+                  'altitude_band': False, 'geofence': False}
+        fields.update(overrides)
+        return cls(**fields)
 
     def __post_init__(self):
         def need(name, ok, what):
@@ -71,6 +101,8 @@ class OrcaParams:
              'an integer >= 0')
         need('symmetry_breaking_rad', lambda x: finite(x) and 0 <= x <= math.pi / 4,
              'a finite angle in [0, pi/4] [rad]')
+        for name in ('goal_tie_break', 'altitude_band', 'geofence'):
+            need(name, lambda x: isinstance(x, (bool, np.bool_)), 'True or False')
 
 
 @dataclass
@@ -214,10 +246,10 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
     bad = ~(np.isfinite(nb_pos).all(axis=1) & np.isfinite(nb_vel).all(axis=1))
     if bad.any():
         raise ValueError(f'{who}: non-finite state of neighbour(s) {nb_ids[bad].tolist()}')
-    has_band = dim == 3 and z_band is not None
+    has_band = dim == 3 and z_band is not None and params.altitude_band
     z_lo, z_hi = _band(z_band, who) if has_band else (0.0, 0.0)
     fence = _NO_FENCE[0]
-    if fences is not None:
+    if fences is not None and params.geofence:
         rows = np.asarray(fences, dtype=np.float64)
         if rows.size == 0:
             rows = rows.reshape(0, 3)
@@ -234,12 +266,13 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
         np.ascontiguousarray(nb_vel), float(params.safety_radius_m),
         float(params.detection_radius_m), float(params.max_speed_mps),
         float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-        float(params.symmetry_breaking_rad), has_band, z_lo, z_hi, fence)
+        float(params.symmetry_breaking_rad), bool(params.goal_tie_break), has_band, z_lo, z_hi,
+        fence)
     return out, bool(feasible), bool(dropped)
 
 
 def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, z_bands=None,
-               agent_index=None, fences=None):
+               agent_index=None, fences=None, threads=1):
     """Velocity commands for many agents at once; neighbours searched among all rows.
 
     Args:
@@ -254,6 +287,9 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
             rows of NaN are unused (agents with fewer than K fences pad with NaN). Only the
             rows of the agents computed are read. None, K = 0 or all NaN give exactly the
             result without fences.
+        threads: numba threads to spread the agents over (capped at numba's thread count);
+            1 runs the single-threaded kernel. The result is the same for any value, bit for
+            bit (each agent's command depends on its inputs only).
 
     Returns:
         OrcaBatchResult. Row r equals orca_velocity for agent agent_index[r] with the other valid
@@ -264,12 +300,13 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
     _check_dim(dim)
     if not isinstance(params, OrcaParams):
         raise TypeError(f'params: expected OrcaParams, got {type(params).__name__}')
-    ids = np.asarray(ids, dtype=np.int64).reshape(-1)
+    if not isinstance(threads, (int, np.integer)) or isinstance(threads, bool) or threads < 1:
+        raise ValueError(f'threads: expected an integer >= 1, got {threads!r}')
+    ids = np.ascontiguousarray(ids, dtype=np.int64).reshape(-1)
     n = ids.shape[0]
-    pos = np.ascontiguousarray(np.asarray(positions, dtype=np.float64).reshape(-1, 3))
-    vel = np.ascontiguousarray(np.asarray(velocities, dtype=np.float64).reshape(-1, 3))
-    pref = np.ascontiguousarray(np.asarray(preferred_velocities,
-                                           dtype=np.float64).reshape(-1, 3))
+    pos = np.ascontiguousarray(positions, dtype=np.float64).reshape(-1, 3)
+    vel = np.ascontiguousarray(velocities, dtype=np.float64).reshape(-1, 3)
+    pref = np.ascontiguousarray(preferred_velocities, dtype=np.float64).reshape(-1, 3)
     for name, arr in (('positions', pos), ('velocities', vel), ('preferred_velocities', pref)):
         if arr.shape != (n, 3):
             raise ValueError(f'{name}: expected shape ({n}, 3) for {n} ids, got {arr.shape}')
@@ -281,14 +318,14 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
             raise ValueError(f'agent_index: row indices must lie in [0, {n}), got '
                              f'{rows[(rows < -n) | (rows >= n)][:5].tolist()}')
         rows = np.where(rows < 0, rows + n, rows)
-    has_band = dim == 3 and z_bands is not None
+    has_band = dim == 3 and z_bands is not None and params.altitude_band
     if has_band:
-        bands = np.ascontiguousarray(np.asarray(z_bands, dtype=np.float64).reshape(-1, 2))
+        bands = np.ascontiguousarray(z_bands, dtype=np.float64).reshape(-1, 2)
         if bands.shape != (n, 2):
             raise ValueError(f'z_bands: expected shape ({n}, 2), got {bands.shape}')
     else:
         bands = np.zeros((0, 2))
-    has_fences = fences is not None and np.size(fences) > 0
+    has_fences = fences is not None and np.size(fences) > 0 and params.geofence
     if has_fences:
         fence_rows = np.asarray(fences, dtype=np.float64)
         if fence_rows.ndim != 3 or fence_rows.shape[0] != n or fence_rows.shape[2] != 3:
@@ -299,47 +336,86 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
     else:
         fence_rows = _NO_FENCE
     state_ok = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
-    reasons = {}
-    for i in np.flatnonzero(~state_ok):
-        what = 'position' if not np.isfinite(pos[i]).all() else 'velocity'
-        reasons[i] = f'aircraft {ids[i]}: non-finite {what}'
-    for i in np.flatnonzero(state_ok & ~np.isfinite(pref).all(axis=1)):
-        reasons[i] = f'aircraft {ids[i]}: non-finite preferred velocity'
-    if has_band:
-        band_bad = ~(np.isfinite(bands).all(axis=1) & (bands[:, 0] <= bands[:, 1]))
-        for i in np.flatnonzero(band_bad):
-            reasons.setdefault(i, f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} '
-                                  f'(expected finite z_min <= z_max [m])')
-    if has_fences:
-        for i in np.flatnonzero(~fence_ok):
-            reasons.setdefault(i, f'aircraft {ids[i]}: bad fence rows (expected all NaN or a '
-                                  f'finite unit normal and offset) {fence_rows[i].tolist()}')
-    uniq, inverse, counts = np.unique(ids, return_inverse=True, return_counts=True)
-    for i in np.flatnonzero(counts[inverse] > 1):
-        reasons.setdefault(i, f'aircraft {ids[i]}: id appears {counts[inverse[i]]} times in '
-                              f'the batch (a neighbour with its own id)')
-    row_ok = np.array([r not in reasons for r in rows], dtype=bool)
+    pref_ok = np.isfinite(pref).all(axis=1)
+    band_ok = (np.isfinite(bands).all(axis=1) & (bands[:, 0] <= bands[:, 1])) if has_band \
+        else True
+    sorted_ids = np.sort(ids)
+    repeated = sorted_ids[1:][sorted_ids[1:] == sorted_ids[:-1]]
+    unique_ok = ~np.isin(ids, repeated) if repeated.size else True
+    row_ok_all = state_ok & pref_ok & band_ok & unique_ok & (fence_ok if has_fences else True)
+    row_ok = row_ok_all[rows]
+    excluded = {}
+    if not row_ok.all():
+        excluded = {int(ids[r]): _exclusion_reason(
+            r, ids, pos, state_ok, pref_ok, bands if has_band else None,
+            fence_rows if has_fences else None, fence_ok if has_fences else None)
+            for r in rows[~row_ok]}
     run_rows = np.ascontiguousarray(rows[row_ok])
     m = rows.shape[0]
-    out = np.zeros((run_rows.shape[0], 3))
-    feas = np.zeros(run_rows.shape[0], dtype=np.bool_)
-    used = np.zeros(run_rows.shape[0], dtype=np.int64)
-    dropped = np.zeros(run_rows.shape[0], dtype=np.bool_)
-    if run_rows.shape[0]:
-        orca_kernels.solve_batch(
-            dim, ids, pos, vel, pref, state_ok, run_rows, float(params.safety_radius_m),
-            float(params.detection_radius_m), float(params.max_speed_mps),
-            float(params.time_horizon_s), float(params.time_step_s), int(params.max_neighbors),
-            float(params.symmetry_breaking_rad), has_band, bands, has_fences, fence_rows, out,
-            feas, used, dropped)
+    k = run_rows.shape[0]
+    out = np.zeros((k, 3))
+    feas = np.zeros(k, dtype=np.bool_)
+    used = np.zeros(k, dtype=np.int64)
+    dropped = np.zeros(k, dtype=np.bool_)
+    if k:
+        args = (dim, ids, pos, vel, pref, state_ok, run_rows, float(params.safety_radius_m),
+                float(params.detection_radius_m), float(params.max_speed_mps),
+                float(params.time_horizon_s), float(params.time_step_s),
+                int(params.max_neighbors), float(params.symmetry_breaking_rad),
+                bool(params.goal_tie_break), has_band, bands, has_fences, fence_rows, out, feas,
+                used, dropped)
+        n_threads = min(int(threads), numba.config.NUMBA_NUM_THREADS, k)
+        if n_threads > 1:
+            before = numba.get_num_threads()
+            numba.set_num_threads(n_threads)
+            try:
+                # a few chunks per thread even out agents of different cost
+                orca_kernels.solve_batch_parallel(min(k, 4 * n_threads), *args)
+            finally:
+                numba.set_num_threads(before)
+        else:
+            orca_kernels.solve_batch(*args)
+    if k == m:
+        return OrcaBatchResult(velocities=out, feasible=feas, excluded=excluded,
+                               n_neighbours=used, fence_dropped=dropped)
     velocities = np.zeros((m, 3))
     feasible = np.zeros(m, dtype=bool)
     n_neighbours = np.zeros(m, dtype=np.int64)
+    fence_dropped = np.zeros(m, dtype=bool)
     velocities[row_ok] = out
     feasible[row_ok] = feas
     n_neighbours[row_ok] = used
-    fence_dropped = np.zeros(m, dtype=bool)
     fence_dropped[row_ok] = dropped
-    excluded = {int(ids[r]): reasons[r] for r in rows[~row_ok]}
     return OrcaBatchResult(velocities=velocities, feasible=feasible, excluded=excluded,
                            n_neighbours=n_neighbours, fence_dropped=fence_dropped)
+
+
+def _exclusion_reason(i, ids, pos, state_ok, pref_ok, bands, fence_rows, fence_ok):
+    """Why row i of orca_batch gets no command (the first problem found)."""
+    if not state_ok[i]:
+        what = 'position' if not np.isfinite(pos[i]).all() else 'velocity'
+        return f'aircraft {ids[i]}: non-finite {what}'
+    if not pref_ok[i]:
+        return f'aircraft {ids[i]}: non-finite preferred velocity'
+    if bands is not None and not (np.isfinite(bands[i]).all() and bands[i, 0] <= bands[i, 1]):
+        return (f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} (expected finite '
+                f'z_min <= z_max [m])')
+    if fence_ok is not None and not fence_ok[i]:
+        return (f'aircraft {ids[i]}: bad fence rows (expected all NaN or a finite unit normal '
+                f'and offset) {fence_rows[i].tolist()}')
+    count = int((ids == ids[i]).sum())
+    return (f'aircraft {ids[i]}: id appears {count} times in the batch (a neighbour with its '
+            f'own id)')
+
+
+def integrate_rvo2(positions, velocity_commands, time_step_s):
+    """The reference's integration: the velocity becomes the command, p <- p + v dt.
+
+    Args:
+        positions: (N, 3) [m]. velocity_commands: (N, 3) [m/s]. time_step_s: dt [s].
+
+    Returns:
+        (positions after the step (N, 3) [m], velocities (N, 3) [m/s]), new arrays.
+    """
+    v = np.array(velocity_commands, dtype=np.float64)
+    return np.asarray(positions, dtype=np.float64) + v * float(time_step_s), v

@@ -6,6 +6,7 @@ a velocity command; the single-agent call and the batch both run it, so they agr
 
 import math
 
+from numba import prange
 import numpy as np
 
 from uam_avoidance.neighbours import build_grid, gather_candidates
@@ -13,10 +14,11 @@ from uam_avoidance.orca_lp import lp2_2d, lp3_2d, lp3_3d, lp4_3d, penetration_2d
     penetration_3d
 from uam_guidance.numba_cache import njit_cached
 
-# Relative slack on the minimal maximal penetration when the goal breaks ties in the fallback:
-# the tie-break program must be feasible at the fallback's own result despite rounding.
-TIE_SLACK_REL = 1e-9
-TIE_SLACK_ABS = 1e-9
+# Slack on the minimal maximal penetration when the goal breaks ties in the fallback: the
+# tie-break program must be feasible at the fallback's own result despite rounding (else the
+# fallback's result is kept), and may end at most this much deeper than the fallback [m/s].
+TIE_SLACK_REL = 1e-12
+TIE_SLACK_ABS = 1e-10
 # Band bounds on v_z are kept this far inside the speed sphere so the hard constraints always
 # leave a non-empty set (an aircraft far outside its band climbs/descends at 0.999 v_max).
 BAND_SPEED_FRACTION = 0.999
@@ -308,9 +310,47 @@ def _clip_speed(out, v_max):
 
 
 @njit_cached
+def _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n, lpt,
+                    ldir, keep, tie):
+    """After the fallback: among the velocities whose maximal soft penetration does not exceed
+    the fallback's (``result``), the one closest to ``opt``; written into ``result`` when the
+    program finds it (else ``result`` stays). Returns True when it replaced ``result``."""
+    worst = 0.0
+    if dim == 2:
+        for k in range(n_hard, n_cons):
+            worst = max(worst, penetration_2d(pp, pn, k, result[0], result[1]))
+    else:
+        for k in range(n_hard, n_cons):
+            worst = max(worst, penetration_3d(pp, pn, k, result))
+    slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
+    for k in range(n_cons):
+        # every soft constraint relaxed by slack; hard ones are never relaxed
+        shift = slack if k >= n_hard else 0.0
+        if dim == 2:
+            # moving the point by slack along the line's normal relaxes it by slack
+            proj_p[k, 0] = pp[k, 0] + shift * pn[k, 1]
+            proj_p[k, 1] = pp[k, 1] - shift * pn[k, 0]
+            proj_p[k, 2] = 0.0
+        else:
+            for c in range(3):
+                proj_p[k, c] = pp[k, c] - shift * pn[k, c]
+        for c in range(3):
+            proj_n[k, c] = pn[k, c]
+    if dim == 2:
+        ok = lp2_2d(proj_p, proj_n, n_cons, v_max, opt, False, tie) == n_cons
+    else:
+        ok = lp3_3d(proj_p, proj_n, n_cons, v_max, opt, False, tie, lpt, ldir,
+                    keep) == n_cons
+    if ok:
+        for c in range(dim):
+            result[c] = tie[c]
+    return ok
+
+
+@njit_cached
 def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
-                r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo, z_hi, fence,
-                sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
+                r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, z_lo, z_hi,
+                fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
     """Velocity command of one agent into ``out`` (3,) [m/s].
 
     Returns (feasible, n_used, fence_dropped): fence_dropped is True when the hard set (band,
@@ -324,7 +364,8 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         cand, n_cand: the rows of nb_* to consider.
         r_s, r_d, v_max, tau, dt: safety and detection radii [m], speed bound [m/s],
             time horizon [s], time step [s]. max_nb: neighbour cap.
-        bias: symmetry-breaking angle [rad].
+        bias: symmetry-breaking angle [rad] (0: none).
+        tie_break: after an infeasible program's fallback, break its ties towards ``pref``.
         has_band, z_lo, z_hi: altitude band [m] (3D only).
         fence: (K, 3) geofence rows (n_x, n_y, offset [m/s]): hard n . v_xy <= offset; NaN
             offset = unused row. K = 0 for none.
@@ -342,6 +383,7 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
     tie = vec[6]
     for c in range(3):
         opt[c] = pref[c]
+        result[c] = 0.0
     if dim == 2:
         opt[2] = 0.0
     if n_sel > 0 and bias != 0.0:
@@ -363,79 +405,44 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
                                tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
     fence_dropped = False
     feasible = True
+    n_cons = n_hard + n_sel
     if dim == 2:
-        n_lines = n_hard + n_sel
-        failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
-        if failed < n_hard:
-            # the geofence lines alone leave no velocity inside the speed circle: drop them
-            # (the caller reports it) rather than relax a hard constraint
-            fence_dropped = True
-            n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel,
-                                       r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
-                                       pp, pn)
-            n_lines = n_hard + n_sel
-            failed = lp2_2d(pp, pn, n_lines, v_max, opt, False, result)
-        if failed < n_lines:
-            feasible = False
-            lp3_2d(pp, pn, n_lines, n_hard, failed, v_max, result, proj_p, proj_n, keep)
-            # goal as tie-breaker: among velocities whose max penetration does not exceed the
-            # fallback's, take the one closest to the preferred velocity
-            worst = 0.0
-            for k in range(n_hard, n_lines):
-                worst = max(worst, penetration_2d(pp, pn, k, result[0], result[1]))
-            slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
-            for k in range(n_lines):
-                # moving the point by slack along the line's normal relaxes it by slack;
-                # hard lines are never relaxed
-                shift = slack if k >= n_hard else 0.0
-                proj_p[k, 0] = pp[k, 0] + shift * pn[k, 1]
-                proj_p[k, 1] = pp[k, 1] - shift * pn[k, 0]
-                proj_n[k, 0] = pn[k, 0]
-                proj_n[k, 1] = pn[k, 1]
-            if lp2_2d(proj_p, proj_n, n_lines, v_max, opt, False, tie) == n_lines:
-                result[0] = tie[0]
-                result[1] = tie[1]
-        out[0] = result[0]
-        out[1] = result[1]
-        out[2] = 0.0
-        _clip_speed(out, v_max)
-        return feasible, n_sel, fence_dropped
-    n_planes = n_hard + n_sel
-    failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
+        failed = lp2_2d(pp, pn, n_cons, v_max, opt, False, result)
+    else:
+        failed = lp3_3d(pp, pn, n_cons, v_max, opt, False, result, lpt, ldir, keep)
     if failed < n_hard and n_hard > n_band:
-        # band + geofence empty inside the speed sphere: drop the geofence, keep the band
+        # the geofence rows (with the band) alone leave no velocity inside the speed bound:
+        # drop them (the caller reports it) rather than relax a hard constraint
         fence_dropped = True
         n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel,
                                    r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
                                    pp, pn)
-        n_planes = n_hard + n_sel
-        failed = lp3_3d(pp, pn, n_planes, v_max, opt, False, result, lpt, ldir, keep)
-    if failed < n_planes:
+        n_cons = n_hard + n_sel
+        if dim == 2:
+            failed = lp2_2d(pp, pn, n_cons, v_max, opt, False, result)
+        else:
+            failed = lp3_3d(pp, pn, n_cons, v_max, opt, False, result, lpt, ldir, keep)
+    if failed < n_cons:
         feasible = False
-        lp4_3d(pp, pn, n_planes, n_hard, failed, v_max, result, proj_p, proj_n, lpt, ldir,
-               keep, keep2)
-        worst = 0.0
-        for k in range(n_hard, n_planes):
-            worst = max(worst, penetration_3d(pp, pn, k, result))
-        slack = worst * (1.0 + TIE_SLACK_REL) + TIE_SLACK_ABS
-        for k in range(n_planes):
-            shift = slack if k >= n_hard else 0.0  # hard planes are never relaxed
-            for c in range(3):
-                proj_p[k, c] = pp[k, c] - shift * pn[k, c]
-                proj_n[k, c] = pn[k, c]
-        if lp3_3d(proj_p, proj_n, n_planes, v_max, opt, False, tie, lpt, ldir,
-                  keep) == n_planes:
-            for c in range(3):
-                result[c] = tie[c]
+        if dim == 2:
+            lp3_2d(pp, pn, n_cons, n_hard, failed, v_max, result, proj_p, proj_n, keep)
+        else:
+            lp4_3d(pp, pn, n_cons, n_hard, failed, v_max, result, proj_p, proj_n, lpt, ldir,
+                   keep, keep2)
+        if tie_break:
+            _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n,
+                            lpt, ldir, keep, tie)
     for c in range(3):
         out[c] = result[c]
+    if dim == 2:
+        out[2] = 0.0
     _clip_speed(out, v_max)
     return feasible, n_sel, fence_dropped
 
 
 @njit_cached
 def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
-              max_nb, bias, has_band, z_lo, z_hi, fence):
+              max_nb, bias, tie_break, has_band, z_lo, z_hi, fence):
     """Single-agent entry: all given neighbours are candidates.
 
     ``fence`` is (K, 3) (K = 0 for none). Returns (out (3,), feasible, fence_dropped).
@@ -447,23 +454,17 @@ def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
     out = np.zeros(3)
     feasible, _, dropped = solve_agent(
         dim, own_id, -1, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n, r_s, r_d, v_max, tau, dt,
-        max_nb, bias, has_band, z_lo, z_hi, fence, np.empty(m), np.empty(m, dtype=np.int64),
-        np.empty(m, dtype=np.int64), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
-        np.empty((k, 3)), np.empty((8, 3)), out)
+        max_nb, bias, tie_break, has_band, z_lo, z_hi, fence, np.empty(m),
+        np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty((k, 3)),
+        np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty((8, 3)), out)
     return out, feasible, dropped
 
 
 @njit_cached
-def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
-                bias, has_band, bands, has_fences, fences, out, feasible, n_used,
-                fence_dropped):
-    """Commands for ``rows`` of the fleet; neighbours among rows with ``neighbour_ok``.
-
-    ``fences`` is (N, K, 3) when ``has_fences`` (row i = agent i's geofence rows), else any
-    (1, 0, 3) array. Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts,
-    fence_dropped (M,).
-    """
-    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys, origin, cell,
+                shape, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, bands,
+                has_fences, fences, out, feasible, n_used, fence_dropped):
+    """solve_agent for rows[start:stop] of the fleet with its own work buffers."""
     k = max_nb + 2 + fences.shape[1]
     m = max(max_nb, 1)
     sel_d = np.empty(m)
@@ -476,7 +477,7 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
     vec = np.empty((8, 3))
     cand = np.empty(max(order.shape[0], 1), dtype=np.int64)
     fence = fences[0]
-    for r in range(rows.shape[0]):
+    for r in range(start, stop):
         i = rows[r]
         n_cand = gather_candidates(pos[i], order, sorted_keys, origin, cell, shape, dim, cand)
         z_lo = 0.0
@@ -487,12 +488,46 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
         if has_fences:
             fence = fences[i]
         f, n, d = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand,
-                              n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, has_band, z_lo,
-                              z_hi, fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec,
-                              out[r])
+                              n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break,
+                              has_band, z_lo, z_hi, fence, sel_d, sel_id, sel_j, pp, pn, proj_p,
+                              proj_n, vec, out[r])
         feasible[r] = f
         n_used[r] = n
         fence_dropped[r] = d
+
+
+@njit_cached
+def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
+                bias, tie_break, has_band, bands, has_fences, fences, out, feasible, n_used,
+                fence_dropped):
+    """Commands for ``rows`` of the fleet; neighbours among rows with ``neighbour_ok``.
+
+    ``fences`` is (N, K, 3) when ``has_fences`` (row i = agent i's geofence rows), else any
+    (1, 0, 3) array. Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts,
+    fence_dropped (M,). One thread; ``solve_batch_parallel`` gives the same, bit for bit.
+    """
+    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+    _solve_rows(0, rows.shape[0], dim, ids, pos, vel, pref, rows, order, sorted_keys, origin,
+                cell, shape, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, bands,
+                has_fences, fences, out, feasible, n_used, fence_dropped)
+
+
+@njit_cached(parallel=True)
+def solve_batch_parallel(n_chunks, dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d,
+                         v_max, tau, dt, max_nb, bias, tie_break, has_band, bands, has_fences,
+                         fences, out, feasible, n_used, fence_dropped):
+    """solve_batch with the rows split into ``n_chunks`` chunks spread over numba's threads.
+
+    Every agent's command depends on its inputs only, never on which thread or chunk ran it,
+    so the result equals solve_batch's exactly.
+    """
+    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+    m = rows.shape[0]
+    for c in prange(n_chunks):
+        _solve_rows(c * m // n_chunks, (c + 1) * m // n_chunks, dim, ids, pos, vel, pref, rows,
+                    order, sorted_keys, origin, cell, shape, r_s, r_d, v_max, tau, dt, max_nb,
+                    bias, tie_break, has_band, bands, has_fences, fences, out, feasible, n_used,
+                    fence_dropped)
 
 
 @njit_cached
@@ -513,3 +548,35 @@ def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
     n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
                                tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
     return pp[:n_hard + n_sel].copy(), pn[:n_hard + n_sel].copy(), n_hard
+
+
+@njit_cached
+def solve_constraints(dim, pp, pn, n_hard, v_max, opt, tie_break):
+    """The programs of solve_agent on given constraints (for tests): (velocity (3,), feasible).
+
+    Rows [0, n_hard) of pp/pn are hard; conventions as in orca_lp (2D: point and unit
+    direction, 3D: point and unit normal).
+    """
+    n_cons = pp.shape[0]
+    k = max(n_cons, 1)
+    proj_p = np.empty((k, 3))
+    proj_n = np.empty((k, 3))
+    vec = np.zeros((8, 3))
+    result = vec[1]
+    if dim == 2:
+        failed = lp2_2d(pp, pn, n_cons, v_max, opt, False, result)
+    else:
+        failed = lp3_3d(pp, pn, n_cons, v_max, opt, False, result, vec[4], vec[5], vec[2])
+    if failed < n_cons:
+        if dim == 2:
+            lp3_2d(pp, pn, n_cons, n_hard, failed, v_max, result, proj_p, proj_n, vec[2])
+        else:
+            lp4_3d(pp, pn, n_cons, n_hard, failed, v_max, result, proj_p, proj_n, vec[4],
+                   vec[5], vec[2], vec[3])
+        if tie_break:
+            _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n,
+                            vec[4], vec[5], vec[2], vec[6])
+    out = result.copy()
+    if dim == 2:
+        out[2] = 0.0
+    return out, failed == n_cons

@@ -19,11 +19,17 @@ import math
 
 from uam_guidance.numba_cache import njit_cached
 
-# Feasibility tolerance of the reference libraries (parallel-constraint test).
+# Feasibility tolerance of the reference libraries (parallel-constraint tests of two
+# constraints: the plane pair of lp2_3d, the bisectors of the fallbacks).
 EPS = 1e-5
 # Rounding tolerance when two parallel constraints touch exactly (zero-thickness altitude band):
 # far below any physical velocity, well above float64 rounding at 20 m/s.
 TOUCH_EPS = 1e-9
+# lp1: a constraint whose penetration changes by at most this along the whole remaining
+# segment of the line [m/s] is parallel to it (then only its value at the line point counts).
+# The reference skips a constraint as parallel when the slope alone is below EPS, i.e. up to
+# ~0.2 degrees in 3D: along a 40 m/s segment that can leave it violated by ~0.1 m/s.
+PARALLEL_SPAN_EPS = 1e-12
 
 
 @njit_cached
@@ -53,9 +59,10 @@ def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     for i in range(line_no):
         denominator = _det(dx, dy, ld[i, 0], ld[i, 1])
         numerator = _det(ld[i, 0], ld[i, 1], px - lp[i, 0], py - lp[i, 1])
-        if abs(denominator) <= EPS:
-            # lines (nearly) parallel
-            if numerator < -TOUCH_EPS:
+        if abs(denominator) * (t_right - t_left) <= PARALLEL_SPAN_EPS:
+            # lines parallel (within rounding over the segment): line i's penetration
+            # t * denominator - numerator is the same all along it
+            if 0.5 * (t_left + t_right) * denominator - numerator > TOUCH_EPS:
                 return False
             continue
         t = numerator / denominator
@@ -190,9 +197,10 @@ def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
         numerator = ((pp[i, 0] - lpt[0]) * pn[i, 0] + (pp[i, 1] - lpt[1]) * pn[i, 1]
                      + (pp[i, 2] - lpt[2]) * pn[i, 2])
         denominator = ldir[0] * pn[i, 0] + ldir[1] * pn[i, 1] + ldir[2] * pn[i, 2]
-        if denominator * denominator <= EPS:
-            # line (nearly) parallel to plane i
-            if numerator > TOUCH_EPS:
+        if abs(denominator) * (t_right - t_left) <= PARALLEL_SPAN_EPS:
+            # line parallel to plane i (within rounding over the segment): the plane's
+            # penetration numerator - t * denominator is the same all along it
+            if numerator - 0.5 * (t_left + t_right) * denominator > TOUCH_EPS:
                 return False
             continue
         t = numerator / denominator
