@@ -3,14 +3,15 @@
 States: the circle swap (orca-circle's geometry, default parameters, the simulator's tracking)
 at N = 1000, 2D and 3D, one snapshot every 50 steps of the whole run. Each stage below runs the
 same kernels as ``orca_batch`` cut off after that stage, over every agent of every snapshot;
-the figure of a stage is the difference to the previous one [us per agent], best of 3:
+the figure of a stage is the difference to the previous one [us per agent], best of 3 CPU times
+(one thread):
 
     wrapper       orca_batch's Python part (validation, copies) = orca_batch - kernel
     grid          build_grid (sorting the fleet into cells)
     gather        candidate rows from the cells around each agent
     select        nearest max_neighbors within r_d, by (distance, id)
     constraints   the ORCA half-planes / half-spaces (and band)
-    programs      the linear programs: incremental program, fallback, tie-break
+    programs      the linear programs: incremental program, fallback (and tie-break)
 """
 
 import math
@@ -61,7 +62,7 @@ def snapshots(n, dim, params, every=SNAPSHOT_EVERY, max_steps=None):
 def _stages(stage, dim, ids, pos, vel, pref, r_s, r_d, v_max, tau, dt, max_nb, has_band,
             bands):
     valid = np.ones(pos.shape[0], dtype=np.bool_)
-    order, sorted_keys, origin, cell, shape = build_grid(pos, valid, r_d, dim)
+    order, sorted_keys, origin, cell, shape, cell_start = build_grid(pos, valid, r_d, dim)
     total = 0
     if stage == 0:
         return order.shape[0]
@@ -74,20 +75,20 @@ def _stages(stage, dim, ids, pos, vel, pref, r_s, r_d, v_max, tau, dt, max_nb, h
     cand = np.empty(pos.shape[0], dtype=np.int64)
     fence = np.zeros((0, 3))
     for i in range(pos.shape[0]):
-        n_cand = gather_candidates(pos[i], order, sorted_keys, origin, cell, shape, dim, cand)
+        n_cand = gather_candidates(pos, i, order, sorted_keys, origin, cell, shape, cell_start,
+                                   dim, cand)
         total += n_cand
         if stage == 1:
             continue
-        n_sel = _select(pos[i], pos, ids, cand, n_cand, i, r_d, max_nb, dim, sel_d, sel_id,
+        n_sel = _select(pos, i, pos, ids, cand, n_cand, i, r_d, max_nb, dim, sel_d, sel_id,
                         sel_j)
         total += n_sel
         if stage == 2:
             continue
         z_lo = bands[i, 0] if has_band else 0.0
         z_hi = bands[i, 1] if has_band else 0.0
-        total += build_constraints(dim, ids[i], pos[i], vel[i], ids, pos, vel, sel_j, n_sel,
-                                   r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
-                                   pp, pn)
+        total += build_constraints(dim, ids[i], pos, vel, i, ids, pos, vel, sel_j, n_sel, r_s,
+                                   tau, dt, v_max, has_band, z_lo, z_hi, fence, False, pp, pn)
     return total
 
 
@@ -95,15 +96,16 @@ _STAGE_NAMES = ('grid', 'gather', 'select', 'constraints')
 
 
 def _time(fn, repeats=3):
+    """Best of ``repeats`` CPU times of fn() [s] (CPU time: less sensitive to other load)."""
     best = math.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
-def profile(dim, params, snaps, threads=1):
+def profile(dim, params, snaps):
     """Per-stage us per agent over ``snaps``."""
     from uam_avoidance import orca_kernels
     from uam_avoidance.orca import orca_batch
@@ -122,7 +124,7 @@ def profile(dim, params, snaps, threads=1):
             n = len(ids)
             orca_kernels.solve_batch(
                 dim, ids, pos, vel, pref, np.ones(n, dtype=bool), np.arange(n), *args[:5],
-                args[5], params.symmetry_breaking_rad, bands is not None,
+                args[5], params.symmetry_breaking_rad, params.goal_tie_break, bands is not None,
                 bands0 if bands is None else bands, False, np.zeros((1, 0, 3)),
                 np.zeros((n, 3)), np.zeros(n, dtype=bool), np.zeros(n, dtype=np.int64),
                 np.zeros(n, dtype=bool))
@@ -138,7 +140,7 @@ def profile(dim, params, snaps, threads=1):
     cumulative = [_time(lambda s=s: run_stage(s)) for s in range(len(_STAGE_NAMES))]
     kernel = _time(run_kernel)
     batch = _time(run_batch)
-    record = {'dim': dim, 'threads': threads, 'agents': agents}
+    record = {'dim': dim, 'tie_break': params.goal_tie_break, 'agents': agents}
     prev = 0.0
     for name, t in zip(_STAGE_NAMES, cumulative):
         record[f'{name}_us'] = (t - prev) * 1e6 / agents
@@ -157,4 +159,5 @@ def run(quick):
         snaps = snapshots(250 if quick else 1000, dim, params)
         print(f'{dim}D: {len(snaps)} snapshots', file=sys.stderr)
         records.append(profile(dim, params, snaps))
+        records.append(profile(dim, OrcaParams(goal_tie_break=True), snaps))
     return records

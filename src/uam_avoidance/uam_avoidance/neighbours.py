@@ -2,9 +2,12 @@
 
 Cells are cubes (squares in 2D) at least as wide as the search radius, so every neighbour of a
 point lies in its own cell or one of the adjacent ones (9 in 2D, 27 in 3D). Cells are keyed
-x-fastest and the rows sorted by key, so the three cells adjacent in x form one contiguous run
-found with two binary searches; no table over empty cells is built, so a sparse fleet spread
-over a large area costs nothing extra. Building is O(N log N), a query O(log N + k).
+x-fastest and the rows sorted by key, so the three cells adjacent in x form one contiguous run.
+Its ends come from a table of the first row of every cell when the grid has at most
+DENSE_CELLS_PER_POINT cells per point (O(1) per run: the binary searches cost more than the
+whole neighbour selection in a dense fleet), else from two binary searches, so a sparse fleet
+spread over a large area costs nothing extra. Building is O(N log N) (+ the table), a query
+O(1) or O(log N) per run, + O(k).
 
 Measured against ``scipy.spatial.cKDTree`` in ``bench/benchmarks/orca_circle.py`` (see
 docs/orca.md): the grid is used because it runs inside the numba batch kernel with no Python
@@ -19,6 +22,10 @@ from uam_guidance.numba_cache import njit_cached
 
 # At most this many cells per axis, so the int64 cell key cannot overflow (2**60 < 2**63).
 MAX_CELLS_PER_AXIS = 1 << 20
+# A table of every cell's first row is built when the grid has at most this many cells per
+# valid point (plus DENSE_CELLS_MIN): filling it costs ~1 ns a cell, a query saves ~0.2 us.
+DENSE_CELLS_PER_POINT = 64
+DENSE_CELLS_MIN = 4096
 
 
 class Grid:
@@ -27,11 +34,12 @@ class Grid:
     def __init__(self, positions, valid, radius_m, dim):
         self.positions = np.ascontiguousarray(positions, dtype=np.float64)
         (self.order, self.sorted_keys, self.origin, self.cell_m,
-         self.shape) = build_grid(self.positions, np.ascontiguousarray(valid, dtype=np.bool_),
-                                  float(radius_m), int(dim))
+         self.shape, self.cell_start) = build_grid(
+            self.positions, np.ascontiguousarray(valid, dtype=np.bool_), float(radius_m),
+            int(dim))
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def build_grid(positions, valid, radius_m, dim):
     """Sort the valid rows of ``positions`` (N, 3) [m] into grid cells.
 
@@ -43,7 +51,9 @@ def build_grid(positions, valid, radius_m, dim):
 
     Returns:
         order (K,) row indices sorted by cell key, sorted_keys (K,) int64, origin (3,) [m],
-        cell side [m], shape (3,) int64 cells per axis.
+        cell side [m], shape (3,) int64 cells per axis, cell_start: (cells + 1,) int64 with
+        the first position in ``order`` of every cell, or (0,) when the grid is too sparse
+        for the table (then queries search ``sorted_keys``).
     """
     n = positions.shape[0]
     lo = np.full(3, np.inf)
@@ -59,7 +69,8 @@ def build_grid(positions, valid, radius_m, dim):
     origin = np.zeros(3)
     cell = radius_m
     if n_valid == 0:
-        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), origin, cell, shape
+        return (np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64), origin, cell, shape,
+                np.zeros(0, dtype=np.int64))
     extent = 0.0
     for c in range(dim):
         origin[c] = lo[c]
@@ -75,11 +86,29 @@ def build_grid(positions, valid, radius_m, dim):
             keys[k] = cell_key(positions[i], origin, cell, shape, dim)
             rows[k] = i
             k += 1
-    perm = np.argsort(keys, kind='mergesort')
-    return rows[perm], keys[perm], origin, cell, shape
+    n_cells = shape[0] * shape[1] * shape[2]
+    if n_cells > DENSE_CELLS_PER_POINT * n_valid + DENSE_CELLS_MIN:
+        perm = np.argsort(keys, kind='mergesort')
+        return rows[perm], keys[perm], origin, cell, shape, np.zeros(0, dtype=np.int64)
+    # counting sort by cell (stable: rows keep their order within a cell), which leaves the
+    # first position of every cell in cell_start
+    cell_start = np.zeros(n_cells + 1, dtype=np.int64)
+    for k in range(n_valid):
+        cell_start[keys[k] + 1] += 1
+    for c in range(n_cells):
+        cell_start[c + 1] += cell_start[c]
+    fill = cell_start[:-1].copy()
+    order = np.empty(n_valid, dtype=np.int64)
+    sorted_keys = np.empty(n_valid, dtype=np.int64)
+    for k in range(n_valid):
+        at = fill[keys[k]]
+        order[at] = rows[k]
+        sorted_keys[at] = keys[k]
+        fill[keys[k]] = at + 1
+    return order, sorted_keys, origin, cell, shape, cell_start
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def cell_index(x, lo, cell, count):
     """Cell index of coordinate x along one axis, clamped into [0, count)."""
     idx = int(math.floor((x - lo) / cell))
@@ -90,7 +119,7 @@ def cell_index(x, lo, cell, count):
     return idx
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def cell_key(point, origin, cell, shape, dim):
     """Cell key (x fastest) of a point [m]."""
     ix = cell_index(point[0], origin[0], cell, shape[0])
@@ -101,9 +130,23 @@ def cell_key(point, origin, cell, shape, dim):
     return ix + shape[0] * (iy + shape[1] * iz)
 
 
-@njit_cached
-def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
-    """Write into ``out`` the rows in the cells around ``point``; return how many.
+@njit_cached(error_model='numpy', _nrt=False)
+def _first_at_least(sorted_keys, key):
+    """Index of the first entry >= key in the ascending ``sorted_keys`` (its length if none)."""
+    lo = 0
+    hi = sorted_keys.shape[0]
+    while lo < hi:
+        mid = (lo + hi) >> 1
+        if sorted_keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit_cached(error_model='numpy', _nrt=False)
+def gather_candidates(points, i, order, sorted_keys, origin, cell, shape, cell_start, dim, out):
+    """Write into ``out`` the rows in the cells around point ``points[i]``; return how many.
 
     The rows are a superset of those within the cell side of ``point``; the caller filters by
     distance. ``out`` must hold at least len(order) entries.
@@ -112,11 +155,11 @@ def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
     if order.shape[0] == 0:
         return 0
     # floor without clamping: a query point outside the grid still finds its adjacent cells
-    fx = int(math.floor((point[0] - origin[0]) / cell))
-    fy = int(math.floor((point[1] - origin[1]) / cell))
+    fx = int(math.floor((points[i, 0] - origin[0]) / cell))
+    fy = int(math.floor((points[i, 1] - origin[1]) / cell))
     fz = 0
     if dim == 3:
-        fz = int(math.floor((point[2] - origin[2]) / cell))
+        fz = int(math.floor((points[i, 2] - origin[2]) / cell))
     x0 = max(fx - 1, 0)
     x1 = min(fx + 1, shape[0] - 1)
     if x0 > x1:
@@ -129,16 +172,21 @@ def gather_candidates(point, order, sorted_keys, origin, cell, shape, dim, out):
     for iz in range(z_lo, z_hi + 1):
         for iy in range(max(fy - 1, 0), min(fy + 1, shape[1] - 1) + 1):
             base = shape[0] * (iy + shape[1] * iz)
-            start = np.searchsorted(sorted_keys, base + x0, side='left')
-            stop = np.searchsorted(sorted_keys, base + x1, side='right')
+            if cell_start.shape[0]:
+                start = cell_start[base + x0]
+                stop = cell_start[base + x1 + 1]
+            else:
+                start = _first_at_least(sorted_keys, base + x0)
+                stop = _first_at_least(sorted_keys, base + x1 + 1)
             for s in range(start, stop):
                 out[n_out] = order[s]
                 n_out += 1
     return n_out
 
 
-@njit_cached
-def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, cell, shape):
+@njit_cached(error_model='numpy')
+def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, cell, shape,
+                  cell_start):
     n = positions.shape[0]
     counts = np.zeros(n + 1, dtype=np.int64)
     buf = np.empty(max(order.shape[0], 1), dtype=np.int64)
@@ -148,7 +196,8 @@ def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, c
     for i in range(n):
         if not valid[i]:
             continue
-        m = gather_candidates(positions[i], order, sorted_keys, origin, cell, shape, dim, buf)
+        m = gather_candidates(positions, i, order, sorted_keys, origin, cell, shape,
+                              cell_start, dim, buf)
         for s in range(m):
             j = buf[s]
             if j == i:
@@ -166,7 +215,8 @@ def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, c
     for i in range(n):
         if not valid[i]:
             continue
-        m = gather_candidates(positions[i], order, sorted_keys, origin, cell, shape, dim, buf)
+        m = gather_candidates(positions, i, order, sorted_keys, origin, cell, shape,
+                              cell_start, dim, buf)
         for s in range(m):
             j = buf[s]
             if j == i:
@@ -204,4 +254,4 @@ def neighbours_within(positions, radius_m, dim=3, valid=None):
     grid = Grid(positions, valid, radius_m, dim)
     return _pairs_within(positions, np.ascontiguousarray(valid, dtype=np.bool_), float(radius_m),
                          int(dim), grid.order, grid.sorted_keys, grid.origin, grid.cell_m,
-                         grid.shape)
+                         grid.shape, grid.cell_start)

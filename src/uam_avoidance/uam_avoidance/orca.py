@@ -13,6 +13,7 @@ docs/orca.md. No rclpy here: numpy in, numpy out, SI units, ENU frame ``airspace
 
 from dataclasses import dataclass
 import math
+import os
 
 import numba
 import numpy as np
@@ -128,6 +129,8 @@ class OrcaBatchResult:
     fence_dropped: np.ndarray = None
 
 
+# Fewer agents than this per thread run on fewer threads: a parallel launch costs tens of us.
+MIN_AGENTS_PER_THREAD = 64
 # A geofence normal may deviate this much from unit length (it is then renormalised).
 FENCE_NORMAL_TOL = 1e-6
 _NO_FENCE = np.zeros((1, 0, 3))
@@ -287,9 +290,10 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
             rows of NaN are unused (agents with fewer than K fences pad with NaN). Only the
             rows of the agents computed are read. None, K = 0 or all NaN give exactly the
             result without fences.
-        threads: numba threads to spread the agents over (capped at numba's thread count);
-            1 runs the single-threaded kernel. The result is the same for any value, bit for
-            bit (each agent's command depends on its inputs only).
+        threads: numba threads to spread the agents over (capped at numba's thread count and
+            at one per MIN_AGENTS_PER_THREAD agents); 1 runs the single-threaded kernel. The
+            result is the same for any value, bit for bit (each agent's command depends on
+            its inputs only). Sets OMP_WAIT_POLICY=PASSIVE unless set (see docs/orca.md).
 
     Returns:
         OrcaBatchResult. Row r equals orca_velocity for agent agent_index[r] with the other valid
@@ -335,19 +339,18 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
         fence_rows = _normalised_fences(fence_rows)
     else:
         fence_rows = _NO_FENCE
-    state_ok = np.isfinite(pos).all(axis=1) & np.isfinite(vel).all(axis=1)
-    pref_ok = np.isfinite(pref).all(axis=1)
-    band_ok = (np.isfinite(bands).all(axis=1) & (bands[:, 0] <= bands[:, 1])) if has_band \
-        else True
+    state_ok, row_ok_all = orca_kernels.check_rows(pos, vel, pref, has_band, bands)
     sorted_ids = np.sort(ids)
     repeated = sorted_ids[1:][sorted_ids[1:] == sorted_ids[:-1]]
-    unique_ok = ~np.isin(ids, repeated) if repeated.size else True
-    row_ok_all = state_ok & pref_ok & band_ok & unique_ok & (fence_ok if has_fences else True)
+    if repeated.size:
+        row_ok_all &= ~np.isin(ids, repeated)
+    if has_fences:
+        row_ok_all &= fence_ok
     row_ok = row_ok_all[rows]
     excluded = {}
     if not row_ok.all():
         excluded = {int(ids[r]): _exclusion_reason(
-            r, ids, pos, state_ok, pref_ok, bands if has_band else None,
+            r, ids, pos, vel, pref, bands if has_band else None,
             fence_rows if has_fences else None, fence_ok if has_fences else None)
             for r in rows[~row_ok]}
     run_rows = np.ascontiguousarray(rows[row_ok])
@@ -364,8 +367,12 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
                 int(params.max_neighbors), float(params.symmetry_breaking_rad),
                 bool(params.goal_tie_break), has_band, bands, has_fences, fence_rows, out, feas,
                 used, dropped)
-        n_threads = min(int(threads), numba.config.NUMBA_NUM_THREADS, k)
+        n_threads = min(int(threads), numba.config.NUMBA_NUM_THREADS,
+                        k // MIN_AGENTS_PER_THREAD)
         if n_threads > 1:
+            # OpenMP threads spinning between calls lose their core on a shared machine
+            # (measured 4x slower than one thread under load); sleep instead unless told
+            os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
             before = numba.get_num_threads()
             numba.set_num_threads(n_threads)
             try:
@@ -390,12 +397,12 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
                            n_neighbours=n_neighbours, fence_dropped=fence_dropped)
 
 
-def _exclusion_reason(i, ids, pos, state_ok, pref_ok, bands, fence_rows, fence_ok):
+def _exclusion_reason(i, ids, pos, vel, pref, bands, fence_rows, fence_ok):
     """Why row i of orca_batch gets no command (the first problem found)."""
-    if not state_ok[i]:
+    if not (np.isfinite(pos[i]).all() and np.isfinite(vel[i]).all()):
         what = 'position' if not np.isfinite(pos[i]).all() else 'velocity'
         return f'aircraft {ids[i]}: non-finite {what}'
-    if not pref_ok[i]:
+    if not np.isfinite(pref[i]).all():
         return f'aircraft {ids[i]}: non-finite preferred velocity'
     if bands is not None and not (np.isfinite(bands[i]).all() and bands[i, 0] <= bands[i, 1]):
         return (f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} (expected finite '

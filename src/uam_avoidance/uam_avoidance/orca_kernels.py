@@ -2,6 +2,13 @@
 
 ``solve_agent`` is the one routine that turns an agent's state and its candidate neighbours into
 a velocity command; the single-agent call and the batch both run it, so they agree exactly.
+
+Speed (measured in docs/orca.md): the per-agent kernels that allocate nothing are compiled with
+``_nrt=False`` (no reference counting of the ~30 array arguments: it took about half of an
+agent's step) and ``error_model='numpy'`` (a division by zero gives inf/nan as in C instead of
+a check and a raise); agents are addressed by row, not by row views. IEEE arithmetic is kept
+(no fastmath): results are deterministic and do not depend on threads or on which agents are
+computed.
 """
 
 import math
@@ -31,9 +38,11 @@ GOLDEN = 0.6180339887498949
 SPEED_SLACK_REL = 1e-12
 
 
-@njit_cached
-def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id, sel_j):
-    """Nearest ``max_nb`` candidates within r_d, ordered by (distance, id); returns the count."""
+@njit_cached(error_model='numpy', _nrt=False)
+def _select(a_pos, a, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id,
+            sel_j):
+    """Nearest ``max_nb`` candidates to row ``a`` of a_pos within r_d, ordered by
+    (distance, id); returns the count."""
     r_d_sq = r_d * r_d
     n_sel = 0
     if max_nb <= 0:
@@ -44,7 +53,7 @@ def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, s
             continue
         d_sq = 0.0
         for k in range(dim):
-            d = nb_pos[j, k] - p[k]
+            d = nb_pos[j, k] - a_pos[a, k]
             d_sq += d * d
         if d_sq > r_d_sq:
             continue
@@ -69,13 +78,15 @@ def _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, s
     return n_sel
 
 
-@njit_cached
-def _line_2d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_d, row):
-    """ORCA half-plane of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
-    rpx = q[0] - p[0]
-    rpy = q[1] - p[1]
-    rvx = v[0] - u_vel[0]
-    rvy = v[1] - u_vel[1]
+@njit_cached(error_model='numpy', _nrt=False)
+def _line_2d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv_tau, inv_dt,
+             out_p, out_d, row):
+    """ORCA half-plane of agent row ``a`` of (a_pos, a_vel) w.r.t. neighbour row ``j`` of
+    (nb_pos, nb_vel), into row ``row``."""
+    rpx = nb_pos[j, 0] - a_pos[a, 0]
+    rpy = nb_pos[j, 1] - a_pos[a, 1]
+    rvx = a_vel[a, 0] - nb_vel[j, 0]
+    rvy = a_vel[a, 1] - nb_vel[j, 1]
     dist_sq = rpx * rpx + rpy * rpy
     r_sq = combined_r * combined_r
     if dist_sq > r_sq:
@@ -125,23 +136,25 @@ def _line_2d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, 
         u0 = s * ux
         u1 = s * uy
     # equal sharing of the responsibility: half of u each
-    out_p[row, 0] = v[0] + 0.5 * u0
-    out_p[row, 1] = v[1] + 0.5 * u1
+    out_p[row, 0] = a_vel[a, 0] + 0.5 * u0
+    out_p[row, 1] = a_vel[a, 1] + 0.5 * u1
     out_p[row, 2] = 0.0
     out_d[row, 0] = dx
     out_d[row, 1] = dy
     out_d[row, 2] = 0.0
 
 
-@njit_cached
-def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p, out_n, row):
-    """ORCA half-space of the agent (p, v) w.r.t. the neighbour (q, u_vel), into row ``row``."""
-    rp0 = q[0] - p[0]
-    rp1 = q[1] - p[1]
-    rp2 = q[2] - p[2]
-    rv0 = v[0] - u_vel[0]
-    rv1 = v[1] - u_vel[1]
-    rv2 = v[2] - u_vel[2]
+@njit_cached(error_model='numpy', _nrt=False)
+def _plane_3d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv_tau, inv_dt,
+              out_p, out_n, row):
+    """ORCA half-space of agent row ``a`` of (a_pos, a_vel) w.r.t. neighbour row ``j`` of
+    (nb_pos, nb_vel), into row ``row``."""
+    rp0 = nb_pos[j, 0] - a_pos[a, 0]
+    rp1 = nb_pos[j, 1] - a_pos[a, 1]
+    rp2 = nb_pos[j, 2] - a_pos[a, 2]
+    rv0 = a_vel[a, 0] - nb_vel[j, 0]
+    rv1 = a_vel[a, 1] - nb_vel[j, 1]
+    rv2 = a_vel[a, 2] - nb_vel[j, 2]
     dist_sq = rp0 * rp0 + rp1 * rp1 + rp2 * rp2
     r_sq = combined_r * combined_r
     if dist_sq > r_sq:
@@ -159,17 +172,17 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
             s = combined_r * inv_tau - w_len
         else:
             # closest boundary point on the cone: t is the time of the tangent sphere
-            a = dist_sq
+            qa = dist_sq
             b = rp0 * rv0 + rp1 * rv1 + rp2 * rv2
             cx = rp1 * rv2 - rp2 * rv1
             cy = rp2 * rv0 - rp0 * rv2
             cz = rp0 * rv1 - rp1 * rv0
             c = (rv0 * rv0 + rv1 * rv1 + rv2 * rv2) - (cx * cx + cy * cy + cz * cz) / (
                 dist_sq - r_sq)
-            disc = b * b - a * c
+            disc = b * b - qa * c
             if disc < 0.0:
                 disc = 0.0
-            t = (b + math.sqrt(disc)) / a
+            t = (b + math.sqrt(disc)) / qa
             ww0 = rv0 - t * rp0
             ww1 = rv1 - t * rp1
             ww2 = rv2 - t * rp2
@@ -211,15 +224,15 @@ def _plane_3d(p, v, q, u_vel, own_id, nb_id, combined_r, inv_tau, inv_dt, out_p,
             n1 = w1 / w_len
             n2 = w2 / w_len
         s = combined_r * inv_dt - w_len
-    out_p[row, 0] = v[0] + 0.5 * s * n0
-    out_p[row, 1] = v[1] + 0.5 * s * n1
-    out_p[row, 2] = v[2] + 0.5 * s * n2
+    out_p[row, 0] = a_vel[a, 0] + 0.5 * s * n0
+    out_p[row, 1] = a_vel[a, 1] + 0.5 * s * n1
+    out_p[row, 2] = a_vel[a, 2] + 0.5 * s * n2
     out_n[row, 0] = n0
     out_n[row, 1] = n1
     out_n[row, 2] = n2
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def _fence_rows(dim, fence, use_fence, pp, pn, row):
     """Geofence half-planes n . v_xy <= offset (rows of ``fence``: n_x, n_y, offset; a NaN
     offset marks an unused row) as hard lines / planes from row ``row``; returns the next row.
@@ -249,10 +262,11 @@ def _fence_rows(dim, fence, use_fence, pp, pn, row):
     return row
 
 
-@njit_cached
-def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s, tau, dt,
-                      v_max, has_band, z_lo, z_hi, fence, use_fence, pp, pn):
-    """ORCA lines (2D) or planes (3D) of the selected neighbours into pp/pn; returns n_hard.
+@njit_cached(error_model='numpy', _nrt=False)
+def build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
+                      tau, dt, v_max, has_band, z_lo, z_hi, fence, use_fence, pp, pn):
+    """ORCA lines (2D) or planes (3D) of agent row ``a`` of (a_pos, a_vel) w.r.t. the selected
+    neighbours into pp/pn; returns n_hard.
 
     Hard rows come first: in 3D with a band rows 0 and 1 are the v_z bounds; then the geofence
     rows (``use_fence``); the neighbours follow.
@@ -264,13 +278,13 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
         n_hard = _fence_rows(dim, fence, use_fence, pp, pn, 0)
         for k in range(n_sel):
             j = sel_j[k]
-            _line_2d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau,
+            _line_2d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_ids[j], combined_r, inv_tau,
                      inv_dt, pp, pn, n_hard + k)
         return n_hard
     n_hard = 0
     if has_band:
-        lo = (z_lo - p[2]) * inv_dt
-        hi = (z_hi - p[2]) * inv_dt
+        lo = (z_lo - a_pos[a, 2]) * inv_dt
+        hi = (z_hi - a_pos[a, 2]) * inv_dt
         cap = BAND_SPEED_FRACTION * v_max
         lo = min(lo, cap)
         hi = max(hi, -cap)
@@ -291,12 +305,12 @@ def build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r
     n_hard = _fence_rows(dim, fence, use_fence, pp, pn, n_hard)
     for k in range(n_sel):
         j = sel_j[k]
-        _plane_3d(p, v, nb_pos[j], nb_vel[j], own_id, nb_ids[j], combined_r, inv_tau, inv_dt,
-                  pp, pn, n_hard + k)
+        _plane_3d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_ids[j], combined_r, inv_tau,
+                  inv_dt, pp, pn, n_hard + k)
     return n_hard
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def _clip_speed(out, v_max):
     """Pull ``out`` back onto the speed bound when rounding left it outside by more than
     SPEED_SLACK_REL: the programs lose digits when the constraints lie orders of magnitude
@@ -309,7 +323,7 @@ def _clip_speed(out, v_max):
             out[c] *= scale
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n, lpt,
                     ldir, keep, tie):
     """After the fallback: among the velocities whose maximal soft penetration does not exceed
@@ -347,11 +361,13 @@ def _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, pro
     return ok
 
 
-@njit_cached
-def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n_cand,
-                r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, z_lo, z_hi,
-                fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, vec, out):
-    """Velocity command of one agent into ``out`` (3,) [m/s].
+@njit_cached(error_model='numpy', _nrt=False)
+def solve_agent(dim, own_id, own_row, a_pos, a_vel, a_pref, a, nb_ids, nb_pos, nb_vel, cand,
+                n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, z_lo, z_hi,
+                fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, opt, result, keep, keep2,
+                lpt, ldir, tie, out, r):
+    """Velocity command of agent row ``a`` of (a_pos, a_vel, a_pref) into row ``r`` of
+    ``out`` (M, 3) [m/s].
 
     Returns (feasible, n_used, fence_dropped): fence_dropped is True when the hard set (band,
     geofence and speed bound) was empty, so the geofence rows were dropped for this step (the
@@ -359,7 +375,8 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
 
     Args:
         dim: 2 or 3. own_id: the agent's id. own_row: its row in nb_* (-1 if absent).
-        p, v, pref: (3,) position [m], velocity [m/s], preferred velocity [m/s].
+        a_pos, a_vel, a_pref, a: the agent's position [m], velocity [m/s] and preferred
+            velocity [m/s] are row ``a`` of these.
         nb_ids, nb_pos, nb_vel: candidate neighbours' ids, positions [m], velocities [m/s].
         cand, n_cand: the rows of nb_* to consider.
         r_s, r_d, v_max, tau, dt: safety and detection radii [m], speed bound [m/s],
@@ -370,19 +387,12 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         fence: (K, 3) geofence rows (n_x, n_y, offset [m/s]): hard n . v_xy <= offset; NaN
             offset = unused row. K = 0 for none.
         The rest are work buffers (see solve_one for their shapes; pp..proj_n need
-        max_nb + 2 + K rows).
+        max_nb + 2 + K rows; opt..tie are (3,)).
     """
-    n_sel = _select(p, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim,
+    n_sel = _select(a_pos, a, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim,
                     sel_d, sel_id, sel_j)
-    opt = vec[0]
-    result = vec[1]
-    keep = vec[2]
-    keep2 = vec[3]
-    lpt = vec[4]
-    ldir = vec[5]
-    tie = vec[6]
     for c in range(3):
-        opt[c] = pref[c]
+        opt[c] = a_pref[a, c]
         result[c] = 0.0
     if dim == 2:
         opt[2] = 0.0
@@ -401,8 +411,9 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         opt[0] = ca * ox - sa * oy
         opt[1] = sa * ox + ca * oy
     n_band = 2 if (dim == 3 and has_band) else 0
-    n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
-                               tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
+    n_hard = build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j,
+                               n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, True,
+                               pp, pn)
     fence_dropped = False
     feasible = True
     n_cons = n_hard + n_sel
@@ -414,8 +425,8 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         # the geofence rows (with the band) alone leave no velocity inside the speed bound:
         # drop them (the caller reports it) rather than relax a hard constraint
         fence_dropped = True
-        n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel,
-                                   r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
+        n_hard = build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j,
+                                   n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
                                    pp, pn)
         n_cons = n_hard + n_sel
         if dim == 2:
@@ -432,15 +443,15 @@ def solve_agent(dim, own_id, own_row, p, v, pref, nb_ids, nb_pos, nb_vel, cand, 
         if tie_break:
             _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n,
                             lpt, ldir, keep, tie)
-    for c in range(3):
-        out[c] = result[c]
     if dim == 2:
-        out[2] = 0.0
-    _clip_speed(out, v_max)
+        result[2] = 0.0
+    _clip_speed(result, v_max)
+    for c in range(3):
+        out[r, c] = result[c]
     return feasible, n_sel, fence_dropped
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
               max_nb, bias, tie_break, has_band, z_lo, z_hi, fence):
     """Single-agent entry: all given neighbours are candidates.
@@ -451,19 +462,21 @@ def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
     m = max(max_nb, 1)
     n = nb_ids.shape[0]
     cand = np.arange(n)
-    out = np.zeros(3)
+    out = np.zeros((1, 3))
+    vec = np.zeros((7, 3))
     feasible, _, dropped = solve_agent(
-        dim, own_id, -1, p, v, pref, nb_ids, nb_pos, nb_vel, cand, n, r_s, r_d, v_max, tau, dt,
-        max_nb, bias, tie_break, has_band, z_lo, z_hi, fence, np.empty(m),
-        np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty((k, 3)),
-        np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty((8, 3)), out)
-    return out, feasible, dropped
+        dim, own_id, -1, p.reshape(1, 3), v.reshape(1, 3), pref.reshape(1, 3), 0, nb_ids,
+        nb_pos, nb_vel, cand, n, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band,
+        z_lo, z_hi, fence, np.empty(m), np.empty(m, dtype=np.int64),
+        np.empty(m, dtype=np.int64), np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)),
+        np.empty((k, 3)), vec[0], vec[1], vec[2], vec[3], vec[4], vec[5], vec[6], out, 0)
+    return out[0].copy(), feasible, dropped
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys, origin, cell,
-                shape, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, bands,
-                has_fences, fences, out, feasible, n_used, fence_dropped):
+                shape, cell_start, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band,
+                bands, has_fences, fences, out, feasible, n_used, fence_dropped):
     """solve_agent for rows[start:stop] of the fleet with its own work buffers."""
     k = max_nb + 2 + fences.shape[1]
     m = max(max_nb, 1)
@@ -474,12 +487,19 @@ def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys,
     pn = np.empty((k, 3))
     proj_p = np.empty((k, 3))
     proj_n = np.empty((k, 3))
-    vec = np.empty((8, 3))
+    opt = np.empty(3)
+    result = np.empty(3)
+    keep = np.empty(3)
+    keep2 = np.empty(3)
+    lpt = np.empty(3)
+    ldir = np.empty(3)
+    tie = np.empty(3)
     cand = np.empty(max(order.shape[0], 1), dtype=np.int64)
     fence = fences[0]
     for r in range(start, stop):
         i = rows[r]
-        n_cand = gather_candidates(pos[i], order, sorted_keys, origin, cell, shape, dim, cand)
+        n_cand = gather_candidates(pos, i, order, sorted_keys, origin, cell, shape, cell_start,
+                                   dim, cand)
         z_lo = 0.0
         z_hi = 0.0
         if has_band:
@@ -487,16 +507,16 @@ def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys,
             z_hi = bands[i, 1]
         if has_fences:
             fence = fences[i]
-        f, n, d = solve_agent(dim, ids[i], i, pos[i], vel[i], pref[i], ids, pos, vel, cand,
-                              n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break,
-                              has_band, z_lo, z_hi, fence, sel_d, sel_id, sel_j, pp, pn, proj_p,
-                              proj_n, vec, out[r])
+        f, n, d = solve_agent(dim, ids[i], i, pos, vel, pref, i, ids, pos, vel, cand, n_cand, r_s,
+                              r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, z_lo, z_hi,
+                              fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, opt, result,
+                              keep, keep2, lpt, ldir, tie, out, r)
         feasible[r] = f
         n_used[r] = n
         fence_dropped[r] = d
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
                 bias, tie_break, has_band, bands, has_fences, fences, out, feasible, n_used,
                 fence_dropped):
@@ -506,13 +526,14 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
     (1, 0, 3) array. Writes out (M, 3) [m/s], feasible (M,), n_used (M,) neighbour counts,
     fence_dropped (M,). One thread; ``solve_batch_parallel`` gives the same, bit for bit.
     """
-    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+    order, sorted_keys, origin, cell, shape, cell_start = build_grid(pos, neighbour_ok, r_d,
+                                                                     dim)
     _solve_rows(0, rows.shape[0], dim, ids, pos, vel, pref, rows, order, sorted_keys, origin,
-                cell, shape, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, bands,
-                has_fences, fences, out, feasible, n_used, fence_dropped)
+                cell, shape, cell_start, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break,
+                has_band, bands, has_fences, fences, out, feasible, n_used, fence_dropped)
 
 
-@njit_cached(parallel=True)
+@njit_cached(parallel=True, error_model='numpy')
 def solve_batch_parallel(n_chunks, dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d,
                          v_max, tau, dt, max_nb, bias, tie_break, has_band, bands, has_fences,
                          fences, out, feasible, n_used, fence_dropped):
@@ -521,16 +542,17 @@ def solve_batch_parallel(n_chunks, dim, ids, pos, vel, pref, neighbour_ok, rows,
     Every agent's command depends on its inputs only, never on which thread or chunk ran it,
     so the result equals solve_batch's exactly.
     """
-    order, sorted_keys, origin, cell, shape = build_grid(pos, neighbour_ok, r_d, dim)
+    order, sorted_keys, origin, cell, shape, cell_start = build_grid(pos, neighbour_ok, r_d,
+                                                                     dim)
     m = rows.shape[0]
     for c in prange(n_chunks):
         _solve_rows(c * m // n_chunks, (c + 1) * m // n_chunks, dim, ids, pos, vel, pref, rows,
-                    order, sorted_keys, origin, cell, shape, r_s, r_d, v_max, tau, dt, max_nb,
-                    bias, tie_break, has_band, bands, has_fences, fences, out, feasible, n_used,
-                    fence_dropped)
+                    order, sorted_keys, origin, cell, shape, cell_start, r_s, r_d, v_max, tau, dt,
+                    max_nb, bias, tie_break, has_band, bands, has_fences, fences, out, feasible,
+                    n_used, fence_dropped)
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt, max_nb,
                     has_band, z_lo, z_hi, fence):
     """The constraints solve_one would use (for tests): (points, normals-or-directions, n_hard).
@@ -541,16 +563,17 @@ def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
     m = max(max_nb, 1)
     n = nb_ids.shape[0]
     sel_j = np.empty(m, dtype=np.int64)
-    n_sel = _select(p, nb_pos, nb_ids, np.arange(n), n, -1, r_d, max_nb, dim, np.empty(m),
-                    np.empty(m, dtype=np.int64), sel_j)
+    n_sel = _select(p.reshape(1, 3), 0, nb_pos, nb_ids, np.arange(n), n, -1, r_d, max_nb, dim,
+                    np.empty(m), np.empty(m, dtype=np.int64), sel_j)
     pp = np.empty((max_nb + 2 + fence.shape[0], 3))
     pn = np.empty((max_nb + 2 + fence.shape[0], 3))
-    n_hard = build_constraints(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
-                               tau, dt, v_max, has_band, z_lo, z_hi, fence, True, pp, pn)
+    n_hard = build_constraints(dim, own_id, p.reshape(1, 3), v.reshape(1, 3), 0, nb_ids, nb_pos,
+                               nb_vel, sel_j, n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi,
+                               fence, True, pp, pn)
     return pp[:n_hard + n_sel].copy(), pn[:n_hard + n_sel].copy(), n_hard
 
 
-@njit_cached
+@njit_cached(error_model='numpy')
 def solve_constraints(dim, pp, pn, n_hard, v_max, opt, tie_break):
     """The programs of solve_agent on given constraints (for tests): (velocity (3,), feasible).
 
@@ -580,3 +603,25 @@ def solve_constraints(dim, pp, pn, n_hard, v_max, opt, tie_break):
     if dim == 2:
         out[2] = 0.0
     return out, failed == n_cons
+
+
+@njit_cached(error_model='numpy')
+def check_rows(pos, vel, pref, has_band, bands):
+    """Row checks of orca_batch: (state_ok, row_ok) (N,) bool. state_ok: finite position and
+    velocity (the row is seen as traffic); row_ok: also a finite preferred velocity and, with
+    a band, finite z_min <= z_max (the row may get a command)."""
+    n = pos.shape[0]
+    state_ok = np.empty(n, dtype=np.bool_)
+    row_ok = np.empty(n, dtype=np.bool_)
+    for i in range(n):
+        ok = True
+        for c in range(3):
+            ok = ok and math.isfinite(pos[i, c]) and math.isfinite(vel[i, c])
+        state_ok[i] = ok
+        for c in range(3):
+            ok = ok and math.isfinite(pref[i, c])
+        if has_band:
+            ok = ok and math.isfinite(bands[i, 0]) and math.isfinite(bands[i, 1]) and \
+                bands[i, 0] <= bands[i, 1]
+        row_ok[i] = ok
+    return state_ok, row_ok

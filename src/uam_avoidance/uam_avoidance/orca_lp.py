@@ -32,14 +32,14 @@ TOUCH_EPS = 1e-9
 PARALLEL_SPAN_EPS = 1e-12
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def _det(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
 # ----------------------------------------------------------------------------------------- 2D
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     """Optimise on line ``line_no`` subject to lines [0, line_no) and the speed circle.
 
@@ -88,7 +88,7 @@ def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     return True
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
     """Closest velocity to ``opt`` (or furthest along it if ``dir_opt``) in all lines and circle.
 
@@ -120,13 +120,13 @@ def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
     return n_lines
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def penetration_2d(lp, ld, k, vx, vy):
     """Signed penetration of velocity (vx, vy) into line k [m/s]; <= 0 means satisfied."""
     return _det(ld[k, 0], ld[k, 1], lp[k, 0] - vx, lp[k, 1] - vy)
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_dir):
     """Fallback: minimise the maximal penetration of the soft lines [n_hard, n_lines).
 
@@ -182,7 +182,7 @@ def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_d
 
 # ----------------------------------------------------------------------------------------- 3D
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
     """Optimise on the line (lpt, ldir) subject to planes [0, plane_no) and the speed sphere."""
     dot = lpt[0] * ldir[0] + lpt[1] * ldir[1] + lpt[2] * ldir[2]
@@ -227,7 +227,7 @@ def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
     return True
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
     """Optimise on plane ``plane_no`` subject to planes [0, plane_no) and the sphere.
 
@@ -313,7 +313,7 @@ def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
     return True
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
     """Closest velocity to ``opt`` (or furthest along it) in all planes and the sphere.
 
@@ -345,14 +345,14 @@ def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
     return n_planes
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def penetration_3d(pp, pn, k, v):
     """Signed penetration of velocity v into plane k [m/s]; <= 0 means satisfied."""
     return (pn[k, 0] * (pp[k, 0] - v[0]) + pn[k, 1] * (pp[k, 1] - v[1])
             + pn[k, 2] * (pp[k, 2] - v[2]))
 
 
-@njit_cached
+@njit_cached(error_model='numpy', _nrt=False)
 def lp4_3d(pp, pn, n_planes, n_hard, begin, radius, result, proj_p, proj_n, lpt, ldir, keep,
            keep2):
     """Fallback: minimise the maximal penetration of the soft planes [n_hard, n_planes).
