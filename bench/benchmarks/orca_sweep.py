@@ -3,8 +3,9 @@
 The circle (N = 100, 250, 1000) and the crossing flows of orca-circle / orca-cross, 2D and 3D:
 the horizon tau in (1, 2, 3, 5, 10) s with the default options; plain ORCA (no symmetry
 breaking) at the default tau; and the crossing flows with the former inline spawn rule, goal
-tie-break off and on (the figures the choice of its default was first made on). Long: about
-10 minutes on one free core; figures as in orca-circle.
+tie-break off and on, with the default options and in the reference mode (2D also with the
+staggered spawn): the figures the default of the tie-break was chosen on (docs/orca.md).
+Long: several minutes; figures as in orca-circle.
 """
 
 from benchmarks.orca_circle import _warm, run_circle
@@ -34,4 +35,10 @@ def run(quick):
         records.append(run_cross(dim, 'plain', duration_s=duration))
         for mode in ('default', 'tie-break'):
             records.append(run_cross(dim, mode, duration_s=duration, spawn='inline'))
+        for spawn in ('inline', 'staggered') if dim == 2 else ('inline',):
+            for tie in (False, True):
+                record = run_cross(dim, 'rvo2-reference', duration_s=duration, spawn=spawn,
+                                   goal_tie_break=tie)
+                record['goal_tie_break'] = tie
+                records.append(record)
     return records

@@ -52,8 +52,9 @@ class OrcaParams:
             maximal penetration) ignores the preferred velocity. With this on, the fallback's
             ties are broken towards it: among the velocities whose maximal penetration does
             not exceed the fallback's (+1e-10 m/s), the closest to the preferred one. Off by
-            default: measured in docs/orca.md, it lengthens the paths of dense crossing
-            flows about 2.5-fold and lowers their separation.
+            default: in docs/orca.md it is worse on most figures of the circle and crossing
+            benchmarks (on all in 3D), and in the reference's dynamics it more than doubled
+            the path flown in dense crossing flows.
         altitude_band: 3D: enforce the ``z_band(s)`` given to the calls as hard bounds on
             v_z (False: ignore them, as the reference has no band).
         geofence: enforce the ``fences`` given to the calls as hard half-planes (False:
