@@ -17,23 +17,29 @@ the altitude band), exactly as RVO2 treats its obstacle lines.
 
 import math
 
-from numba import njit
+from uam_common.numba_cache import njit_cached
 
-# Feasibility tolerance of the reference libraries (parallel-constraint test).
+# Feasibility tolerance of the reference libraries (parallel-constraint tests of two
+# constraints: the plane pair of lp2_3d, the bisectors of the fallbacks).
 EPS = 1e-5
 # Rounding tolerance when two parallel constraints touch exactly (zero-thickness altitude band):
 # far below any physical velocity, well above float64 rounding at 20 m/s.
 TOUCH_EPS = 1e-9
+# lp1: a constraint whose penetration changes by at most this along the whole remaining
+# segment of the line [m/s] is parallel to it (then only its value at the line point counts).
+# The reference skips a constraint as parallel when the slope alone is below EPS, i.e. up to
+# ~0.2 degrees in 3D: along a 40 m/s segment that can leave it violated by ~0.1 m/s.
+PARALLEL_SPAN_EPS = 1e-12
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def _det(ax, ay, bx, by):
     return ax * by - ay * bx
 
 
 # ----------------------------------------------------------------------------------------- 2D
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     """Optimise on line ``line_no`` subject to lines [0, line_no) and the speed circle.
 
@@ -53,9 +59,10 @@ def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     for i in range(line_no):
         denominator = _det(dx, dy, ld[i, 0], ld[i, 1])
         numerator = _det(ld[i, 0], ld[i, 1], px - lp[i, 0], py - lp[i, 1])
-        if abs(denominator) <= EPS:
-            # lines (nearly) parallel
-            if numerator < -TOUCH_EPS:
+        if abs(denominator) * (t_right - t_left) <= PARALLEL_SPAN_EPS:
+            # lines parallel (within rounding over the segment): line i's penetration
+            # t * denominator - numerator is the same all along it
+            if 0.5 * (t_left + t_right) * denominator - numerator > TOUCH_EPS:
                 return False
             continue
         t = numerator / denominator
@@ -81,7 +88,7 @@ def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
     return True
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
     """Closest velocity to ``opt`` (or furthest along it if ``dir_opt``) in all lines and circle.
 
@@ -113,13 +120,13 @@ def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
     return n_lines
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def penetration_2d(lp, ld, k, vx, vy):
     """Signed penetration of velocity (vx, vy) into line k [m/s]; <= 0 means satisfied."""
     return _det(ld[k, 0], ld[k, 1], lp[k, 0] - vx, lp[k, 1] - vy)
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_dir):
     """Fallback: minimise the maximal penetration of the soft lines [n_hard, n_lines).
 
@@ -175,7 +182,7 @@ def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_d
 
 # ----------------------------------------------------------------------------------------- 3D
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
     """Optimise on the line (lpt, ldir) subject to planes [0, plane_no) and the speed sphere."""
     dot = lpt[0] * ldir[0] + lpt[1] * ldir[1] + lpt[2] * ldir[2]
@@ -190,9 +197,10 @@ def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
         numerator = ((pp[i, 0] - lpt[0]) * pn[i, 0] + (pp[i, 1] - lpt[1]) * pn[i, 1]
                      + (pp[i, 2] - lpt[2]) * pn[i, 2])
         denominator = ldir[0] * pn[i, 0] + ldir[1] * pn[i, 1] + ldir[2] * pn[i, 2]
-        if denominator * denominator <= EPS:
-            # line (nearly) parallel to plane i
-            if numerator > TOUCH_EPS:
+        if abs(denominator) * (t_right - t_left) <= PARALLEL_SPAN_EPS:
+            # line parallel to plane i (within rounding over the segment): the plane's
+            # penetration numerator - t * denominator is the same all along it
+            if numerator - 0.5 * (t_left + t_right) * denominator > TOUCH_EPS:
                 return False
             continue
         t = numerator / denominator
@@ -219,7 +227,7 @@ def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
     return True
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
     """Optimise on plane ``plane_no`` subject to planes [0, plane_no) and the sphere.
 
@@ -305,7 +313,7 @@ def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
     return True
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
     """Closest velocity to ``opt`` (or furthest along it) in all planes and the sphere.
 
@@ -337,14 +345,14 @@ def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
     return n_planes
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def penetration_3d(pp, pn, k, v):
     """Signed penetration of velocity v into plane k [m/s]; <= 0 means satisfied."""
     return (pn[k, 0] * (pp[k, 0] - v[0]) + pn[k, 1] * (pp[k, 1] - v[1])
             + pn[k, 2] * (pp[k, 2] - v[2]))
 
 
-@njit(cache=True)
+@njit_cached(error_model='numpy', _nrt=False)
 def lp4_3d(pp, pn, n_planes, n_hard, begin, radius, result, proj_p, proj_n, lpt, ldir, keep,
            keep2):
     """Fallback: minimise the maximal penetration of the soft planes [n_hard, n_planes).
