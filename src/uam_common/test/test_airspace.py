@@ -214,3 +214,69 @@ def test_three_rings_numbering():
     bearings = np.degrees(np.arctan2(ring3[:, 1], ring3[:, 0])) % 360
     assert np.all(np.diff(bearings) > 0)
     assert big.graph.number_of_edges() == (6 + 6 * 6 + 12 * 6 + 6 * 3 + 12 * 4) // 2
+
+
+def _region_of_brute_force(airspace, pts):
+    """The reference: layer band, nearest centre over every region of the layer (lowest id
+    within the tolerance), then the hexagon's edge-normal test."""
+    from uam_common.airspace import BOUNDARY_TOL_M
+    out = np.full(len(pts), -1, dtype=np.int64)
+    finite = np.isfinite(pts).all(axis=1)
+    layer = airspace.layer_of(np.where(finite, pts[:, 2], np.nan))
+    per = airspace.regions_per_layer
+    local = airspace.centres[:per, :2]
+    for k in np.flatnonzero(layer >= 0):
+        diff = pts[k, :2] - local
+        dist = np.sqrt(np.einsum('kc,kc->k', diff, diff))
+        cand = int(np.flatnonzero(dist <= dist.min() + BOUNDARY_TOL_M)[0]) + layer[k] * per
+        rel = pts[k, :2] - airspace.centres[cand, :2]
+        if np.abs(rel @ airspace.direction_unit[:3].T).max() <= airspace.apothem_m \
+                + BOUNDARY_TOL_M:
+            out[k] = cand
+    return out
+
+
+@pytest.mark.parametrize('rings', [0, 1, 2, 5, 22])
+def test_region_of_lattice_rounding_equals_brute_force(rings):
+    """O(1) lookup == search over every centre: random points, every vertex, edge points,
+    points a tolerance inside and outside edges and vertices, the outer boundary, far away."""
+    air = Airspace(AirspaceConfig(rings=rings, layers=(LayerConfig(400, 350, 450),
+                                                       LayerConfig(600, 600, 600))))
+    rng = np.random.default_rng(rings)
+    per = air.regions_per_layer
+    extent = (rings + 1.5) * D
+    n = 3000
+    layer = rng.integers(0, 2, n)
+    random_pts = np.c_[rng.uniform(-extent, extent, (n, 2)),
+                       np.where(layer == 0, rng.uniform(340, 460, n), 600.0)]
+    special = []
+    sample = rng.choice(per, size=min(per, 60), replace=False)
+    for rid in sample:
+        verts = air.hexagon_vertices(int(rid))[:, :2]
+        c = air.centres[rid, :2]
+        for k in range(6):
+            a, b = verts[k], verts[(k + 1) % 6]
+            special.append(a)
+            for t in (0.0, 0.25, 0.5, 1.0 / 3.0, 0.9):
+                p = a + t * (b - a)
+                outward = (p - c) / np.linalg.norm(p - c)
+                for eps in (0.0, 1e-7, -1e-7, 5e-7, 2e-6, -2e-6, 1e-4):
+                    special.append(p + eps * outward)
+    special = np.array(special)
+    special_pts = np.c_[special, np.where(rng.random(len(special)) < 0.5, 400.0, 600.0)]
+    far = np.array([[1e7, 0, 400], [-1e9, 3e9, 600], [np.nan, 0, 400], [0, 0, np.inf],
+                    [0, 0, 500], [0, 0, 450 + 1e-7], [0, 0, 450 + 1e-5]])
+    pts = np.vstack([random_pts, special_pts, air.centres, far])
+    expected = _region_of_brute_force(air, pts)
+    np.testing.assert_array_equal(air.region_of(pts), expected)
+    np.testing.assert_array_equal([air.contains_point(*p) for p in pts.tolist()], expected >= 0)
+    got = air.region_of(special_pts)
+    assert (got >= 0).mean() > 0.5 and (got < 0).any()
+
+
+def test_nearest_in_layer_far_outside_is_the_nearest_centre():
+    air = Airspace(AirspaceConfig(rings=3))
+    pts = np.array([[1e4, 0.0], [0.0, -5e3], [3.4 * D, 0.1]])
+    got = air.nearest_in_layer(pts, np.zeros(3, dtype=np.int64))
+    expected = np.linalg.norm(pts[:, None] - air.centres[None, :, :2], axis=2).argmin(axis=1)
+    np.testing.assert_array_equal(got, expected)

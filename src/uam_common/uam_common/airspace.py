@@ -14,7 +14,10 @@ Geometry (frame ``airspace``: ENU, x east, y north, z up, metres):
   (sub-cell s of a region borders sub-cell ``(s + 3) % 6`` of that neighbour).
 
 Locating an aircraft (``region_of``): the layer whose altitude band contains z, then the nearest
-region centre of that layer, provided the point lies inside that hexagon. Hexagons and bands are
+region centre of that layer, provided the point lies inside that hexagon. The nearest centre is
+found in O(1) per point (axial cube rounding on the lattice, then the hexagon found and its 6
+neighbours compared by distance, so the tie rules below hold exactly as for a search over every
+centre). Hexagons and bands are
 closed sets, compared with a tolerance of ``BOUNDARY_TOL_M``; ties are resolved as follows:
 
 * a point equidistant (within the tolerance) from several centres of its layer belongs to the
@@ -311,6 +314,15 @@ class Airspace:
                 if k is not None:
                     for j in range(self.n_layers):
                         self.neighbour_table[j * per + i, s] = j * per + k
+        # Axial lookup table (layer-0 ids), padded by 2 rings so that the 6 neighbours of a
+        # lattice hexagon just outside the network still index it (as -1).
+        self._axial_margin = config.rings + 2
+        width = 2 * self._axial_margin + 1
+        self._axial_index = np.full((width, width), -1, dtype=np.int64)
+        for i, (q, r) in enumerate(axial):
+            self._axial_index[q + self._axial_margin, r + self._axial_margin] = i
+        self._cand_dq = np.array([0] + [dq for dq, _ in _AXIAL_DIRS], dtype=np.int64)
+        self._cand_dr = np.array([0] + [dr for _, dr in _AXIAL_DIRS], dtype=np.int64)
         self.tube_pairs = np.array([(int(a), int(b)) for a, b in config.tubes],
                                    dtype=np.int64).reshape(-1, 2)
 
@@ -335,6 +347,14 @@ class Airspace:
         self.subcell_centroids = np.repeat(self.centres[:, None, :], 6, axis=1).copy()
         self.subcell_centroids[:, :, :2] += (self.region_radius_m / SQRT3) * self.direction_unit
 
+        # Plain-Python copies for the scalar point test (contains_point).
+        self._layer_z_min_list = self.layer_z_min_m.tolist()
+        self._layer_z_max_list = self.layer_z_max_m.tolist()
+        self._centre_xy_list = [tuple(c) for c in self.centres[:per, :2].tolist()]
+        self._cand_dq_list = self._cand_dq.tolist()
+        self._cand_dr_list = self._cand_dr.tolist()
+        self._edge_normals_list = [tuple(u) for u in self.direction_unit[:3].tolist()]
+        self._axial_dict = index_of
         self.max_speed_mps = np.full(self.n_regions, float(config.max_speed_mps))
         self.default_critical_accumulation = self._derived_critical_accumulation()
         self._status = _Status(closed_regions=np.zeros(self.n_regions, dtype=bool),
@@ -476,8 +496,82 @@ class Airspace:
         layer = gap.argmin(axis=1)
         return np.stack([self.layer_z_min_m[layer], self.layer_z_max_m[layer]], axis=1)
 
+    def _axial_round(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Axial (q, r) of the lattice hexagon holding each point (cube rounding), any ring."""
+        d = self.neighbour_distance_m
+        r_f = xy[:, 1] / (0.5 * SQRT3 * d)
+        q_f = xy[:, 0] / d - 0.5 * r_f
+        s_f = -q_f - r_f
+        q, r, s = np.rint(q_f), np.rint(r_f), np.rint(s_f)
+        dq, dr, ds = np.abs(q - q_f), np.abs(r - r_f), np.abs(s - s_f)
+        fix_q = (dq > dr) & (dq > ds)
+        fix_r = ~fix_q & (dr > ds)
+        q = np.where(fix_q, -r - s, q)
+        r = np.where(fix_r, -q - s, r)
+        return q, r
+
+    def _lattice_candidates(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The lattice hexagon of each point and its 6 neighbours, as region ids of layer 0.
+
+        Returns:
+            (ids (N, 7) int64, -1 where that hexagon is not in the network; inside (N,) bool:
+            the point's own lattice hexagon is in the network).
+        """
+        q, r = self._axial_round(xy)
+        margin = self._axial_margin
+        width = self._axial_index.shape[0]
+        finite = np.isfinite(q) & np.isfinite(r)
+        big = float(width)
+        qi = (np.where(finite, np.clip(q, -big, big), big) + margin).astype(np.int64)
+        ri = (np.where(finite, np.clip(r, -big, big), big) + margin).astype(np.int64)
+        cq = qi[:, None] + self._cand_dq[None, :]
+        cr = ri[:, None] + self._cand_dr[None, :]
+        valid = (cq >= 0) & (cq < width) & (cr >= 0) & (cr < width)
+        ids = np.where(valid, self._axial_index[np.clip(cq, 0, width - 1),
+                                                np.clip(cr, 0, width - 1)], -1)
+        return ids, ids[:, 0] >= 0
+
+    def _nearest_brute_force(self, xy: np.ndarray) -> np.ndarray:
+        """Nearest centre of layer 0 (lowest id on ties) over every region, in row chunks."""
+        local = self.centres[:self.regions_per_layer, :2]
+        out = np.empty(xy.shape[0], dtype=np.int64)
+        chunk = max(1, 2_000_000 // max(1, local.shape[0]))
+        for start in range(0, xy.shape[0], chunk):
+            part = xy[start:start + chunk]
+            diff = part[:, None, :] - local[None, :, :]
+            dist = np.sqrt(np.einsum('nkc,nkc->nk', diff, diff))
+            dmin = dist.min(axis=1, keepdims=True)
+            out[start:start + chunk] = (dist <= dmin + BOUNDARY_TOL_M).argmax(axis=1)
+        return out
+
+    def _nearest_local(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest centre of layer 0 among the point's lattice hexagon and its 6 neighbours.
+
+        Returns:
+            (ids (N,) int64, the lowest id within ``BOUNDARY_TOL_M`` of the least distance
+            among the candidates in the network, -1 when none is; in_network (N,): the point's
+            own lattice hexagon is a region, so ids is the nearest of the whole layer; any (N,):
+            some candidate is a region).
+        """
+        ids, in_network = self._lattice_candidates(xy)
+        local = self.centres[:self.regions_per_layer, :2]
+        ok = ids >= 0
+        diff = xy[:, None, :] - local[np.where(ok, ids, 0)]
+        dist = np.where(ok, np.sqrt(np.einsum('nkc,nkc->nk', diff, diff)), np.inf)
+        dmin = dist.min(axis=1, keepdims=True)
+        tied = ok & (dist <= dmin + BOUNDARY_TOL_M)
+        best = np.where(tied, ids, np.iinfo(np.int64).max).min(axis=1)
+        found = ok.any(axis=1)
+        return np.where(found, best, -1), in_network, found
+
     def nearest_in_layer(self, xy: np.ndarray, layer: np.ndarray) -> np.ndarray:
         """Region of each layer nearest in x, y (lowest id on ties), ignoring hexagon bounds.
+
+        O(1) per point: the regions are a regular pointy-top lattice, so axial cube rounding
+        gives the hexagon holding the point, and the nearest centre (with every tie within
+        ``BOUNDARY_TOL_M``) is that hexagon or one of its 6 neighbours. Points whose own lattice
+        hexagon lies outside the network (outside the airspace, rare) are searched by brute
+        force over the layer's centres.
 
         Args:
             xy: (N, 2) horizontal positions [m].
@@ -486,13 +580,12 @@ class Airspace:
         Returns:
             (N,) int64 region ids.
         """
-        local = self.centres[:self.regions_per_layer, :2]
-        diff = xy[:, None, :] - local[None, :, :]
-        d2 = np.einsum('nkc,nkc->nk', diff, diff)
-        dist = np.sqrt(d2)
-        dmin = dist.min(axis=1, keepdims=True)
-        first = (dist <= dmin + BOUNDARY_TOL_M).argmax(axis=1)
-        return (first + layer * self.regions_per_layer).astype(np.int64)
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        out, in_network, _ = self._nearest_local(xy)
+        rest = np.flatnonzero(~in_network)
+        if rest.size:
+            out[rest] = self._nearest_brute_force(xy[rest])
+        return out + np.asarray(layer, dtype=np.int64) * self.regions_per_layer
 
     def region_of(self, positions) -> np.ndarray:
         """Region of each point (see the module docstring for the tie rules).
@@ -510,12 +603,77 @@ class Airspace:
         ok = np.flatnonzero(layer >= 0)
         if ok.size == 0:
             return out
-        cand = self.nearest_in_layer(pts[ok, :2], layer[ok])
+        # A point whose lattice hexagon and its neighbours are all outside the network is
+        # outside; otherwise the nearest of those candidates is the nearest region that can
+        # hold it (a region within the tolerance of the point is one of them).
+        local, _, found = self._nearest_local(pts[ok, :2])
+        ok, local = ok[found], local[found]
+        cand = local + layer[ok] * self.regions_per_layer
         rel = pts[ok, :2] - self.centres[cand, :2]
         proj = np.abs(rel @ self.direction_unit[:3].T)           # edge-normal projections
         inside = proj.max(axis=1) <= self.apothem_m + BOUNDARY_TOL_M
         out[ok[inside]] = cand[inside]
         return out
+
+    def contains_point(self, x_m: float, y_m: float, z_m: float) -> bool:
+        """``region_of`` of one point >= 0, in scalar arithmetic (no array overhead).
+
+        The same rules as ``region_of`` (layer band, nearest centre among the lattice hexagon of
+        the point and its neighbours, ties within ``BOUNDARY_TOL_M``, edge-normal test); for
+        rejection sampling, which tests one point at a time.
+
+        Args:
+            x_m, y_m, z_m: the point [m].
+        """
+        if not (math.isfinite(x_m) and math.isfinite(y_m) and math.isfinite(z_m)):
+            return False
+        tol = BOUNDARY_TOL_M
+        in_band = False
+        for lo, hi in zip(self._layer_z_min_list, self._layer_z_max_list):
+            if lo - tol <= z_m <= hi + tol:
+                in_band = True
+                break
+        if not in_band:
+            return False
+        d = self.neighbour_distance_m
+        r_f = y_m / (0.5 * SQRT3 * d)
+        q_f = x_m / d - 0.5 * r_f
+        s_f = -q_f - r_f
+        q, r, s = round(q_f), round(r_f), round(s_f)
+        dq, dr, ds = abs(q - q_f), abs(r - r_f), abs(s - s_f)
+        if dq > dr and dq > ds:
+            q = -r - s
+        elif dr > ds:
+            r = -q - s
+        q, r = int(q), int(r)
+        rings = self.config.rings
+        if max(abs(q), abs(r), abs(q + r)) <= rings:
+            # Well inside its own hexagon (1 mm from every edge): no other centre is within
+            # the tolerance of the nearest one, so region_of finds this hexagon and keeps it.
+            ex, ey = x_m - d * (q + 0.5 * r), y_m - 0.5 * SQRT3 * d * r
+            inner = self.apothem_m - 1e-3
+            if all(abs(ex * ux + ey * uy) <= inner for ux, uy in self._edge_normals_list):
+                return True
+        best_d = math.inf
+        candidates = []
+        for dq_, dr_ in zip(self._cand_dq_list, self._cand_dr_list):
+            rid = self._axial_dict.get((q + dq_, r + dr_), -1)
+            if rid >= 0:
+                cx, cy = self._centre_xy_list[rid]
+                ex, ey = x_m - cx, y_m - cy
+                dist = math.sqrt(ex * ex + ey * ey)
+                candidates.append((rid, dist))
+                best_d = min(best_d, dist)
+        if not candidates:
+            return False
+        best_id = min(rid for rid, dist in candidates if dist <= best_d + tol)
+        cx, cy = self._centre_xy_list[best_id]
+        ex, ey = x_m - cx, y_m - cy
+        limit = self.apothem_m + tol
+        for ux, uy in self._edge_normals_list:
+            if abs(ex * ux + ey * uy) > limit:
+                return False
+        return True
 
     def is_inside(self, positions) -> np.ndarray:
         """(N,) bool: the point lies in some region of some layer band."""

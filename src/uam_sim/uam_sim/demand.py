@@ -21,6 +21,7 @@ the same seed gives the same schedule bit for bit.
 """
 
 from dataclasses import dataclass
+import math
 
 import numpy as np
 
@@ -77,30 +78,87 @@ def poisson_departures(profile, rng: np.random.Generator) -> np.ndarray:
     return np.interp(np.asarray(targets), big_lambda, grid)
 
 
-def _sample_point(endpoint: Endpoint, airspace: Airspace, dim: int,
-                  rng: np.random.Generator) -> np.ndarray:
-    for _ in range(_TRIES):
-        if endpoint.point_m is not None:
-            base = np.asarray(endpoint.point_m, dtype=float)
-            band = airspace.band_of(base.reshape(1, 3))[0]
+class _EndpointSampler:
+    """Draws points of one endpoint (module docstring), one at a time.
+
+    The random numbers are drawn one by one, in the same order as ever (region index, radius,
+    angle, altitude, per try), so that a seed gives the same schedule whatever the fleet size;
+    the per-point work is scalar (``Airspace.contains_point``) so that 10 000 flights take a
+    fraction of a second.
+    """
+
+    def __init__(self, endpoint: Endpoint, airspace: Airspace, dim: int):
+        self.endpoint = endpoint
+        self.airspace = airspace
+        self.fixed = endpoint.point_m is not None
+        if self.fixed:
+            self.base = np.asarray(endpoint.point_m, dtype=float)
+            self.fixed_band = airspace.band_of(self.base.reshape(1, 3))[0]
         else:
-            region = endpoint.regions[int(rng.integers(len(endpoint.regions)))]
-            base = airspace.centres[region].astype(float)
-            layer = int(airspace.region_layer[region])
-            band = (airspace.layer_z_min_m[layer], airspace.layer_z_max_m[layer])
-        point = base.copy()
-        if endpoint.spread_m > 0:
-            radius = endpoint.spread_m * np.sqrt(rng.random())
-            angle = 2.0 * np.pi * rng.random()
-            point[0] += radius * np.cos(angle)
-            point[1] += radius * np.sin(angle)
-        if endpoint.z_m is not None:
-            point[2] = endpoint.z_m
-        elif dim == 3 and endpoint.point_m is None and band[1] > band[0]:
-            point[2] = rng.uniform(band[0], band[1])
-        if bool(airspace.is_inside(point.reshape(1, 3))[0]):
-            return point
-    return base
+            self.regions = endpoint.regions
+            self.n_regions = len(endpoint.regions)
+        self.spread_m = endpoint.spread_m
+        self.z_m = endpoint.z_m
+        self.draw_z = dim == 3 and not self.fixed
+
+    def sample(self, rng: np.random.Generator) -> np.ndarray:
+        airspace = self.airspace
+        base = self.base if self.fixed else None
+        for _ in range(_TRIES):
+            if self.fixed:
+                band = self.fixed_band
+            else:
+                region = self.regions[int(rng.integers(self.n_regions))]
+                base = airspace.centres[region].astype(float)
+                layer = int(airspace.region_layer[region])
+                band = (airspace.layer_z_min_m[layer], airspace.layer_z_max_m[layer])
+            point = base.copy()
+            if self.spread_m > 0:
+                radius = self.spread_m * np.sqrt(rng.random())
+                angle = 2.0 * np.pi * rng.random()
+                point[0] += radius * np.cos(angle)
+                point[1] += radius * np.sin(angle)
+            if self.z_m is not None:
+                point[2] = self.z_m
+            elif self.draw_z and band[1] > band[0]:
+                point[2] = rng.uniform(band[0], band[1])
+            if airspace.contains_point(float(point[0]), float(point[1]), float(point[2])):
+                return point
+        return base
+
+
+class _RecentOrigins:
+    """Origins of the flights departing within a time window, hashed on a grid of cells of
+    the separation, so that "is any recent origin closer than s" looks at 9 cells, not at
+    every recent flight (all flights at t = 0: every earlier one)."""
+
+    def __init__(self, separation_m: float):
+        self.cell_m = max(float(separation_m), 1e-9)
+        self.separation_m = float(separation_m)
+        self.cells: dict[tuple[int, int], list[int]] = {}
+
+    def _key(self, point) -> tuple[int, int]:
+        return (math.floor(point[0] / self.cell_m), math.floor(point[1] / self.cell_m))
+
+    def add(self, row: int, point) -> None:
+        self.cells.setdefault(self._key(point), []).append(row)
+
+    def remove(self, row: int, point) -> None:
+        key = self._key(point)
+        bucket = self.cells[key]
+        bucket.remove(row)
+        if not bucket:
+            del self.cells[key]
+
+    def clear_of(self, point, origins: np.ndarray) -> bool:
+        """No hashed origin lies closer than the separation (3D distance) [m]."""
+        kx, ky = self._key(point)
+        rows = [row for dx in (-1, 0, 1) for dy in (-1, 0, 1)
+                for row in self.cells.get((kx + dx, ky + dy), ())]
+        if not rows:
+            return True
+        # the norm exactly as np.linalg.norm(recent - origin, axis=1) computes it
+        return bool(np.min(np.linalg.norm(origins[rows] - point, axis=1)) >= self.separation_m)
 
 
 def generate_flights(scenario: Scenario, seed: int | None = None,
@@ -145,25 +203,34 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     rng = np.random.default_rng(place_seed)
     separation = demand.min_spawn_separation_m
     window_s = 2.0 * separation / scenario.aircraft.orca.max_speed_mps
+    samplers = [(_EndpointSampler(stream.origin, airspace, scenario.dim),
+                 _EndpointSampler(stream.destination, airspace, scenario.dim))
+                for stream in demand.inflow]
+    # Rows first..i-1 departing at or after t_i - window are the "recent" origins of row i.
+    recent = _RecentOrigins(separation)
+    first = 0
     for i, (t, index, _, flight) in enumerate(rows):
+        while first < i and departures[first] < t - window_s:
+            recent.remove(first, origins[first])
+            first += 1
         if flight is not None:
             origins[i] = flight.origin_m
             destinations[i] = flight.destination_m
+            recent.add(i, origins[i])
             continue
         stream = demand.inflow[index]
-        first = int(np.searchsorted(departures[:i], t - window_s, side='left'))
-        recent = origins[first:i]
+        origin_sampler, destination_sampler = samplers[index]
         for _ in range(_TRIES):
-            origin = _sample_point(stream.origin, airspace, scenario.dim, rng)
-            if separation <= 0 or len(recent) == 0 or np.min(
-                    np.linalg.norm(recent - origin, axis=1)) >= separation:
+            origin = origin_sampler.sample(rng)
+            if separation <= 0 or first == i or recent.clear_of(origin, origins):
                 break
         for _ in range(_TRIES):
-            destination = _sample_point(stream.destination, airspace, scenario.dim, rng)
+            destination = destination_sampler.sample(rng)
             if np.linalg.norm(destination - origin) >= max(stream.min_trip_m, 1e-6):
                 break
         origins[i] = origin
         destinations[i] = destination
+        recent.add(i, origin)
     return FlightTable(ids=np.arange(n, dtype=np.int64), origins=origins,
                        destinations=destinations, departure_s=departures, stream=streams,
                        stream_names=tuple(s.name for s in demand.inflow))
