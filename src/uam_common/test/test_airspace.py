@@ -218,7 +218,8 @@ def test_three_rings_numbering():
 
 def _region_of_brute_force(airspace, pts):
     """The reference: layer band, nearest centre over every region of the layer (lowest id
-    within the tolerance), then the hexagon's edge-normal test."""
+    within the tolerance), then the hexagon's edge-normal test.
+    """
     from uam_common.airspace import BOUNDARY_TOL_M
     out = np.full(len(pts), -1, dtype=np.int64)
     finite = np.isfinite(pts).all(axis=1)
@@ -239,7 +240,8 @@ def _region_of_brute_force(airspace, pts):
 @pytest.mark.parametrize('rings', [0, 1, 2, 5, 22])
 def test_region_of_lattice_rounding_equals_brute_force(rings):
     """O(1) lookup == search over every centre: random points, every vertex, edge points,
-    points a tolerance inside and outside edges and vertices, the outer boundary, far away."""
+    points a tolerance inside and outside edges and vertices, the outer boundary, far away.
+    """
     air = Airspace(AirspaceConfig(rings=rings, layers=(LayerConfig(400, 350, 450),
                                                        LayerConfig(600, 600, 600))))
     rng = np.random.default_rng(rings)

@@ -130,7 +130,8 @@ class _EndpointSampler:
 class _RecentOrigins:
     """Origins of the flights departing within a time window, hashed on a grid of cells of
     the separation, so that "is any recent origin closer than s" looks at 9 cells, not at
-    every recent flight (all flights at t = 0: every earlier one)."""
+    every recent flight (all flights at t = 0: every earlier one).
+    """
 
     def __init__(self, separation_m: float):
         self.cell_m = max(float(separation_m), 1e-9)
