@@ -561,7 +561,7 @@ class Airspace:
         dmin = dist.min(axis=1, keepdims=True)
         tied = ok & (dist <= dmin + BOUNDARY_TOL_M)
         best = np.where(tied, ids, np.iinfo(np.int64).max).min(axis=1)
-        found = ok.any(axis=1)
+        found = np.asarray(ok.any(axis=1))
         return np.where(found, best, -1), in_network, found
 
     def nearest_in_layer(self, xy: np.ndarray, layer: np.ndarray) -> np.ndarray:

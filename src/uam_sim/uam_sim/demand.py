@@ -103,7 +103,7 @@ class _EndpointSampler:
 
     def sample(self, rng: np.random.Generator) -> np.ndarray:
         airspace = self.airspace
-        base = self.base if self.fixed else None
+        base: np.ndarray = self.base if self.fixed else np.zeros(3)   # drawn in every try
         for _ in range(_TRIES):
             if self.fixed:
                 band = self.fixed_band
