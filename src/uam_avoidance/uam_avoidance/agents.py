@@ -221,6 +221,63 @@ class AvoidanceAgents:
         self._revision[aircraft_id] = int(revision)
         self._load(aircraft_id)
 
+    def set_paths(self, aircraft_ids, waypoint_lists, revision: int = 0) -> None:
+        """``set_path`` for many aircraft at once (one band lookup, cache rows in bulk).
+
+        Args:
+            aircraft_ids: (M,) aircraft.
+            waypoint_lists: M arrays (m_i >= 2, 3) [m], as for ``set_path``.
+            revision: the guidance revision the paths belong to.
+
+        Raises:
+            ValueError naming the first aircraft whose waypoints are malformed (none is set).
+        """
+        ids = [int(a) for a in np.asarray(aircraft_ids, dtype=np.int64).reshape(-1)]
+        if len(ids) != len(waypoint_lists):
+            raise ValueError(f'set_paths: {len(ids)} aircraft but {len(waypoint_lists)} paths')
+        if not ids:
+            return
+        paths = [np.asarray(w, dtype=float) for w in waypoint_lists]
+        for aircraft_id, path in zip(ids, paths):
+            if path.ndim != 2 or path.shape[1] != 3 or path.shape[0] < 2:
+                raise ValueError(f'aircraft {aircraft_id}: waypoints must have shape (m >= 2, 3), '
+                                 f'got {path.shape}')
+        flat = np.concatenate(paths)        # a copy: later changes of the inputs do not leak
+        if not np.isfinite(flat).all():
+            bad = next(a for a, p in zip(ids, paths) if not np.isfinite(p).all())
+            raise ValueError(f'aircraft {bad}: waypoints must be finite [m]')
+        if self._clip_z:
+            flat_bands = np.asarray(self.airspace.band_of(flat), dtype=float).reshape(-1, 2)
+        else:
+            flat_bands = np.column_stack([flat[:, 2], flat[:, 2]])
+        bounds = np.cumsum([len(p) for p in paths])[:-1]
+        revision = int(revision)
+        for aircraft_id, path, bands in zip(ids, np.split(flat, bounds),
+                                            np.split(flat_bands, bounds)):
+            if aircraft_id not in self._slot:
+                if not self._free:
+                    self._allocate(2 * self._capacity)
+                self._slot[aircraft_id] = self._free.pop()
+            self._paths[aircraft_id] = path
+            self._bands[aircraft_id] = bands
+            self._target[aircraft_id] = 1
+            self._revision[aircraft_id] = revision
+        # Cache rows of target 1 for all of them at once (what _load does one by one).
+        slots = np.array([self._slot[a] for a in ids], dtype=np.int64)
+        start = np.concatenate([[0], bounds])
+        length = np.diff(np.concatenate([start, [len(flat)]]))
+        has_next = length > 2
+        self._prev[slots] = flat[start]
+        self._prev_band[slots] = flat_bands[start]
+        self._tgt[slots] = flat[start + 1]
+        self._tgt_band[slots] = flat_bands[start + 1]
+        self._tgt_clip[slots] = has_next
+        self._has_next[slots] = has_next
+        nxt = np.flatnonzero(has_next)
+        self._nxt[slots[nxt]] = flat[start[nxt] + 2]
+        self._nxt_band[slots[nxt]] = flat_bands[start[nxt] + 2]
+        self._nxt_clip[slots[nxt]] = length[nxt] > 3
+
     def remove(self, aircraft_id: int) -> None:
         """Forget an aircraft (arrived or cancelled); unknown ids are ignored."""
         aircraft_id = int(aircraft_id)

@@ -603,6 +603,27 @@ class Airspace:
         ok = np.flatnonzero(layer >= 0)
         if ok.size == 0:
             return out
+        # Most points lie more than 1 mm inside the lattice hexagon they round to: when that
+        # hexagon is a region, no other centre is within the tolerance of the nearest one
+        # (the distances differ by at least sqrt(3) mm), so it is the answer.
+        xy = pts[ok, :2]
+        q, r = self._axial_round(xy)
+        d = self.neighbour_distance_m
+        ex = xy[:, 0] - d * (q + 0.5 * r)
+        ey = xy[:, 1] - (0.5 * SQRT3 * d) * r
+        half, root = 0.5, 0.5 * SQRT3
+        deep = ((np.maximum(np.abs(q), np.maximum(np.abs(r), np.abs(q + r))) <= self.config.rings)
+                & (np.maximum(np.abs(ex), np.maximum(np.abs(half * ex + root * ey),
+                                                     np.abs(root * ey - half * ex)))
+                   <= self.apothem_m - 1e-3))
+        margin = self._axial_margin
+        fast = np.flatnonzero(deep)
+        out[ok[fast]] = (self._axial_index[q[fast].astype(np.int64) + margin,
+                                           r[fast].astype(np.int64) + margin]
+                         + layer[ok[fast]] * self.regions_per_layer)
+        ok = ok[~deep]
+        if ok.size == 0:
+            return out
         # A point whose lattice hexagon and its neighbours are all outside the network is
         # outside; otherwise the nearest of those candidates is the nearest region that can
         # hold it (a region within the tolerance of the point is one of them).

@@ -30,12 +30,14 @@ has no intermediate region (removing nothing would find it again), so an origin 
 destination in the same or adjacent regions get a single candidate.
 """
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-import heapq
+import os
 
 import numpy as np
 
-from uam_common.airspace import Airspace
+from uam_common.airspace import Airspace, ring_axial_coordinates
+from uam_guidance import candidate_kernels as kernels
 
 MAX_CANDIDATES = 6
 
@@ -133,6 +135,38 @@ class RoutingGraph:
                         add(u, v, tube=True)
         self.adjacency = adjacency
         self.tube_edges = tube_edges
+        # The same graph in CSR form for the kernels (candidate_kernels.py), edges in the order
+        # of the adjacency lists.
+        degree = np.array([len(row) for row in adjacency], dtype=np.int64)
+        self.indptr = np.concatenate([[0], np.cumsum(degree)]).astype(np.int64)
+        self.indices = np.array([v for row in adjacency for v, _ in row], dtype=np.int64)
+        self.weights = np.array([w for row in adjacency for _, w in row], dtype=float)
+        self.edge_tube = np.array([(min(u, v), max(u, v)) in tube_edges
+                                   for u, row in enumerate(adjacency) for v, _ in row],
+                                  dtype=bool)
+        self.lattice = self._lattice_bound(airspace)
+
+    def _lattice_bound(self, airspace: Airspace) -> tuple:
+        """Data of the A* lower bound (candidate_kernels._heuristic): lattice coordinates of
+        the region nodes, the least hop and per-layer tube weights [m]; off (Euclidean bound)
+        while some region is represented by sub-cell nodes."""
+        n = self.n_regions
+        per = airspace.regions_per_layer
+        axial = np.array(ring_axial_coordinates(airspace.config.rings), dtype=np.int64)
+        q = np.tile(axial[:, 0], airspace.n_layers)
+        r = np.tile(axial[:, 1], airspace.n_layers)
+        layer = np.asarray(airspace.region_layer, dtype=np.int64)
+        src = np.repeat(np.arange(len(self.adjacency)), np.diff(self.indptr))
+        regional = (src < n) & (self.indices < n)
+        hop = regional & ~self.edge_tube
+        hop_m = float(self.weights[hop].min()) if hop.any() else 0.0
+        layer_m = 0.0
+        if (regional & self.edge_tube).any():
+            tubes = regional & self.edge_tube
+            jumps = np.abs(layer[src[tubes]] - layer[self.indices[tubes]])
+            layer_m = float((self.weights[tubes] / np.maximum(jumps, 1)).min())
+        use = bool(not self.partial.any() and per == len(axial))
+        return (q, r, layer, hop_m * (1.0 - 1e-9), layer_m * (1.0 - 1e-9), use)
 
     def sub_node(self, region: int, subcell: int) -> int:
         """Node id of sub-cell ``subcell`` of ``region``."""
@@ -155,82 +189,150 @@ class RoutingGraph:
         return np.where(self.partial[regions], self.n_regions + 6 * regions + subcells, regions)
 
     def shortest_path(self, source: int, target: int, removed: set) -> list[int] | None:
-        """Dijkstra from ``source`` to ``target`` avoiding the nodes in ``removed``.
+        """Shortest path from ``source`` to ``target`` avoiding the nodes in ``removed``.
 
-        Ties between equal distances are broken by the smaller node id, so the result is
-        deterministic. Returns the node list or None when no path exists.
+        The path of a Dijkstra search that pops (distance, node id) in lexicographic order and
+        relaxes only on an improvement of more than 1e-9 m, so ties between equal distances go
+        by the smaller node id and the result is deterministic (computed with A*, see
+        candidate_kernels.py). Returns the node list or None when no path exists.
         """
-        if source == target:
-            return [source]
-        dist = {source: 0.0}
-        prev: dict[int, int] = {}
-        heap = [(0.0, source)]
-        done = set()
-        while heap:
-            d, u = heapq.heappop(heap)
-            if u in done:
-                continue
-            if u == target:
-                path = [u]
-                while u in prev:
-                    u = prev[u]
-                    path.append(u)
-                return path[::-1]
-            done.add(u)
-            for v, w in self.adjacency[u]:
-                if v in removed or v in done:
-                    continue
-                nd = d + w
-                if nd < dist.get(v, np.inf) - 1e-9:
-                    dist[v] = nd
-                    prev[v] = u
-                    heapq.heappush(heap, (nd, v))
-        return None
+        n = self.node_position.shape[0]
+        mask = np.zeros(n, dtype=bool)
+        if removed:
+            mask[np.fromiter(removed, dtype=np.int64)] = True
+        mask[source] = False
+        out = np.empty(n, dtype=np.int64)
+        length = kernels.shortest_path(self.indptr, self.indices, self.weights,
+                                       self.node_position, self.lattice, int(source),
+                                       int(target), mask,
+                                       kernels.make_workspace(n, self.indices.size), out)
+        return out[:length].tolist() if length else None
 
-    def make_candidate(self, path: list[int]) -> CandidatePath:
-        """Waypoints and cost data of one node path (see CandidatePath)."""
-        region = self.node_region
-        inner = list(path[1:-1])
-        if len(path) >= 2:
-            if (min(path[0], path[1]), max(path[0], path[1])) in self.tube_edges:
-                inner.insert(0, path[0])      # fly the tube vertically from its foot
-            if (min(path[-2], path[-1]), max(path[-2], path[-1])) in self.tube_edges:
-                inner.append(path[-1])        # and leave it vertically at its head
-        waypoints = self.node_position[inner].copy() if inner else np.zeros((0, 3))
-        wp_regions = region[inner].astype(np.int64) if inner else np.zeros(0, np.int64)
-        r_o, r_d = int(region[path[0]]), int(region[path[-1]])
-        # Groups of consecutive waypoints in one region.
-        groups: list[tuple[int, list[int]]] = []
-        for k, r in enumerate(wp_regions):
-            if groups and groups[-1][0] == r:
-                groups[-1][1].append(k)
-            else:
-                groups.append((int(r), [k]))
-        dist = np.zeros(len(groups))
-        group_of = np.zeros(len(wp_regions), dtype=np.int64)
-        for g, (_, members) in enumerate(groups):
-            group_of[members] = g
-        legs = np.linalg.norm(np.diff(waypoints, axis=0), axis=1) if len(inner) > 1 \
+
+class CandidateStore:
+    """Candidate paths of many OD node pairs in flat arrays (what ``candidate_batch`` returns).
+
+    Pair p owns candidates ``pair_first[p] .. pair_first[p] + pair_count[p] - 1``, shortest
+    first; candidate c owns ``path_nodes[path_start[c]:...+path_len[c]]`` (origin node to
+    destination node), its waypoint nodes ``wp_nodes[wp_start[c]:...+wp_len[c]]`` with their
+    cumulative horizontal distance ``wp_cum_m`` [m], its pass-by regions ``cost_regions``
+    and in-region distances ``cost_dist_m`` [m] (``cost_start``, ``cost_len``), and the flags of
+    ``CandidatePath``. Arrays grow by doubling; ``n_pairs`` / ``n_cand`` say how much is used.
+    """
+
+    _PAIR = ('pair_first', 'pair_count')
+    _CAND = ('path_start', 'path_len', 'wp_start', 'wp_len', 'cost_start', 'cost_len',
+             'first_to_cost', 'last_to_cost', 'check_direct', 'dest_node')
+    _FLAT = {'path_nodes': 'path', 'wp_nodes': 'wp', 'wp_cum_m': 'wp', 'cost_regions': 'cost',
+             'cost_dist_m': 'cost'}
+
+    def __init__(self):
+        self.index: dict[int, int] = {}       # pair key -> pair row
+        self.n_pairs = 0
+        self.n_cand = 0
+        self.used = {'path': 0, 'wp': 0, 'cost': 0}
+        bools = ('first_to_cost', 'last_to_cost', 'check_direct')
+        for name in self._PAIR + self._CAND:
+            setattr(self, name, np.zeros(16, dtype=bool if name in bools else np.int64))
+        for name in self._FLAT:
+            setattr(self, name, np.zeros(64, dtype=float if name.endswith('_m') else np.int64))
+
+    @staticmethod
+    def _room(arr: np.ndarray, needed: int) -> np.ndarray:
+        if needed <= arr.size:
+            return arr
+        grown = np.zeros(max(needed, 2 * arr.size), dtype=arr.dtype)
+        grown[:arr.size] = arr
+        return grown
+
+    def append(self, keys: np.ndarray, batch: tuple) -> None:
+        """Add the pairs ``keys`` with their ``candidate_batch`` result."""
+        (pair_count, path_len, wp_len, cost_len, first_to_cost, last_to_cost, check_direct,
+         path_nodes, wp_nodes, wp_cum, cost_regions, cost_dist) = batch
+        p0, c0 = self.n_pairs, self.n_cand
+        p1, c1 = p0 + len(keys), c0 + len(path_len)
+        for name in self._PAIR:
+            setattr(self, name, self._room(getattr(self, name), p1))
+        for name in self._CAND:
+            setattr(self, name, self._room(getattr(self, name), c1))
+        self.pair_count[p0:p1] = pair_count
+        self.pair_first[p0:p1] = c0 + np.concatenate([[0], np.cumsum(pair_count)[:-1]])
+        for kind, lengths, flats in (('path', path_len, {'path_nodes': path_nodes}),
+                                     ('wp', wp_len, {'wp_nodes': wp_nodes, 'wp_cum_m': wp_cum}),
+                                     ('cost', cost_len, {'cost_regions': cost_regions,
+                                                         'cost_dist_m': cost_dist})):
+            u0 = self.used[kind]
+            u1 = u0 + int(lengths.sum())
+            getattr(self, f'{kind}_start')[c0:c1] = u0 + np.concatenate(
+                [[0], np.cumsum(lengths)[:-1]]).astype(np.int64)
+            getattr(self, f'{kind}_len')[c0:c1] = lengths
+            for name, values in flats.items():
+                arr = self._room(getattr(self, name), u1)
+                arr[u0:u1] = values
+                setattr(self, name, arr)
+            self.used[kind] = u1
+        self.first_to_cost[c0:c1] = first_to_cost
+        self.last_to_cost[c0:c1] = last_to_cost
+        self.check_direct[c0:c1] = check_direct
+        ends = self.path_start[c0:c1] + self.path_len[c0:c1] - 1
+        self.dest_node[c0:c1] = self.path_nodes[ends] if c1 > c0 else 0
+        for k, key in enumerate(keys.tolist()):
+            self.index[key] = p0 + k
+        self.n_pairs, self.n_cand = p1, c1
+
+    def subset(self, rows: np.ndarray, keys: np.ndarray) -> 'CandidateStore':
+        """A new store holding only the pairs ``rows`` (with their ``keys``), in that order."""
+        out = CandidateStore()
+        if rows.size == 0:
+            return out
+        counts = self.pair_count[rows]
+        cands = (np.repeat(self.pair_first[rows] - np.concatenate([[0], np.cumsum(counts)[:-1]]),
+                           counts) + np.arange(int(counts.sum())))
+
+        def gather(kind: str, names: tuple[str, ...]) -> list[np.ndarray]:
+            start = getattr(self, f'{kind}_start')[cands]
+            length = getattr(self, f'{kind}_len')[cands]
+            flat = np.repeat(start - np.concatenate([[0], np.cumsum(length)[:-1]]), length) \
+                + np.arange(int(length.sum()))
+            return [length] + [getattr(self, name)[flat] for name in names]
+
+        path_len, path_nodes = gather('path', ('path_nodes',))
+        wp_len, wp_nodes, wp_cum = gather('wp', ('wp_nodes', 'wp_cum_m'))
+        cost_len, cost_regions, cost_dist = gather('cost', ('cost_regions', 'cost_dist_m'))
+        out.append(keys, (counts, path_len, wp_len, cost_len, self.first_to_cost[cands],
+                          self.last_to_cost[cands], self.check_direct[cands], path_nodes,
+                          wp_nodes, wp_cum, cost_regions, cost_dist))
+        return out
+
+    def candidate(self, graph: RoutingGraph, c: int) -> CandidatePath:
+        """Candidate c as a CandidatePath."""
+        nodes = self.path_nodes[self.path_start[c]:self.path_start[c] + self.path_len[c]]
+        wp = self.wp_nodes[self.wp_start[c]:self.wp_start[c] + self.wp_len[c]]
+        waypoints = graph.node_position[wp].copy() if wp.size else np.zeros((0, 3))
+        legs = np.linalg.norm(np.diff(waypoints, axis=0), axis=1) if wp.size > 1 \
             else np.zeros(0)
-        for k, length in enumerate(legs):
-            dist[group_of[k]] += 0.5 * length
-            dist[group_of[k + 1]] += 0.5 * length
-        keep = np.ones(len(groups), dtype=bool)
-        if groups and groups[0][0] == r_o:
-            keep[0] = False
-        if groups and groups[-1][0] == r_d:
-            keep[-1] = False
-        kept = np.flatnonzero(keep)
-        first_to_cost = bool(len(groups) and keep[0])
-        last_to_cost = bool(len(groups) and keep[-1])
-        check_direct = (len(inner) == 0 and r_o != r_d)
+        cost = slice(self.cost_start[c], self.cost_start[c] + self.cost_len[c])
+        dest = int(self.dest_node[c])
         return CandidatePath(
-            nodes=tuple(int(u) for u in path), waypoints=waypoints, waypoint_regions=wp_regions,
-            cost_regions=np.array([groups[g][0] for g in kept], dtype=np.int64),
-            inner_distance_m=dist[kept], first_leg_to_cost=first_to_cost,
-            last_leg_to_cost=last_to_cost, length_m=float(legs.sum()),
-            check_direct=check_direct, fallback_waypoint=self.node_position[path[-1]].copy(),
-            fallback_region=r_d)
+            nodes=tuple(int(u) for u in nodes), waypoints=waypoints,
+            waypoint_regions=graph.node_region[wp].astype(np.int64),
+            cost_regions=self.cost_regions[cost].copy(),
+            inner_distance_m=self.cost_dist_m[cost].copy(),
+            first_leg_to_cost=bool(self.first_to_cost[c]),
+            last_leg_to_cost=bool(self.last_to_cost[c]), length_m=float(legs.sum()),
+            check_direct=bool(self.check_direct[c]),
+            fallback_waypoint=graph.node_position[dest].copy(),
+            fallback_region=int(graph.node_region[dest]))
+
+
+def _batch(graph: RoutingGraph, origins: np.ndarray, destinations: np.ndarray,
+           max_candidates: int, allow_blocked_origin: bool) -> tuple:
+    return kernels.candidate_batch(
+        graph.indptr, graph.indices, graph.weights, graph.edge_tube, graph.node_position,
+        graph.lattice, graph.node_region, graph.blocked, graph.partial, graph.n_regions,
+        np.ascontiguousarray(origins, dtype=np.int64),
+        np.ascontiguousarray(destinations, dtype=np.int64), int(max_candidates),
+        bool(allow_blocked_origin))
 
 
 def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int,
@@ -249,46 +351,49 @@ def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int
         The candidate paths; empty when the origin or destination node is blocked or no open
         path exists.
     """
-    if graph.blocked[destination_node]:
-        return []
-    if graph.blocked[origin_node] and not allow_blocked_origin:
-        return []
-    removed = set(np.flatnonzero(graph.blocked).tolist())
-    removed.discard(origin_node)
-    r_o = int(graph.node_region[origin_node])
-    r_d = int(graph.node_region[destination_node])
-    out: list = []
-    while len(out) < max_candidates:
-        path = graph.shortest_path(origin_node, destination_node, removed)
-        if path is None:
-            break
-        out.append(graph.make_candidate(path))
-        intermediate = {int(graph.node_region[u]) for u in path[1:-1]} - {r_o, r_d}
-        if not intermediate:
-            break
-        for r in intermediate:
-            removed.update(graph.nodes_of_region(r))
-    return out
+    store = CandidateStore()
+    store.append(np.zeros(1, dtype=np.int64),
+                 _batch(graph, np.array([origin_node]), np.array([destination_node]),
+                        max_candidates, allow_blocked_origin))
+    return [store.candidate(graph, c) for c in range(store.n_cand)]
 
 
 class CandidateCache:
     """Candidate paths per (origin node, destination node), valid for one status_version.
 
+    Pairs are computed when first asked for (``lookup``: all missing pairs of a plan at once,
+    in chunks on ``threads`` threads; the kernels release the GIL) and kept until the status
+    changes. When more than ``max_pairs`` are held, the pairs not asked for by the latest
+    ``lookup`` are dropped (memory stays bounded over long runs, whose replans keep asking for
+    new pairs from the aircraft's current regions).
+
     Args:
-        airspace: the airspace (its status_version is checked at every ``get``).
+        airspace: the airspace (its status_version is checked at every call).
         max_candidates: Alg. 1's limit.
         allow_blocked_origin: see ``candidate_paths``.
+        threads: threads for large batches of new pairs (results do not depend on it).
+        max_pairs: pairs held before the unused ones are dropped.
     """
 
+    _CHUNK = 256       # pairs per kernel call when several threads share a batch
+
     def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
-                 allow_blocked_origin: bool = False):
+                 allow_blocked_origin: bool = False, threads: int | None = None,
+                 max_pairs: int = 40_000):
         if int(max_candidates) < 1:
             raise ValueError(f'max_candidates must be >= 1, got {max_candidates!r}')
+        if threads is not None and int(threads) < 1:
+            raise ValueError(f'threads must be >= 1, got {threads!r}')
+        if int(max_pairs) < 1:
+            raise ValueError(f'max_pairs must be >= 1, got {max_pairs!r}')
         self.airspace = airspace
         self.max_candidates = int(max_candidates)
         self.allow_blocked_origin = bool(allow_blocked_origin)
+        self.threads = int(threads) if threads is not None else min(4, os.cpu_count() or 1)
+        self.max_pairs = int(max_pairs)
         self._graph: RoutingGraph | None = None
-        self._paths: dict = {}
+        self.store = CandidateStore()
+        self._lookups = 0
         self.hits = 0
         self.misses = 0
 
@@ -297,19 +402,59 @@ class CandidateCache:
         """The routing graph of the current status (rebuilt when the status changed)."""
         if self._graph is None or self._graph.version != self.airspace.status_version:
             self._graph = RoutingGraph(self.airspace)
-            self._paths = {}
+            self.store = CandidateStore()
         return self._graph
+
+    def _compute(self, graph: RoutingGraph, origins: np.ndarray, destinations: np.ndarray
+                 ) -> tuple:
+        n = origins.size
+        if self.threads == 1 or n < 2 * self._CHUNK:
+            return _batch(graph, origins, destinations, self.max_candidates,
+                          self.allow_blocked_origin)
+        bounds = list(range(0, n, self._CHUNK)) + [n]
+        with ThreadPoolExecutor(max_workers=self.threads) as pool:
+            parts = list(pool.map(
+                lambda ab: _batch(graph, origins[ab[0]:ab[1]], destinations[ab[0]:ab[1]],
+                                  self.max_candidates, self.allow_blocked_origin),
+                zip(bounds[:-1], bounds[1:])))
+        return tuple(np.concatenate([part[k] for part in parts]) for k in range(len(parts[0])))
+
+    def lookup(self, origin_nodes, destination_nodes) -> np.ndarray:
+        """Store rows of the pairs (computing the missing ones), one per given pair.
+
+        Args:
+            origin_nodes, destination_nodes: (P,) routing nodes.
+
+        Returns:
+            (P,) int64 rows into ``self.store`` (valid until the next ``lookup``).
+        """
+        graph = self.graph
+        n_nodes = graph.node_position.shape[0]
+        keys = (np.asarray(origin_nodes, dtype=np.int64) * n_nodes
+                + np.asarray(destination_nodes, dtype=np.int64))
+        unique, inverse = np.unique(keys, return_inverse=True)
+        index = self.store.index
+        rows = np.array([index.get(k, -1) for k in unique.tolist()], dtype=np.int64)
+        missing = np.flatnonzero(rows < 0)
+        self.hits += int(unique.size - missing.size)
+        self.misses += int(missing.size)
+        self._lookups += 1
+        if missing.size:
+            new_keys = unique[missing]
+            if self.store.n_pairs + missing.size > self.max_pairs:
+                keep = rows[rows >= 0]
+                self.store = self.store.subset(keep, unique[rows >= 0])
+                rows[rows >= 0] = np.arange(keep.size)
+            first = self.store.n_pairs
+            self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
+                                                      new_keys % n_nodes))
+            rows[missing] = first + np.arange(missing.size)
+        return rows[inverse.reshape(-1)]
 
     def get(self, origin_node: int, destination_node: int) -> list[CandidatePath]:
         """Cached ``candidate_paths`` for a node pair."""
-        graph = self.graph
-        key = (int(origin_node), int(destination_node))
-        found = self._paths.get(key)
-        if found is None:
-            self.misses += 1
-            found = candidate_paths(graph, key[0], key[1], self.max_candidates,
-                                    self.allow_blocked_origin)
-            self._paths[key] = found
-        else:
-            self.hits += 1
-        return found
+        row = int(self.lookup(np.array([origin_node]), np.array([destination_node]))[0])
+        store = self.store
+        first = int(store.pair_first[row])
+        return [store.candidate(self.graph, c)
+                for c in range(first, first + int(store.pair_count[row]))]

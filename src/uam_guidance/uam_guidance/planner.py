@@ -202,65 +202,67 @@ class _BasePlanner:
 
     # -------------------------------------------------------------- candidates
     def _candidate_table(self, ids, origins, destinations, failures):
-        """Locate, fetch candidates per OD node pair and build the search table."""
+        """Locate, fetch candidates per OD node pair and build the search table.
+
+        Returns a dict: 'rows' (aircraft rows planned), 'cand_index' (n, K) candidate ids in
+        the cache's store (-1 padded), 'cand_regions' / 'cand_dist' (n, K, M) pass-by regions
+        and in-region distances [m] (search.py), 'n_cand' (n,), 'tube_origin', 'regions'.
+        """
         ok, regions, subcells = self._locate(ids, origins, destinations, failures)
         rows = np.flatnonzero(ok)
         graph = self.cache.graph
         o_node = graph.node_of(regions['origin'][rows], subcells['origin'][rows])
         d_node = graph.node_of(regions['destination'][rows], subcells['destination'][rows])
-        n_nodes = graph.node_position.shape[0]
-        pair_keys, pair_inv = np.unique(o_node * n_nodes + d_node, return_inverse=True)
-        pair_cands = [self.cache.get(int(key // n_nodes), int(key % n_nodes))
-                      for key in pair_keys]
-        empty_pair = np.array([len(c) == 0 for c in pair_cands], dtype=bool)
-        for k in np.flatnonzero(empty_pair[pair_inv]):
+        pair_rows = self.cache.lookup(o_node, d_node)
+        store = self.cache.store
+        n_cand = store.pair_count[pair_rows]
+        for k in np.flatnonzero(n_cand == 0):
             row = rows[k]
             failures[int(ids[row])] = (
                 f'aircraft {ids[row]}: no open path from origin {_fmt(origins[row])} m '
                 f'(region R{regions["origin"][row]}) to destination {_fmt(destinations[row])} m '
                 f'(region R{regions["destination"][row]})')
-        keep = ~empty_pair[pair_inv]
-        rows, pair_inv = rows[keep], pair_inv[keep]
-        k_max = max((len(c) for c in pair_cands), default=1) or 1
-        m_max = max((c.cost_regions.size for cs in pair_cands for c in cs), default=0)
-        m_max = max(m_max, 1)
-        n_pairs = len(pair_cands)
-        t_regions = np.full((n_pairs, k_max, m_max), -1, dtype=np.int64)
-        t_dist = np.zeros((n_pairs, k_max, m_max))
-        t_ncand = np.zeros(n_pairs, dtype=np.int64)
-        t_first = np.zeros((n_pairs, k_max, 3))
-        t_last = np.zeros((n_pairs, k_max, 3))
-        t_first_flag = np.zeros((n_pairs, k_max), dtype=bool)
-        t_last_flag = np.zeros((n_pairs, k_max), dtype=bool)
-        t_last_index = np.zeros((n_pairs, k_max), dtype=np.int64)
-        for p, cands in enumerate(pair_cands):
-            t_ncand[p] = len(cands)
-            for k, c in enumerate(cands):
-                m = c.cost_regions.size
-                t_regions[p, k, :m] = c.cost_regions
-                t_dist[p, k, :m] = c.inner_distance_m
-                if m:
-                    t_first[p, k] = c.waypoints[0]
-                    t_last[p, k] = c.waypoints[-1]
-                    t_first_flag[p, k] = c.first_leg_to_cost
-                    t_last_flag[p, k] = c.last_leg_to_cost
-                    t_last_index[p, k] = m - 1
-        cand_regions = t_regions[pair_inv]
-        cand_dist = t_dist[pair_inv]
-        n_cand = t_ncand[pair_inv]
-        if rows.size:
+        keep = n_cand > 0
+        rows, pair_rows, n_cand = rows[keep], pair_rows[keep], n_cand[keep]
+        n = rows.size
+        k_max = max(int(n_cand.max()) if n else 1, 1)
+        slot = np.arange(k_max)
+        valid = slot[None, :] < n_cand[:, None]
+        cand_index = np.where(valid, store.pair_first[pair_rows][:, None] + slot[None, :], -1)
+        safe = np.where(valid, cand_index, 0)
+        cost_len = np.where(valid, store.cost_len[safe], 0)
+        m_max = max(int(cost_len.max()) if n else 0, 1)
+        col = np.arange(m_max)
+        in_cost = col[None, None, :] < cost_len[:, :, None]
+        flat = np.where(in_cost, store.cost_start[safe][:, :, None] + col[None, None, :], 0)
+        cand_regions = np.where(in_cost, store.cost_regions[flat], -1)
+        cand_dist = np.where(in_cost, store.cost_dist_m[flat], 0.0)
+        if n:
+            has_cost = valid & (cost_len > 0)
+            wp_first = store.wp_nodes[np.where(has_cost, store.wp_start[safe], 0)]
+            wp_last = store.wp_nodes[np.where(
+                has_cost, store.wp_start[safe] + store.wp_len[safe] - 1, 0)]
+            t_first = np.where(has_cost[:, :, None], graph.node_position[wp_first], 0.0)
+            t_last = np.where(has_cost[:, :, None], graph.node_position[wp_last], 0.0)
+            first_flag = has_cost & store.first_to_cost[safe]
+            last_flag = has_cost & store.last_to_cost[safe]
             o = origins[rows][:, None, :]
             d = destinations[rows][:, None, :]
-            first_half = 0.5 * np.linalg.norm(t_first[pair_inv] - o, axis=2)
-            last_half = 0.5 * np.linalg.norm(d - t_last[pair_inv], axis=2)
-            cand_dist[:, :, 0] += np.where(t_first_flag[pair_inv], first_half, 0.0)
-            li = t_last_index[pair_inv]
-            a_idx, k_idx = np.meshgrid(np.arange(rows.size), np.arange(k_max), indexing='ij')
-            cand_dist[a_idx, k_idx, li] += np.where(t_last_flag[pair_inv], last_half, 0.0)
-        return {'rows': rows, 'pair_inv': pair_inv, 'pair_cands': pair_cands,
-                'tube_origin': regions['tube_origin'],
+            first_half = 0.5 * np.linalg.norm(t_first - o, axis=2)
+            last_half = 0.5 * np.linalg.norm(d - t_last, axis=2)
+            cand_dist[:, :, 0] += np.where(first_flag, first_half, 0.0)
+            li = np.where(has_cost, cost_len - 1, 0)
+            a_idx, k_idx = np.meshgrid(np.arange(n), slot, indexing='ij')
+            cand_dist[a_idx, k_idx, li] += np.where(last_flag, last_half, 0.0)
+        return {'rows': rows, 'cand_index': cand_index, 'tube_origin': regions['tube_origin'],
                 'cand_regions': cand_regions, 'cand_dist': cand_dist, 'n_cand': n_cand,
                 'regions': regions}
+
+    def _candidates_of(self, table, i) -> list:
+        """The CandidatePath objects of table row i (for methods that need whole paths)."""
+        graph = self.cache.graph
+        return [self.cache.store.candidate(graph, int(c)) for c in table['cand_index'][i]
+                if c >= 0]
 
     # -------------------------------------------------------------- output
     def _waypoints(self, origins, destinations, xyz, wp_regions):
@@ -286,33 +288,61 @@ class _BasePlanner:
         return out
 
     def _build_paths(self, ids, origins, destinations, table, choice, paths):
-        """Fill ``paths`` for the chosen candidates (grouped per OD pair and candidate)."""
-        rows, pair_inv = table['rows'], table['pair_inv']
+        """Fill ``paths`` for the chosen candidates (all aircraft at once).
+
+        The waypoints are what ``_waypoints`` gives each aircraft for its candidate, computed
+        with the same arithmetic over flat arrays (one row per waypoint of every aircraft).
+        """
+        rows = table['rows']
         if rows.size == 0:
             return
-        group = pair_inv * (int(choice.max()) + 1) + choice
-        order = np.argsort(group, kind='stable')
-        bounds = np.flatnonzero(np.diff(group[order])) + 1
-        for members in np.split(order, bounds):
-            cand = table['pair_cands'][pair_inv[members[0]]][choice[members[0]]]
-            r = rows[members]
-            xyz, wp_regions = cand.waypoints, cand.waypoint_regions
-            if cand.check_direct:
-                cut = self.airspace.segment_cuts_closed(origins[r], destinations[r])
-                if cut.any():
-                    # Straight leg would cut a closed cell: go through the destination node.
-                    for sel, (x, reg) in ((~cut, (xyz, wp_regions)),
-                                          (cut, (cand.fallback_waypoint[None],
-                                                 np.array([cand.fallback_region])))):
-                        rr = r[sel]
-                        if rr.size:
-                            wps = self._waypoints(origins[rr], destinations[rr], x, reg)
-                            for k, row in enumerate(rr):
-                                paths[int(ids[row])] = PlannedPath(wps[k], reg.copy())
-                    continue
-            wps = self._waypoints(origins[r], destinations[r], xyz, wp_regions)
-            for k, row in enumerate(r):
-                paths[int(ids[row])] = PlannedPath(wps[k], wp_regions.copy())
+        store = self.cache.store
+        graph = self.cache.graph
+        airspace = self.airspace
+        cand = table['cand_index'][np.arange(rows.size), choice]
+        o, d = origins[rows], destinations[rows]
+        count = store.wp_len[cand].copy()
+        start = store.wp_start[cand]
+        fallback = np.zeros(rows.size, dtype=bool)
+        direct = np.flatnonzero(store.check_direct[cand])
+        if direct.size:
+            # Straight leg would cut a closed cell: go through the destination node.
+            fallback[direct] = airspace.segment_cuts_closed(o[direct], d[direct])
+            count[fallback] = 1
+        offsets = np.concatenate([[0], np.cumsum(count)])
+        total_w = int(offsets[-1])
+        owner = np.repeat(np.arange(rows.size), count)
+        j = np.arange(total_w) - offsets[owner]
+        flat = start[owner] + j
+        nodes = np.where(fallback[owner], store.dest_node[cand][owner],
+                         store.wp_nodes[np.where(fallback[owner], 0, flat)])
+        cum = np.where(fallback[owner], 0.0, store.wp_cum_m[np.where(fallback[owner], 0, flat)])
+        xyz = graph.node_position[nodes]
+        wp_regions = graph.node_region[nodes].astype(np.int64)
+        has = count > 0
+        first_xyz = xyz[np.where(has, offsets[:-1], 0)] if total_w else np.zeros((rows.size, 3))
+        last_xyz = xyz[np.where(has, offsets[1:] - 1, 0)] if total_w else np.zeros((rows.size, 3))
+        first = np.linalg.norm(first_xyz[:, :2] - o[:, :2], axis=1)
+        last = np.linalg.norm(d[:, :2] - last_xyz[:, :2], axis=1)
+        inner_end = cum[np.where(has, offsets[1:] - 1, 0)] if total_w else np.zeros(rows.size)
+        total = first + inner_end + last
+        frac = np.divide(first[owner] + cum, total[owner], out=np.zeros(total_w),
+                         where=total[owner] > 0)
+        z = o[owner, 2] + frac * (d[owner, 2] - o[owner, 2])
+        layer = airspace.region_layer[wp_regions]
+        xyz[:, 2] = np.clip(z, airspace.layer_z_min_m[layer], airspace.layer_z_max_m[layer])
+        # Per aircraft: origin, its waypoints, destination.
+        out = np.empty((total_w + 2 * rows.size, 3))
+        base = offsets[:-1] + 2 * np.arange(rows.size)
+        out[base] = o
+        out[base + count + 1] = d
+        out[np.repeat(base + 1, count) + j] = xyz
+        bounds = (base.tolist(), (base + count + 2).tolist())
+        region_bounds = offsets.tolist()
+        for k, row in enumerate(rows.tolist()):
+            paths[int(ids[row])] = PlannedPath(
+                out[bounds[0][k]:bounds[1][k]],
+                wp_regions[region_bounds[k]:region_bounds[k + 1]])
         self._complete_tube_moves(ids, origins, table['tube_origin'], paths)
 
     def _complete_tube_moves(self, ids, origins, tube_origin, paths):
@@ -465,7 +495,7 @@ class PredictivePlanner(FastPlanner):
         chosen = {}
         best_cost = 0.0
         for i in order:
-            cands = table['pair_cands'][table['pair_inv'][i]]
+            cands = self._candidates_of(table, i)
             row = rows[i]
             best_k, best_cost = 0, np.inf
             for k, cand in enumerate(cands):

@@ -51,6 +51,77 @@ class Traffic:
     spawned: np.ndarray      # ids that became active at this step (subset of ids)
 
 
+def _close_pairs(a: np.ndarray, b: np.ndarray | None, clearance2: float,
+                 radius_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Index pairs (i into a, j into b; or i < j within a when b is None) whose squared
+    distance, computed as ``einsum('ij,ij->i')`` of the offset, is below ``clearance2``.
+
+    A k-d tree proposes the pairs within a slightly larger radius; the exact test decides.
+    """
+    from scipy.spatial import cKDTree
+    search_m = radius_m * (1.0 + 1e-9) + 1e-9
+    tree_a = cKDTree(a)
+    if b is None:
+        pairs = tree_a.query_pairs(search_m, output_type='ndarray')
+        i, j = pairs[:, 0], pairs[:, 1]
+        offset = a[j] - a[i]
+    else:
+        matrix = tree_a.sparse_distance_matrix(cKDTree(b), search_m, output_type='ndarray')
+        i, j = matrix['i'].astype(np.int64), matrix['j'].astype(np.int64)
+        offset = a[i] - b[j]
+    close = np.einsum('ij,ij->i', offset, offset) < clearance2
+    return i[close], j[close]
+
+
+def clearance_conflicts(occupied: np.ndarray, origins: np.ndarray, clearance_m: float
+                        ) -> np.ndarray:
+    """Which due departures must wait (step 1 of the module docstring).
+
+    Departure k (in the given order) waits when an occupied position, or the origin of an
+    earlier departure of the list that was cleared, lies closer than the clearance.
+
+    Args:
+        occupied: (N, 3) positions of the active aircraft [m].
+        origins: (M, 3) origins of the due departures, in the order they are considered [m].
+        clearance_m: the departure clearance [m], > 0.
+
+    Returns:
+        (M,) bool, True = waits.
+    """
+    m = origins.shape[0]
+    blocked = np.zeros(m, dtype=bool)
+    if m == 0:
+        return blocked
+    clearance2 = clearance_m * clearance_m
+    if len(occupied):
+        if m * len(occupied) <= 2_000_000:
+            rows = max(1, 2_000_000 // len(occupied))
+            for start in range(0, m, rows):
+                part = origins[start:start + rows]
+                offset = (occupied[None, :, :] - part[:, None, :]).reshape(-1, 3)
+                d2 = np.einsum('ij,ij->i', offset, offset).reshape(len(part), -1)
+                blocked[start:start + len(part)] = (d2 < clearance2).any(axis=1)
+        else:
+            i, _ = _close_pairs(origins, occupied, clearance2, clearance_m)
+            blocked[i] = True
+    if m > 1:
+        if m <= 64:
+            offset = (origins[None, :, :] - origins[:, None, :]).reshape(-1, 3)
+            close = (np.einsum('ij,ij->i', offset, offset) < clearance2).reshape(m, m)
+            first, second = np.nonzero(np.triu(close, 1))
+        else:
+            first, second = _close_pairs(origins, None, clearance2, clearance_m)
+        if first.size:
+            # Sequential only over the departures that conflict with an earlier one.
+            earlier: dict[int, list[int]] = {}
+            for a, b in zip(first.tolist(), second.tolist()):
+                earlier.setdefault(max(a, b), []).append(min(a, b))
+            for k in sorted(earlier):
+                if not blocked[k] and any(not blocked[e] for e in earlier[k]):
+                    blocked[k] = True
+    return blocked
+
+
 class Simulation:
     """The simulated world of one scenario and seed."""
 
@@ -141,20 +212,14 @@ class Simulation:
         if not due:
             return np.zeros(0, dtype=np.int64)
         clearance = self.scenario.demand.departure_clearance_m
-        cleared, waiting = [], []
         if clearance > 0:
-            occupied = self.positions[self.active_ids]
-            clearance2 = clearance * clearance
-            for aircraft_id in due:
-                origin = self.flights.origins[aircraft_id]
-                offset = occupied - origin
-                if len(offset) and np.min(np.einsum('ij,ij->i', offset, offset)) < clearance2:
-                    waiting.append(aircraft_id)
-                    continue
-                cleared.append(aircraft_id)
-                occupied = np.vstack([occupied, origin])
+            due_ids = np.array(due, dtype=np.int64)
+            blocked = clearance_conflicts(self.positions[self.active_ids],
+                                          self.flights.origins[due_ids], clearance)
+            cleared = due_ids[~blocked].tolist()
+            waiting = due_ids[blocked].tolist()
         else:
-            cleared = due
+            cleared, waiting = due, []
         self._waiting = waiting
         ids = np.array(sorted(cleared), dtype=np.int64)
         self.status[ids] = ACTIVE
@@ -348,8 +413,7 @@ class InProcessController:
 
     def on_spawn(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray) -> None:
         """New flights: direct route to the agents, flight plans to guidance."""
-        for aircraft_id, origin, destination in zip(ids.tolist(), origins, destinations):
-            self.agents.set_path(aircraft_id, np.vstack([origin, destination]), revision=0)
+        self.agents.set_paths(ids, list(np.stack([origins, destinations], axis=1)), revision=0)
         if self.guidance is not None:
             self.guidance.add_flights(ids, origins, destinations)
 
@@ -362,10 +426,9 @@ class InProcessController:
                 self.plan_ms_total += float(result.plan_ms)
                 self.plan_failures += len(result.failures)
                 revision = int(self.guidance.revision)
-                for aircraft_id in sorted(result.paths):
-                    if self.agents.has(aircraft_id):
-                        self.agents.set_path(aircraft_id, result.paths[aircraft_id].waypoints,
-                                             revision=revision)
+                ids = [i for i in sorted(result.paths) if self.agents.has(i)]
+                self.agents.set_paths(ids, [result.paths[i].waypoints for i in ids],
+                                      revision=revision)
         commands, excluded = self.agents.commands(traffic.ids, traffic.ids, traffic.positions,
                                                   traffic.velocities)
         if excluded:
