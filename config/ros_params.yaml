@@ -7,6 +7,9 @@
     planner: fast
     replan_period_s: 60.0
     replan_on_new_flights: true
+    replan_scope: all
+    affected_by_new_flights: false
+    asynchronous_replans: false
     airspace.rings: 2
     airspace.region_radius_m: 250.0
     airspace.layer_z_m:

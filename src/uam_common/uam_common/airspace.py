@@ -31,6 +31,7 @@ counter-clockwise one, i.e. angle intervals are half-open ``[60 s - 30, 60 s + 3
 centre point itself belongs to sub-cell 0.
 """
 
+import copy
 from dataclasses import dataclass
 import math
 
@@ -396,6 +397,20 @@ class Airspace:
     def status_version(self) -> int:
         """Bumped at every change of closures or capacities."""
         return self._status.version
+
+    def snapshot(self) -> 'Airspace':
+        """A copy whose status (closures, capacities, version) is frozen at this moment.
+
+        The geometry and the graph are shared (never modified); the status arrays are copied,
+        so a planner working on the snapshot in another thread sees one consistent status while
+        the live airspace changes.
+        """
+        view = copy.copy(self)
+        view._status = _Status(closed_regions=self._status.closed_regions.copy(),
+                               closed_subcells=self._status.closed_subcells.copy(),
+                               critical_accumulation=self._status.critical_accumulation.copy(),
+                               version=self._status.version)
+        return view
 
     def _region_ids(self, region_ids, what: str) -> np.ndarray:
         ids = np.atleast_1d(np.asarray(region_ids))

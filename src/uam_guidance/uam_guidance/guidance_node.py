@@ -46,6 +46,12 @@ PARAMETERS = {
     'replan_on_new_flights': (True, 'replan when new flights become active'),
     'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
                              "'{improvement_passes: 3, allow_closed_origin: true}'"),
+    'replan_scope': ('all', "'all' (every active aircraft at every trigger, the paper's) or "
+                            "'incremental' (new flights and touched aircraft only)"),
+    'affected_by_new_flights': (False, "with 'incremental': also replan the aircraft sharing "
+                                       "a cell with a new flight's path"),
+    'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
+                                    'time); false plans within the traffic callback (lock-step)'),
 }
 
 
@@ -65,7 +71,10 @@ class GuidanceNode(Node):
         self.manager = GuidanceManager(
             self.airspace, make_planner(self.method, self.airspace, **planner_params),
             replan_period_s=float(values['replan_period_s']),
-            replan_on_new_flights=bool(values['replan_on_new_flights']))
+            replan_on_new_flights=bool(values['replan_on_new_flights']),
+            replan_scope=str(values['replan_scope']),
+            affected_by_new_flights=bool(values['affected_by_new_flights']),
+            asynchronous=bool(values['asynchronous_replans']))
         self.plans = {}            # id -> (origin, destination)
         self.known = set()         # ids handed to the manager
         self.pending = collections.deque()

@@ -11,11 +11,32 @@ Replan triggers (any one):
     * the airspace status changed (closure start or end, capacity, any ``set_*`` call);
     * ``request_replan`` was called.
 
+Replan scope (``replan_scope``):
+    * 'all' (the default; the paper's method): every trigger replans every active aircraft from
+      its current position;
+    * 'incremental': 'new flights' / 'aircraft without path' plan only those aircraft, and an
+      'airspace status' change only the aircraft whose predicted regions (the pass-by regions
+      still ahead of them on their current path, or the region they are in) the change
+      touches; each time against the others' current paths, which stay as they are (Alg. 4
+      continued from the fixed aircraft's cells). 'first plan', 'period' and 'request' still
+      replan every aircraft, so the periodic replan of the paper keeps re-optimising the whole
+      fleet. With ``affected_by_new_flights``, the aircraft that share an Alg. 3 cell (column,
+      region) with a new flight's chosen path are re-chosen with it.
+
+Asynchronous mode (``asynchronous=True``, for real time): ``update`` never waits for a plan. A
+triggered replan is computed in a worker thread on a ``snapshot()`` of the airspace and the
+positions of that step; its result is applied and returned by the first ``update`` after it is
+ready (so a new path snapshot is used from the step after it is ready), and triggers that fire
+meanwhile start the next one. The synchronous default plans within ``update`` (lock-step runs
+and the batch runner: deterministic).
+
 Closures: a ``Closure`` is active for ``start_s <= t < end_s``. The manager closes what an active
 closure covers and reopens it when no active closure covers it any more; it never reopens a region
 or sub-cell that was already closed by someone else when the closure started.
 """
 
+from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 import math
 
@@ -61,8 +82,139 @@ class Closure:
         return [(int(r), int(s)) for r in self.region_ids for s in self.subcells]
 
 
+REPLAN_SCOPES = ('all', 'incremental')
+
+# Aircraft ids below this are kept in dense per-id arrays (the simulator numbers its flights
+# 0..F-1); larger ids still work, but are planned as 'all' would (never as a background).
+_DENSE_IDS = 1 << 22
+
+
+class _PassByTable:
+    """Per aircraft id: the Alg. 3 pass-by cells of its current path and how far it got."""
+
+    def __init__(self):
+        self.regions = np.full((0, 1), -1, dtype=np.int64)    # (ids, M) -1 padded
+        self.dist_m = np.zeros((0, 1))
+        self.progress = np.zeros(0, dtype=np.int64)          # first pass-by region ahead
+        self.valid = np.zeros(0, dtype=bool)
+
+    def _room(self, max_id: int, width: int) -> None:
+        rows, cols = self.regions.shape
+        if max_id < rows and width <= cols:
+            return
+        new_rows = max(rows, max_id + 1, 2 * rows if max_id >= rows else rows)
+        new_cols = max(cols, width)
+        regions = np.full((new_rows, new_cols), -1, dtype=np.int64)
+        dist = np.zeros((new_rows, new_cols))
+        regions[:rows, :cols] = self.regions
+        dist[:rows, :cols] = self.dist_m
+        self.regions, self.dist_m = regions, dist
+        self.progress = np.concatenate([self.progress, np.zeros(new_rows - rows, np.int64)])
+        self.valid = np.concatenate([self.valid, np.zeros(new_rows - rows, dtype=bool)])
+
+    def set(self, ids: np.ndarray, regions: np.ndarray, dist_m: np.ndarray) -> None:
+        dense = (ids >= 0) & (ids < _DENSE_IDS)
+        ids, regions, dist_m = ids[dense], regions[dense], dist_m[dense]
+        if ids.size == 0:
+            return
+        self._room(int(ids.max()), regions.shape[1])
+        self.regions[ids] = -1
+        self.dist_m[ids] = 0.0
+        self.regions[ids, :regions.shape[1]] = regions
+        self.dist_m[ids, :regions.shape[1]] = dist_m
+        self.progress[ids] = 0
+        self.valid[ids] = True
+
+    def clear(self, ids: np.ndarray) -> None:
+        ids = ids[(ids >= 0) & (ids < self.valid.size)]
+        self.valid[ids] = False
+
+    def tracked(self, ids: np.ndarray) -> np.ndarray:
+        """(N,) bool: ids with known pass-by cells."""
+        out = np.zeros(ids.size, dtype=bool)
+        inside = (ids >= 0) & (ids < self.valid.size)
+        out[inside] = self.valid[ids[inside]]
+        return out
+
+    def remaining(self, ids: np.ndarray, current_regions: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray]:
+        """Advance each aircraft's progress to its current region, then its cells ahead.
+
+        An aircraft in the k-th pass-by region (looked for among the next 4) has the cells
+        after it ahead: a replan from there would leave its origin region out, as Alg. 3 does.
+
+        Returns:
+            (regions (N, M), distances (N, M) [m]) shifted to start at the cells ahead.
+        """
+        width = self.regions.shape[1]
+        progress = self.progress[ids]
+        for offset in range(3, -1, -1):
+            col = np.minimum(progress + offset, width - 1)
+            hit = ((progress + offset < width) & (self.regions[ids, col] == current_regions)
+                   & (current_regions >= 0))
+            progress = np.where(hit, progress + offset + 1, progress)
+        self.progress[ids] = progress
+        cols = progress[:, None] + np.arange(width)[None, :]
+        inside = cols < width
+        safe = np.where(inside, cols, 0)
+        regions = np.where(inside, self.regions[ids[:, None], safe], -1)
+        dist = np.where(inside, self.dist_m[ids[:, None], safe], 0.0)
+        return regions, dist
+
+
+class _IdFlags:
+    """A set of aircraft ids with vectorised membership (dense flags, a set for odd ids)."""
+
+    def __init__(self):
+        self.flags = np.zeros(0, dtype=bool)
+        self.other: set = set()
+
+    def add(self, ids: np.ndarray) -> None:
+        dense = (ids >= 0) & (ids < _DENSE_IDS)
+        if dense.any():
+            top = int(ids[dense].max())
+            if top >= self.flags.size:
+                grown = np.zeros(max(top + 1, 2 * self.flags.size), dtype=bool)
+                grown[:self.flags.size] = self.flags
+                self.flags = grown
+            self.flags[ids[dense]] = True
+        self.other.update(int(i) for i in ids[~dense])
+
+    def discard(self, ids: np.ndarray) -> None:
+        inside = (ids >= 0) & (ids < self.flags.size)
+        self.flags[ids[inside]] = False
+        self.other.difference_update(int(i) for i in ids[~inside])
+
+    def contains(self, ids: np.ndarray) -> np.ndarray:
+        out = np.zeros(ids.size, dtype=bool)
+        inside = (ids >= 0) & (ids < self.flags.size)
+        out[inside] = self.flags[ids[inside]]
+        if self.other:
+            rest = np.flatnonzero(~inside)
+            out[rest] = [int(i) in self.other for i in ids[rest]]
+        return out
+
+
+@dataclass
+class _Job:
+    """One replan: its inputs, and the result once computed."""
+
+    time_s: float
+    reasons: list
+    ids: np.ndarray                 # the aircraft planned
+    positions: np.ndarray
+    destinations: np.ndarray
+    unknown: np.ndarray             # active ids without a flight plan
+    version: int                    # airspace status_version the plan sees
+    status: tuple                   # (closed_regions, closed_subcells, N_cr) at that time
+    background: tuple | None
+    background_ids: np.ndarray
+    future: Future | None = None
+    result: PlanResult | None = None
+
+
 class GuidanceManager:
-    """Decides when to replan and plans every active aircraft from its current position.
+    """Decides when to replan and plans the active aircraft from their current positions.
 
     Args:
         airspace: the airspace whose status the closures change.
@@ -70,23 +222,40 @@ class GuidanceManager:
         replan_period_s: periodic replanning interval [s]; inf = never periodically.
         replan_on_new_flights: replan when flights are added / become active without a path.
         closures: the closure schedule.
+        replan_scope: 'all' (default) or 'incremental' (module docstring); 'incremental'
+            needs a planner that plans against a background ('fast'), else ValueError.
+        affected_by_new_flights: with 'incremental', also re-choose the aircraft that share an
+            Alg. 3 cell with a new flight's path.
+        asynchronous: plan in a worker thread, never blocking ``update`` (module docstring).
 
     Attributes:
         revision: bumped at every replan that produced at least one path.
         paths: aircraft id -> latest PlannedPath.
         last_result: the latest PlanResult (or None).
-        last_replan_s: time of the latest replan [s] (or None).
+        last_replan_s: time of the latest replan [s] (or None); in asynchronous mode, the time
+            whose positions the latest started replan used.
         replan_reasons: the triggers of the latest replan.
+        replanned_aircraft: how many aircraft the latest replan planned.
     """
 
     def __init__(self, airspace: Airspace, planner: Planner, replan_period_s: float = 60.0,
-                 replan_on_new_flights: bool = True, closures=()):
+                 replan_on_new_flights: bool = True, closures=(), replan_scope: str = 'all',
+                 affected_by_new_flights: bool = False, asynchronous: bool = False):
         if not replan_period_s > 0:
             raise ValueError(f'replan_period_s must be > 0, got {replan_period_s!r}')
+        if replan_scope not in REPLAN_SCOPES:
+            raise ValueError(f'replan_scope must be one of {", ".join(REPLAN_SCOPES)}, got '
+                             f'{replan_scope!r}')
+        if replan_scope == 'incremental' and not getattr(planner, 'supports_background', False):
+            raise ValueError(f"replan_scope 'incremental' needs a planner that plans against a "
+                             f"background ('fast'), got {getattr(planner, 'name', planner)!r}")
         self.airspace = airspace
         self.planner = planner
         self.replan_period_s = float(replan_period_s)
         self.replan_on_new_flights = bool(replan_on_new_flights)
+        self.replan_scope = replan_scope
+        self.affected_by_new_flights = bool(affected_by_new_flights)
+        self.asynchronous = bool(asynchronous)
         self.closures = list(closures)
         for k, closure in enumerate(self.closures):
             if not isinstance(closure, Closure):
@@ -100,13 +269,18 @@ class GuidanceManager:
         self.last_result: PlanResult | None = None
         self.last_replan_s: float | None = None
         self.replan_reasons: list[str] = []
+        self.replanned_aircraft = 0
         self._destinations: dict[int, np.ndarray] = {}
         self._origins: dict[int, np.ndarray] = {}
         self._new_flights = False
         self._requested = False
         self._planned_version: int | None = None
+        self._planned_status: tuple | None = None
         self._owned: set = set()       # cells the schedule closed (and may reopen)
-        self._seen: set = set()        # ids included in a plan (planned or failed)
+        self._seen = _IdFlags()        # ids included in a plan (planned or failed)
+        self._pass_by = _PassByTable()
+        self._job: _Job | None = None
+        self._worker: ThreadPoolExecutor | None = None
 
     # ------------------------------------------------------------------ flights
     def add_flights(self, ids, origins, destinations) -> None:
@@ -117,19 +291,21 @@ class GuidanceManager:
         if o.shape[0] != ids.size or d.shape[0] != ids.size:
             raise ValueError(f'add_flights: {ids.size} ids but {o.shape[0]} origins and '
                              f'{d.shape[0]} destinations')
-        for k, fid in enumerate(ids):
-            self._destinations[int(fid)] = d[k].copy()
-            self._origins[int(fid)] = o[k].copy()
+        for k, fid in enumerate(ids.tolist()):
+            self._destinations[fid] = d[k].copy()
+            self._origins[fid] = o[k].copy()
         if ids.size:
             self._new_flights = True
 
     def remove_flights(self, ids) -> None:
         """Arrived or cancelled flights."""
-        for fid in np.atleast_1d(np.asarray(ids)).astype(np.int64):
-            self._destinations.pop(int(fid), None)
-            self._origins.pop(int(fid), None)
-            self.paths.pop(int(fid), None)
-            self._seen.discard(int(fid))
+        ids = np.atleast_1d(np.asarray(ids)).astype(np.int64)
+        for fid in ids.tolist():
+            self._destinations.pop(fid, None)
+            self._origins.pop(fid, None)
+            self.paths.pop(fid, None)
+        self._seen.discard(ids)
+        self._pass_by.clear(ids)
 
     def destination_of(self, aircraft_id: int) -> np.ndarray | None:
         """(3,) destination of a known flight [m], or None."""
@@ -174,14 +350,59 @@ class GuidanceManager:
             positions: (N, 3) their current positions [m] (the new origins).
 
         Returns:
-            The PlanResult of the replan, or None when no replan happened. Active aircraft
-            without a known flight appear in its failures.
+            The PlanResult of the replan, or None when no replan happened (asynchronous: of
+            the replan that became ready since the last call). Active aircraft without a known
+            flight appear in its failures.
         """
         ids = np.atleast_1d(np.asarray(active_ids)).astype(np.int64)
         pos = np.asarray(positions, dtype=float).reshape(-1, 3) if ids.size else np.zeros((0, 3))
         if pos.shape[0] != ids.size:
             raise ValueError(f'update: {ids.size} active ids but {pos.shape[0]} positions')
         self.apply_closures(time_s)
+        finished = None
+        if self._job is not None and self._job.future is not None and self._job.future.done():
+            finished = self._finish(self._job)
+        if self._job is not None:
+            return finished                  # a replan is still running: triggers wait
+        reasons = self._reasons(time_s, ids)
+        if not reasons or ids.size == 0:
+            return finished
+        job = self._start(time_s, reasons, ids, pos)
+        if not self.asynchronous:
+            job.result = self._run(job)
+            return self._finish(job)
+        self._job = job
+        if self._worker is None:
+            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='replan')
+        job.future = self._worker.submit(self._run, job)
+        return finished
+
+    def busy(self) -> bool:
+        """True while an asynchronous replan is running (or waits to be applied)."""
+        return self._job is not None
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the running asynchronous replan to be ready (applied at the next update).
+
+        Returns:
+            True when no replan is running any more.
+        """
+        job = self._job
+        if job is None or job.future is None:
+            return True
+        try:
+            job.future.result(timeout=timeout_s)
+        except FutureTimeout:
+            return False
+        return True
+
+    def close(self) -> None:
+        """Stop the worker thread (after the running replan)."""
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
+            self._worker = None
+
+    def _reasons(self, time_s: float, ids: np.ndarray) -> list[str]:
         reasons = []
         if self.last_replan_s is None:
             reasons.append('first plan')
@@ -190,29 +411,132 @@ class GuidanceManager:
         if self.replan_on_new_flights:
             if self._new_flights:
                 reasons.append('new flights')
-            elif any(int(i) not in self._seen for i in ids):
+            elif ids.size and not self._seen.contains(ids).all():
                 reasons.append('aircraft without path')
         if self._planned_version is not None \
                 and self.airspace.status_version != self._planned_version:
             reasons.append('airspace status')
         if self._requested:
             reasons.append('request')
-        if not reasons or ids.size == 0:
-            return None
-        known = np.array([int(i) in self._destinations for i in ids], dtype=bool)
-        dest = np.array([self._destinations[int(i)] for i in ids[known]]).reshape(-1, 3)
-        result = self.planner.plan(ids[known], pos[known], dest, time_s=time_s)
-        for fid in ids[~known]:
+        return reasons
+
+    def _status(self) -> tuple:
+        return (self.airspace.closed_regions.copy(), self.airspace.closed_subcells.copy(),
+                self.airspace.critical_accumulation.copy())
+
+    def _changed_regions(self) -> np.ndarray:
+        """Regions whose closure or N_cr changed since the latest plan."""
+        if self._planned_status is None:
+            return np.arange(self.airspace.n_regions)
+        closed, subcells, ncr = self._planned_status
+        now_closed, now_sub, now_ncr = self._status()
+        return np.flatnonzero((closed != now_closed) | (subcells != now_sub).any(axis=1)
+                              | (ncr != now_ncr))
+
+    def _start(self, time_s: float, reasons: list, ids: np.ndarray, pos: np.ndarray) -> _Job:
+        """Choose the aircraft to plan and consume the triggers."""
+        known = np.array([i in self._destinations for i in ids.tolist()], dtype=bool)
+        unknown = ids[~known]
+        plan_rows = np.flatnonzero(known)
+        background = None
+        background_ids = np.zeros(0, dtype=np.int64)
+        full = {'first plan', 'period', 'request'} & set(reasons)
+        if self.replan_scope == 'incremental' and not full:
+            tracked = self._pass_by.tracked(ids) & known
+            chosen = known & ~self._seen.contains(ids)
+            if 'airspace status' in reasons:
+                changed = self._changed_regions()
+                rows = np.flatnonzero(tracked)
+                current = self.airspace.region_of(pos[rows])
+                ahead, _ = self._pass_by.remaining(ids[rows], current)
+                touched = (np.isin(ahead, changed).any(axis=1) | np.isin(current, changed))
+                chosen[rows[touched]] = True
+            bg_rows = np.flatnonzero(tracked & ~chosen)
+            if self.affected_by_new_flights and chosen.any() and bg_rows.size:
+                chosen |= self._sharing_cells(ids, pos, chosen, bg_rows)
+                bg_rows = np.flatnonzero(tracked & ~chosen)
+            if bg_rows.size:
+                current = self.airspace.region_of(pos[bg_rows])
+                background = self._pass_by.remaining(ids[bg_rows], current)
+                background_ids = ids[bg_rows]
+            else:
+                background = (np.full((0, 1), -1, dtype=np.int64), np.zeros((0, 1)))
+            plan_rows = np.flatnonzero(chosen)
+        plan_ids = ids[plan_rows]
+        dest = np.array([self._destinations[i] for i in plan_ids.tolist()]).reshape(-1, 3)
+        job = _Job(time_s=float(time_s), reasons=reasons, ids=plan_ids,
+                   positions=pos[plan_rows].copy(), destinations=dest, unknown=unknown,
+                   version=self.airspace.status_version, status=self._status(),
+                   background=background, background_ids=background_ids)
+        # Triggers are consumed when a replan starts (asynchronous: while it runs).
+        self._seen.add(ids)
+        self.last_replan_s = float(time_s)
+        self._planned_version = job.version
+        self._planned_status = job.status
+        self._new_flights = False
+        self._requested = False
+        return job
+
+    def _sharing_cells(self, ids, pos, chosen, bg_rows) -> np.ndarray:
+        """Background aircraft that share an Alg. 3 cell with the chosen ones' planned paths.
+
+        The chosen aircraft's cells are those of a plan of them alone against the background
+        (a trial); the ones sharing a (column, region) with it are re-chosen with them.
+        """
+        rows = np.flatnonzero(chosen)
+        current = self.airspace.region_of(pos[bg_rows])
+        bg = self._pass_by.remaining(ids[bg_rows], current)
+        dest = np.array([self._destinations[i] for i in ids[rows].tolist()]).reshape(-1, 3)
+        self._use_airspace()
+        trial = self.planner.plan(ids[rows], pos[rows], dest, background=bg)
+        out = np.zeros(ids.size, dtype=bool)
+        if trial.pass_by_regions is None or trial.pass_by_regions.size == 0:
+            return out
+        n_regions = self.airspace.n_regions
+        cells = trial.pass_by_regions
+        cols = np.broadcast_to(np.arange(cells.shape[1]), cells.shape)
+        keys = np.unique((cols * n_regions + cells)[cells >= 0])
+        bg_cells = bg[0]
+        bg_cols = np.broadcast_to(np.arange(bg_cells.shape[1]), bg_cells.shape)
+        bg_keys = np.where(bg_cells >= 0, bg_cols * n_regions + bg_cells, -1)
+        out[bg_rows[np.isin(bg_keys, keys).any(axis=1)]] = True
+        return out
+
+    def _use_airspace(self) -> None:
+        """Asynchronous: the planner works on a snapshot (the live status may change meanwhile);
+        synchronous: on the live airspace itself."""
+        self.planner.use_airspace(self.airspace.snapshot() if self.asynchronous
+                                  else self.airspace)
+
+    def _run(self, job: _Job) -> PlanResult:
+        """The plan itself (in the worker thread when asynchronous)."""
+        self._use_airspace()
+        return self.planner.plan(job.ids, job.positions, job.destinations, time_s=job.time_s,
+                                 background=job.background)
+
+    def _finish(self, job: _Job) -> PlanResult:
+        """Apply a computed replan (main thread)."""
+        self._job = None
+        result = job.result if job.future is None else job.future.result()
+        for fid in job.unknown.tolist():
             result.failures[int(fid)] = (f'aircraft {fid}: active but has no flight plan '
                                          '(destination unknown to guidance)')
+        if self.asynchronous:
+            # Aircraft that arrived (or were removed) while the plan ran keep no path.
+            gone = [i for i in result.paths if i not in self._destinations]
+            for i in gone:
+                del result.paths[i]
         self.paths.update(result.paths)
-        self._seen.update(int(i) for i in ids)
+        if result.planned_ids is not None:
+            keep = np.array([i in self._destinations for i in result.planned_ids.tolist()],
+                            dtype=bool)
+            self._pass_by.set(result.planned_ids[keep], result.pass_by_regions[keep],
+                              result.pass_by_dist_m[keep])
         if result.paths:
             self.revision += 1
         self.last_result = result
-        self.last_replan_s = float(time_s)
-        self.replan_reasons = reasons
-        self._planned_version = self.airspace.status_version
-        self._new_flights = False
-        self._requested = False
+        self.replan_reasons = job.reasons
+        self.replanned_aircraft = int(job.ids.size)
+        result.stats['replanned_aircraft'] = int(job.ids.size)
+        result.stats['replan_scope'] = ('incremental' if job.background is not None else 'all')
         return result

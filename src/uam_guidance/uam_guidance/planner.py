@@ -30,7 +30,9 @@ from uam_common.airspace import Airspace
 from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
 from uam_guidance.cost import joint_cost, pass_by_matrix
 from uam_guidance.prediction import predict_trajectories
-from uam_guidance.search import branch_and_bound, greedy_search, improve_choice, priority_order
+from uam_guidance.search import (branch_and_bound, greedy_search, greedy_search_from,
+                                 improve_choice, priority_order)
+from uam_guidance.speed_rule import inverse_sigmoid_speed
 
 
 @dataclass
@@ -58,6 +60,9 @@ class PlanResult:
         plan_ms: wall time of the call [ms].
         stats: method-specific figures (e.g. 'complete' and 'nodes' of the exhaustive search,
             'predicted_cost_s' of the predictive planner, candidate cache hits and misses).
+        planned_ids: (n,) the aircraft of ``paths`` in table order (None for 'direct').
+        pass_by_regions: (n, M) their chosen pass-by regions, -1 padded (Alg. 3's rows).
+        pass_by_dist_m: (n, M) the in-region distances of those cells [m].
     """
 
     paths: dict
@@ -65,6 +70,9 @@ class PlanResult:
     cost_s: float
     plan_ms: float
     stats: dict = field(default_factory=dict)
+    planned_ids: np.ndarray | None = None
+    pass_by_regions: np.ndarray | None = None
+    pass_by_dist_m: np.ndarray | None = None
 
 
 class Planner(Protocol):
@@ -72,9 +80,14 @@ class Planner(Protocol):
 
     name: str
 
+    supports_background: bool
+
     def plan(self, aircraft_ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
-             time_s: float = 0.0) -> PlanResult:
+             time_s: float = 0.0, background=None) -> PlanResult:
         """Plan every aircraft; see the module docstring."""
+
+    def use_airspace(self, airspace: Airspace) -> None:
+        """Plan on another Airspace of the same geometry (e.g. a snapshot)."""
 
 
 def _fmt(point) -> str:
@@ -371,7 +384,18 @@ class _BasePlanner:
     def _choose(self, ids, origins, destinations, table, stats):
         raise NotImplementedError
 
-    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0) -> PlanResult:
+    supports_background = False
+
+    def use_airspace(self, airspace: Airspace) -> None:
+        """Plan on another Airspace of the same geometry from now on (e.g. a ``snapshot()`` of
+        the live one, so that a plan running in a worker thread sees one consistent status)."""
+        if airspace.n_regions != self.airspace.n_regions:
+            raise ValueError('use_airspace: the airspace must have the same regions')
+        self.airspace = airspace
+        self.cache.airspace = airspace
+
+    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0,
+             background=None) -> PlanResult:
         """Plan every aircraft from its origin (current position) to its destination.
 
         Args:
@@ -379,24 +403,42 @@ class _BasePlanner:
             origins: (N, 3) origins or current positions [m].
             destinations: (N, 3) destinations [m].
             time_s: plan time [s] (informational; the airspace status is the current one).
+            background: None, or (regions (B, M) -1 padded, distances (B, M) [m]): the pass-by
+                cells of aircraft that keep their paths ('fast' only); the N aircraft are then
+                added to them in Alg. 4's order (incremental replanning), and cost_s is the J of
+                both together.
 
         Returns:
             PlanResult. Raises ValueError only for malformed arrays (shapes, dtypes).
         """
         started = time.perf_counter()
         ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
+        if background is not None and not self.supports_background:
+            raise ValueError(f'planner {self.name!r} does not plan against a background')
         failures: dict[int, str] = {}
         paths: dict[int, PlannedPath] = {}
         hits0, misses0 = self.cache.hits, self.cache.misses
         table = self._candidate_table(ids, o, d, failures)
         stats = {'method': self.name, 'time_s': float(time_s)}
-        choice = self._choose(ids, o, d, table, stats)
+        if background is None:
+            choice = self._choose(ids, o, d, table, stats)
+        else:
+            choice = self._choose_against(ids, o, d, table, stats, background)
         self._build_paths(ids, o, d, table, choice, paths)
         stats['cache_hits'] = self.cache.hits - hits0
         stats['cache_misses'] = self.cache.misses - misses0
-        cost = self._cost(table, choice)
-        return PlanResult(paths=paths, failures=failures, cost_s=cost,
-                          plan_ms=(time.perf_counter() - started) * 1e3, stats=stats)
+        cost = stats.pop('joint_cost_s', None)
+        if cost is None:
+            cost = self._cost(table, choice)
+        n = table['rows'].size
+        return PlanResult(paths=paths, failures=failures, cost_s=float(cost),
+                          plan_ms=(time.perf_counter() - started) * 1e3, stats=stats,
+                          planned_ids=ids[table['rows']],
+                          pass_by_regions=table['cand_regions'][np.arange(n), choice],
+                          pass_by_dist_m=table['cand_dist'][np.arange(n), choice])
+
+    def _choose_against(self, ids, origins, destinations, table, stats, background):
+        raise NotImplementedError
 
 
 class FastPlanner(_BasePlanner):
@@ -416,9 +458,52 @@ class FastPlanner(_BasePlanner):
             raise ValueError(f'improvement_passes must be >= 0, got {improvement_passes!r}')
         self.improvement_passes = int(improvement_passes)
 
+    supports_background = True
+
     def _order(self, ids, origins, destinations, table):
         rows = table['rows']
         return priority_order(origins[rows], destinations[rows], ids[rows])
+
+    def _choose_against(self, ids, origins, destinations, table, stats, background):
+        """Alg. 4 for the new aircraft, the background's cells fixed (incremental)."""
+        bg_regions = np.asarray(background[0], dtype=np.int64)
+        bg_dist = np.asarray(background[1], dtype=float)
+        if bg_regions.ndim != 2 or bg_regions.shape != bg_dist.shape:
+            raise ValueError(f'background: regions and distances must be matching (B, M) '
+                             f'arrays, got {bg_regions.shape} and {bg_dist.shape}')
+        airspace = self.airspace
+        n_regions = airspace.n_regions
+        m = max(bg_regions.shape[1], table['cand_regions'].shape[2], 1)
+        valid = bg_regions >= 0
+        cols = np.broadcast_to(np.arange(bg_regions.shape[1]), bg_regions.shape)[valid]
+        flat = cols * n_regions + bg_regions[valid]
+        counts = np.bincount(flat, minlength=m * n_regions).reshape(m, n_regions)
+        sums = np.bincount(flat, weights=bg_dist[valid],
+                           minlength=m * n_regions).reshape(m, n_regions)
+        ncr = airspace.critical_accumulation.copy()
+        vmax = airspace.max_speed_mps
+        stats['background_aircraft'] = int(bg_regions.shape[0])
+        if table['rows'].size == 0:
+            choice = np.zeros(0, dtype=np.int64)
+        else:
+            order = self._order(ids, origins, destinations, table)
+            choice, _ = greedy_search_from(order, table['cand_regions'], table['cand_dist'],
+                                           table['n_cand'], ncr, vmax, counts.astype(np.int64),
+                                           sums)
+            # greedy_search_from updated counts and sums in place only for its own copies
+            placed = table['cand_regions'][np.arange(table['rows'].size), choice]
+            placed_d = table['cand_dist'][np.arange(table['rows'].size), choice]
+            ok = placed >= 0
+            cols_p = np.broadcast_to(np.arange(placed.shape[1]), placed.shape)[ok]
+            flat_p = cols_p * n_regions + placed[ok]
+            counts = counts + np.bincount(flat_p, minlength=m * n_regions).reshape(m, n_regions)
+            sums = sums + np.bincount(flat_p, weights=placed_d[ok],
+                                      minlength=m * n_regions).reshape(m, n_regions)
+        used = counts > 0
+        region = np.broadcast_to(np.arange(n_regions), counts.shape)[used]
+        stats['joint_cost_s'] = float(np.sum(
+            sums[used] * inverse_sigmoid_speed(counts[used], ncr[region], vmax[region])))
+        return choice
 
     def _choose(self, ids, origins, destinations, table, stats):
         if table['rows'].size == 0:
@@ -447,6 +532,7 @@ class ExhaustivePlanner(FastPlanner):
     """
 
     name = 'exhaustive'
+    supports_background = False
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
                  max_nodes: int = 200_000_000, prune: bool = True):
@@ -479,6 +565,7 @@ class PredictivePlanner(FastPlanner):
     """
 
     name = 'predictive'
+    supports_background = False
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
                  time_step_s: float = 1.0, horizon_s: float = 3600.0):
@@ -524,8 +611,11 @@ class DirectPlanner(_BasePlanner):
 
     name = 'direct'
 
-    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0) -> PlanResult:
+    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0,
+             background=None) -> PlanResult:
         started = time.perf_counter()
+        if background is not None:
+            raise ValueError("planner 'direct' does not plan against a background")
         ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
         failures: dict[int, str] = {}
         paths: dict[int, PlannedPath] = {}

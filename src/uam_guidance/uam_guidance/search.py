@@ -79,6 +79,18 @@ def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
     n, _, m = cand_regions.shape
     counts = np.zeros((m, ncr.size), dtype=np.int64)
     sums = np.zeros((m, ncr.size))
+    return greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts, sums)
+
+
+@numba.njit(cache=True)
+def greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts, sums):
+    """Alg. 4 continued from a state: ``counts`` (M, R) and ``sums`` (M, R) of the aircraft
+    already placed (fixed), updated in place as the aircraft of ``order`` are added.
+
+    Returns:
+        (choice (n,), J increase of the added aircraft [s]).
+    """
+    n = cand_regions.shape[0]
     choice = np.zeros(n, dtype=np.int64)
     total = 0.0
     for i in order:

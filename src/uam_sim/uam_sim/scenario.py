@@ -41,6 +41,7 @@ Schema (units in the key names; defaults in brackets):
         - {origin_m: [x,y,z], destination_m: [x,y,z], departure_s: t}
     guidance:
       planner: [fast]  replan_period_s: [60]  replan_on_new_flights: [true]
+      replan_scope: [all] | incremental   affected_by_new_flights: [false]   (manager.py)
       planner_params: {}            # passed to make_planner(method, airspace, **params)
     closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
     measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
@@ -58,7 +59,7 @@ import yaml
 
 from uam_avoidance.orca import OrcaParams
 from uam_common.airspace import Airspace, AirspaceConfig, LayerConfig
-from uam_guidance.manager import Closure
+from uam_guidance.manager import Closure, REPLAN_SCOPES
 
 STRATEGIES = ('baseline', 'guidance', 'exhaustive')
 ENERGY_MODELS = ('safadi', 'zeng2019')
@@ -124,6 +125,8 @@ class GuidanceParams:
     replan_period_s: float = 60.0
     replan_on_new_flights: bool = True
     planner_params: tuple[tuple[str, Any], ...] = ()   # frozen items of a dict
+    replan_scope: str = 'all'                # 'all' (the paper's) or 'incremental'
+    affected_by_new_flights: bool = False
 
     def planner_kwargs(self) -> dict:
         return dict(self.planner_params)
@@ -491,9 +494,14 @@ def _guidance(node: _Node) -> GuidanceParams:
     period = node.get('replan_period_s', 'float', 60.0, exclusive_minimum=0.0)
     on_new = node.get('replan_on_new_flights', 'bool', True)
     params = node.get('planner_params', 'dict', {})
+    scope = node.get('replan_scope', 'str', 'all', choices=REPLAN_SCOPES)
+    affected = node.get('affected_by_new_flights', 'bool', False)
+    if scope == 'incremental' and planner != 'fast':
+        node.fail('replan_scope', "'all' with a planner other than 'fast'", scope)
     node.finish()
     return GuidanceParams(planner=planner, replan_period_s=period, replan_on_new_flights=on_new,
-                          planner_params=tuple(sorted(params.items())))
+                          planner_params=tuple(sorted(params.items())), replan_scope=scope,
+                          affected_by_new_flights=affected)
 
 
 def _closures(nodes: list[_Node], airspace: Airspace) -> tuple[Closure, ...]:

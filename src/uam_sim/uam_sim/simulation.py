@@ -409,6 +409,8 @@ class InProcessController:
             self.guidance = GuidanceManager(
                 airspace, planner, replan_period_s=scenario.guidance.replan_period_s,
                 replan_on_new_flights=scenario.guidance.replan_on_new_flights,
+                replan_scope=(scenario.guidance.replan_scope if method == 'fast' else 'all'),
+                affected_by_new_flights=scenario.guidance.affected_by_new_flights,
                 closures=list(scenario.closures))
 
     def on_spawn(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray) -> None:
