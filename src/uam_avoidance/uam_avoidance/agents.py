@@ -64,6 +64,8 @@ from uam_avoidance.orca import orca_batch, OrcaParams
 FENCE_MARGIN_M = 5.0
 # Fence offsets are kept >= -this * v_max [m/s] (hard set feasible with the speed bound).
 FENCE_TOLERANCE_FRACTION = 0.05
+# Aircraft ids below this have their slot in an array as well as in the dict.
+_DENSE_IDS = 1 << 22
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -133,6 +135,9 @@ class AvoidanceAgents:
         # a few vectorised operations; refreshed only when a target or a path changes.
         self._slot: dict[int, int] = {}
         self._free: list[int] = []
+        # the same mapping as an array for ids below _DENSE_IDS (-1: no agent), so that a step
+        # looks the slots of all its aircraft up at once
+        self._slot_of = np.full(0, -1, dtype=np.int64)
         # rows of the cache (set by _allocate): previous / target / next waypoint [m], their
         # layer bands [m], whether each aims at the own altitude, whether a next one exists
         self._prev: np.ndarray
@@ -167,6 +172,30 @@ class AvoidanceAgents:
             setattr(self, name, grown)
         self._free.extend(range(capacity - 1, old - 1, -1))
         self._capacity = capacity
+
+    def _assign_slot(self, aircraft_id: int) -> None:
+        if aircraft_id in self._slot:
+            return
+        if not self._free:
+            self._allocate(2 * self._capacity)
+        slot = self._free.pop()
+        self._slot[aircraft_id] = slot
+        if 0 <= aircraft_id < _DENSE_IDS:
+            if aircraft_id >= self._slot_of.size:
+                grown = np.full(max(aircraft_id + 1, 2 * self._slot_of.size), -1, dtype=np.int64)
+                grown[:self._slot_of.size] = self._slot_of
+                self._slot_of = grown
+            self._slot_of[aircraft_id] = slot
+
+    def _slots(self, aircraft_ids: np.ndarray) -> np.ndarray:
+        """(M,) slot of each aircraft id, -1 for ids without an agent."""
+        ids = np.asarray(aircraft_ids, dtype=np.int64)
+        out = np.full(ids.size, -1, dtype=np.int64)
+        dense = (ids >= 0) & (ids < self._slot_of.size)
+        out[dense] = self._slot_of[ids[dense]]
+        for k in np.flatnonzero(~dense & (ids >= _DENSE_IDS) | ~dense & (ids < 0)).tolist():
+            out[k] = self._slot.get(int(ids[k]), -1)
+        return out
 
     def _load(self, aircraft_id: int) -> None:
         """Refresh the cache rows of an aircraft from its path and target index."""
@@ -211,10 +240,7 @@ class AvoidanceAgents:
             bands = np.asarray(self.airspace.band_of(path), dtype=float).reshape(-1, 2)
         else:
             bands = np.column_stack([path[:, 2], path[:, 2]])
-        if aircraft_id not in self._slot:
-            if not self._free:
-                self._allocate(2 * self._capacity)
-            self._slot[aircraft_id] = self._free.pop()
+        self._assign_slot(aircraft_id)
         self._paths[aircraft_id] = path
         self._bands[aircraft_id] = bands
         self._target[aircraft_id] = 1
@@ -254,10 +280,7 @@ class AvoidanceAgents:
         revision = int(revision)
         for aircraft_id, path, bands in zip(ids, np.split(flat, bounds),
                                             np.split(flat_bands, bounds)):
-            if aircraft_id not in self._slot:
-                if not self._free:
-                    self._allocate(2 * self._capacity)
-                self._slot[aircraft_id] = self._free.pop()
+            self._assign_slot(aircraft_id)
             self._paths[aircraft_id] = path
             self._bands[aircraft_id] = bands
             self._target[aircraft_id] = 1
@@ -286,6 +309,8 @@ class AvoidanceAgents:
         slot = self._slot.pop(aircraft_id, None)
         if slot is not None:
             self._free.append(slot)
+            if 0 <= aircraft_id < self._slot_of.size:
+                self._slot_of[aircraft_id] = -1
 
     def has(self, aircraft_id: int) -> bool:
         return int(aircraft_id) in self._paths
@@ -320,9 +345,8 @@ class AvoidanceAgents:
             vectors[:, 2] = 0.0
         return vectors
 
-    def _advance_check(self, aircraft_ids: list[int], positions: np.ndarray) -> np.ndarray:
+    def _advance_check(self, slots: np.ndarray, positions: np.ndarray) -> np.ndarray:
         """(M,) bool: the target of each aircraft is captured or behind (module docstring)."""
-        slots = np.array([self._slot[a] for a in aircraft_ids], dtype=np.int64)
         z = positions[:, 2]
         has_next = self._has_next[slots]
         always = np.ones(len(slots), dtype=bool)
@@ -336,21 +360,19 @@ class AvoidanceAgents:
         behind = (_dot(normal, normal) > 1e-12) & (_dot(offset, normal) > 0.0)
         return has_next & (captured | behind)
 
-    def _preferred(self, aircraft_ids: list[int], positions: np.ndarray
+    def _preferred(self, aircraft_ids, positions: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
         """Advance targets, then (M, 3) preferred velocities [m/s] and (M, 2) z bands [m]."""
-        pending = list(range(len(aircraft_ids)))
-        while pending:
-            subset = [aircraft_ids[i] for i in pending]
-            advance = self._advance_check(subset, positions[pending])
-            moved = []
-            for k in np.flatnonzero(advance).tolist():
-                aircraft_id = subset[k]
+        slots = self._slots(np.asarray(aircraft_ids, dtype=np.int64))
+        pending = np.arange(len(aircraft_ids))
+        while pending.size:
+            advance = self._advance_check(slots[pending], positions[pending])
+            moved = pending[advance]
+            for k in moved.tolist():
+                aircraft_id = int(aircraft_ids[k])
                 self._target[aircraft_id] += 1
                 self._load(aircraft_id)
-                moved.append(pending[k])
             pending = moved
-        slots = np.array([self._slot[a] for a in aircraft_ids], dtype=np.int64)
         z = positions[:, 2]
         target = self._aim(self._tgt[slots], self._tgt_band[slots], self._tgt_clip[slots], z)
         offset = self._flat(target - positions)
@@ -552,22 +574,21 @@ class AvoidanceAgents:
         finite = np.zeros(m, dtype=bool)
         finite[found] = (np.isfinite(positions[rows[found]]).all(axis=1)
                          & np.isfinite(velocities[rows[found]]).all(axis=1))
-        run_r = []
-        for r, aircraft_id in enumerate(own_ids.tolist()):
+        has_path = self._slots(own_ids) >= 0
+        runs = found & has_path & finite
+        for r in np.flatnonzero(~runs).tolist():
+            aircraft_id = int(own_ids[r])
             if not found[r]:
                 excluded[aircraft_id] = f'aircraft {aircraft_id}: not in the traffic'
-            elif aircraft_id not in self._paths:
+            elif not has_path[r]:
                 excluded[aircraft_id] = f'aircraft {aircraft_id}: no path (set_path never called)'
-            elif not finite[r]:
-                excluded[aircraft_id] = f'aircraft {aircraft_id}: non-finite position or velocity'
             else:
-                run_r.append(r)
-        if not run_r:
+                excluded[aircraft_id] = f'aircraft {aircraft_id}: non-finite position or velocity'
+        if not runs.any():
             return commands, excluded
-        own_r = np.array(run_r, dtype=np.int64)
+        own_r = np.flatnonzero(runs)
         agent_rows = rows[own_r]
-        preferred_own, bands_own = self._preferred(own_ids[own_r].tolist(),
-                                                   positions[agent_rows])
+        preferred_own, bands_own = self._preferred(own_ids[own_r], positions[agent_rows])
         preferred = np.zeros((n, 3))
         preferred[agent_rows] = preferred_own
         bands = None

@@ -233,3 +233,113 @@ def test_two_layer_paths_with_partial_tube_ends_stay_open(seed):
         assert not _in_closed_interior(air, samples).any(), aid
         tubes = {10, 29, 16, 35}
         assert tubes & set(path.region_ids.tolist())
+
+
+def _reference_dijkstra(graph, source, target, removed):
+    """Plain Dijkstra popping (distance, node id) lexicographically, relaxing on > 1e-9 m."""
+    import heapq
+    if source == target:
+        return [source]
+    dist, prev, done, heap = {source: 0.0}, {}, set(), [(0.0, source)]
+    while heap:
+        d, u = heapq.heappop(heap)
+        if u in done:
+            continue
+        if u == target:
+            path = [u]
+            while u in prev:
+                u = prev[u]
+                path.append(u)
+            return path[::-1]
+        done.add(u)
+        for v, w in graph.adjacency[u]:
+            if v in removed or v in done:
+                continue
+            if d + w < dist.get(v, np.inf) - 1e-9:
+                dist[v], prev[v] = d + w, u
+                heapq.heappush(heap, (d + w, v))
+    return None
+
+
+def _reference_cost_data(graph, path):
+    """Waypoint nodes, pass-by regions and in-region distances of a node path, per the
+    CandidatePath docstring, in plain Python.
+    """
+    inner = list(path[1:-1])
+    if len(path) >= 2:
+        if (min(path[0], path[1]), max(path[0], path[1])) in graph.tube_edges:
+            inner.insert(0, path[0])
+        if (min(path[-2], path[-1]), max(path[-2], path[-1])) in graph.tube_edges:
+            inner.append(path[-1])
+    waypoints = graph.node_position[inner] if inner else np.zeros((0, 3))
+    regions = [int(graph.node_region[u]) for u in inner]
+    groups = []
+    for k, r in enumerate(regions):
+        if groups and groups[-1][0] == r:
+            groups[-1][1].append(k)
+        else:
+            groups.append((r, [k]))
+    group_of = {k: g for g, (_, members) in enumerate(groups) for k in members}
+    dist = [0.0] * len(groups)
+    legs = np.linalg.norm(np.diff(waypoints, axis=0), axis=1) if len(inner) > 1 else []
+    for k, length in enumerate(legs):
+        dist[group_of[k]] += 0.5 * length
+        dist[group_of[k + 1]] += 0.5 * length
+    keep = [True] * len(groups)
+    if groups and groups[0][0] == graph.node_region[path[0]]:
+        keep[0] = False
+    if groups and groups[-1][0] == graph.node_region[path[-1]]:
+        keep[-1] = False
+    return (inner, [groups[g][0] for g in range(len(groups)) if keep[g]],
+            [dist[g] for g in range(len(groups)) if keep[g]],
+            bool(groups and keep[0]), bool(groups and keep[-1]))
+
+
+@pytest.mark.parametrize('seed', [0, 1, 2])
+def test_kernels_equal_a_plain_dijkstra_and_the_cost_rules(seed):
+    """The A*-explored search gives the plain Dijkstra's path node for node (ties included),
+    and the candidate data are the documented ones, on random airspaces with closed regions,
+    closed sub-cells (sub-cell routing nodes) and tubes.
+    """
+    from uam_common.airspace import LayerConfig
+    rng = np.random.default_rng(seed)
+    compared = 0
+    for _ in range(6):
+        rings = int(rng.integers(1, 5))
+        per = 1 + 3 * rings * (rings + 1)
+        two = bool(rng.random() < 0.6)
+        layers = (LayerConfig(400, 400, 400),) + ((LayerConfig(600, 600, 600),) if two else ())
+        tubes = tuple((int(t), int(t) + per) for t in rng.choice(per, 3, replace=False)) \
+            if two else ()
+        air = Airspace(AirspaceConfig(rings=rings, layers=layers, tubes=tubes))
+        air.set_region_closed(rng.choice(air.n_regions, 2, replace=False))
+        for r in rng.choice(air.n_regions, 3, replace=False):
+            air.set_subcells_closed(int(r), rng.choice(6, int(rng.integers(1, 6)), replace=False))
+        graph = RoutingGraph(air)
+        open_nodes = np.flatnonzero(~graph.blocked)
+        for _ in range(40):
+            o, d = (int(x) for x in rng.choice(open_nodes, 2))
+            cands = candidate_paths(graph, o, d)
+            removed = set(np.flatnonzero(graph.blocked).tolist()) - {o}
+            expected = []
+            while len(expected) < 6:
+                path = _reference_dijkstra(graph, o, d, removed)
+                if path is None:
+                    break
+                expected.append(path)
+                inter = {int(graph.node_region[u]) for u in path[1:-1]} - {
+                    int(graph.node_region[o]), int(graph.node_region[d])}
+                if not inter:
+                    break
+                for r in inter:
+                    removed.update(graph.nodes_of_region(r))
+            assert [list(c.nodes) for c in cands] == expected
+            for c, path in zip(cands, expected):
+                inner, regions, dist, first, last = _reference_cost_data(graph, path)
+                np.testing.assert_array_equal(c.waypoints,
+                                              graph.node_position[inner].reshape(-1, 3))
+                assert c.cost_regions.tolist() == regions
+                assert c.inner_distance_m.tolist() == dist          # bit for bit
+                assert (c.first_leg_to_cost, c.last_leg_to_cost) == (first, last)
+            compared += len(cands)
+    assert compared > 300

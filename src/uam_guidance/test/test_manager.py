@@ -123,3 +123,103 @@ def test_closure_validation(air):
         Closure((0,), 0.0, 5.0, subcells=(7,))
     with pytest.raises(ValueError, match=r'closures\[0\]: region id 40'):
         _manager(air, closures=[Closure((40,), 0.0, 1.0)])
+
+
+def _fleet(air, n, seed):
+    rng = np.random.default_rng(seed)
+    regions = rng.integers(0, air.n_regions, (n, 2))
+    regions[:, 1] = np.where(regions[:, 1] == regions[:, 0], (regions[:, 0] + 9) % 19,
+                             regions[:, 1])
+    return air.centres[regions[:, 0]], air.centres[regions[:, 1]]
+
+
+def test_incremental_plans_new_flights_against_the_others_paths(air):
+    origins, destinations = _fleet(air, 30, 1)
+    ids = np.arange(30)
+    inc = _manager(air, replan_period_s=1e6, replan_scope='incremental')
+    inc.add_flights(ids[:25], origins[:25], destinations[:25])
+    first = inc.update(0.0, ids[:25], origins[:25])
+    assert len(first.paths) == 25 and first.stats['replan_scope'] == 'all'
+    before = {i: inc.paths[i] for i in range(25)}
+    inc.add_flights(ids[25:], origins[25:], destinations[25:])
+    second = inc.update(1.0, ids, origins)
+    assert set(second.paths) == set(range(25, 30))
+    assert second.stats['replan_scope'] == 'incremental'
+    assert second.stats['background_aircraft'] == 25
+    assert all(inc.paths[i] is before[i] for i in range(25))      # kept as they were
+    # The new flights see the others: planned alone they may choose differently, and planned
+    # against the background their choice is Alg. 4 continued from the first 25.
+    from uam_guidance.search import greedy_search, priority_order
+    full = make_planner('fast', air)
+    table = full._candidate_table(ids, origins, destinations, {})
+    order = priority_order(origins, destinations, ids)
+    first_25 = [i for i in order if i < 25]
+    continued = first_25 + [i for i in order if i >= 25]
+    choice, _ = greedy_search(np.array(continued), table['cand_regions'], table['cand_dist'],
+                              table['n_cand'], air.critical_accumulation.copy(),
+                              air.max_speed_mps)
+    for i in range(25, 30):
+        cand = full._candidates_of(table, i)[choice[i]]
+        np.testing.assert_array_equal(inc.paths[i].region_ids, cand.waypoint_regions)
+
+
+def test_incremental_status_change_replans_only_the_touched_aircraft(air):
+    m = _manager(air, replan_period_s=1e6, replan_scope='incremental')
+    # 1: R13 -> R7 across R0; 2: R10 -> R9 nowhere near R0's column.
+    m.add_flights([1, 2], air.centres[[13, 10]], air.centres[[7, 9]])
+    m.update(0.0, [1, 2], air.centres[[13, 10]])
+    assert 0 in m.paths[1].region_ids.tolist()
+    kept = m.paths[2]
+    air.set_region_closed([0])
+    result = m.update(1.0, [1, 2], air.centres[[13, 10]])
+    assert 'airspace status' in m.replan_reasons and set(result.paths) == {1}
+    assert 0 not in m.paths[1].region_ids.tolist() and m.paths[2] is kept
+    # the periodic replan still plans everyone
+    m.replan_period_s = 10.0
+    assert set(m.update(20.0, [1, 2], air.centres[[13, 10]]).paths) == {1, 2}
+
+
+def test_incremental_needs_a_background_planner(air):
+    with pytest.raises(ValueError, match='incremental'):
+        GuidanceManager(air, make_planner('exhaustive', air), replan_scope='incremental')
+    with pytest.raises(ValueError, match='replan_scope'):
+        GuidanceManager(air, make_planner('fast', air), replan_scope='some')
+
+
+def test_asynchronous_update_never_waits_and_applies_the_plan_a_step_later(air):
+    import threading
+    origins, destinations = _fleet(air, 20, 2)
+    ids = np.arange(20)
+    sync = _manager(Airspace(AirspaceConfig()), replan_period_s=1e6)
+    sync.add_flights(ids, origins, destinations)
+    expected = sync.update(0.0, ids, origins)
+    planner = make_planner('fast', air)
+    gate = threading.Event()
+    plan = planner.plan
+
+    def slow_plan(*args, **kwargs):
+        gate.wait(10.0)                     # a plan that takes as long as the test wants
+        return plan(*args, **kwargs)
+
+    planner.plan = slow_plan
+    m = GuidanceManager(air, planner, replan_period_s=1e6, asynchronous=True)
+    m.add_flights(ids, origins, destinations)
+    assert m.update(0.0, ids, origins) is None and m.busy()
+    assert m.update(1.0, ids, origins + 5.0) is None           # still planning: no new job
+    m.remove_flights([3])                                      # arrived meanwhile
+    gate.set()
+    assert m.wait(10.0)
+    result = m.update(2.0, ids[ids != 3], origins[ids != 3])
+    assert result is not None and not m.busy() and m.revision == 1
+    assert 3 not in result.paths and 3 not in m.paths
+    for i in set(range(20)) - {3}:                            # planned from the step-0 state
+        np.testing.assert_array_equal(result.paths[i].waypoints, expected.paths[i].waypoints)
+    m.close()
+
+
+def test_asynchronous_plan_sees_a_consistent_status_snapshot(air):
+    snap = air.snapshot()
+    air.set_region_closed([0])
+    assert air.closed_regions[0] and not snap.closed_regions[0]
+    assert snap.status_version == air.status_version - 1
+    assert snap.centres is air.centres                      # geometry shared

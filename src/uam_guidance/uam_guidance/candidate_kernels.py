@@ -80,7 +80,7 @@ def _pop(heap_f, heap_u, size):
     return size
 
 
-@numba.njit(cache=True, nogil=True)
+@numba.njit(cache=True, nogil=True, inline='always')
 def _heuristic(pos, lattice, u, target):
     """Lower bound of the distance from u to the target [m], consistent with the weights.
 
@@ -250,7 +250,8 @@ def _grow_float(arr, needed):
 
 @numba.njit(cache=True, nogil=True)
 def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_region, blocked,
-                    partial, n_regions, origins, destinations, max_candidates, allow_blocked_origin):
+                    partial, n_regions, origins, destinations, max_candidates,
+                    allow_blocked_origin):
     """Algorithm 1 and the candidate data for many (origin node, destination node) pairs.
 
     Args:

@@ -149,7 +149,8 @@ class RoutingGraph:
     def _lattice_bound(self, airspace: Airspace) -> tuple:
         """Data of the A* lower bound (candidate_kernels._heuristic): lattice coordinates of
         the region nodes, the least hop and per-layer tube weights [m]; off (Euclidean bound)
-        while some region is represented by sub-cell nodes."""
+        while some region is represented by sub-cell nodes.
+        """
         n = self.n_regions
         per = airspace.regions_per_layer
         axial = np.array(ring_axial_coordinates(airspace.config.rings), dtype=np.int64)
@@ -220,6 +221,23 @@ class CandidateStore:
     ``CandidatePath``. Arrays grow by doubling; ``n_pairs`` / ``n_cand`` say how much is used.
     """
 
+    pair_first: np.ndarray
+    pair_count: np.ndarray
+    path_start: np.ndarray
+    path_len: np.ndarray
+    wp_start: np.ndarray
+    wp_len: np.ndarray
+    cost_start: np.ndarray
+    cost_len: np.ndarray
+    first_to_cost: np.ndarray
+    last_to_cost: np.ndarray
+    check_direct: np.ndarray
+    dest_node: np.ndarray
+    path_nodes: np.ndarray
+    wp_nodes: np.ndarray
+    wp_cum_m: np.ndarray
+    cost_regions: np.ndarray
+    cost_dist_m: np.ndarray
     _PAIR = ('pair_first', 'pair_count')
     _CAND = ('path_start', 'path_len', 'wp_start', 'wp_len', 'cost_start', 'cost_len',
              'first_to_cost', 'last_to_cost', 'check_direct', 'dest_node')

@@ -71,6 +71,32 @@ def column_accumulation(regions: np.ndarray, n_regions: int) -> np.ndarray:
     return np.bincount(flat, minlength=m * n_regions).reshape(m, n_regions)
 
 
+def cell_state(regions: np.ndarray, distances: np.ndarray, n_regions: int
+               ) -> tuple[np.ndarray, np.ndarray]:
+    """Alg. 3's state of a set of aircraft: per column j and region r, the aircraft N_{j,r} and
+    their summed in-region distance S_{j,r} [m].
+
+    Args:
+        regions: (N, M) pass-by region matrix, -1 padded.
+        distances: (N, M) in-region distances [m].
+        n_regions: R.
+
+    Returns:
+        (counts (M, R) int64, sums (M, R) [m]).
+    """
+    regions = np.asarray(regions, dtype=np.int64)
+    if regions.ndim != 2:
+        raise ValueError(f'regions must be an (N, M) matrix, got shape {regions.shape}')
+    m = max(regions.shape[1], 1)
+    valid = regions >= 0
+    cols = np.broadcast_to(np.arange(regions.shape[1]), regions.shape)[valid]
+    flat = cols * n_regions + regions[valid]
+    counts = np.bincount(flat, minlength=m * n_regions).reshape(m, n_regions)
+    sums = np.bincount(flat, weights=np.asarray(distances, dtype=float)[valid],
+                       minlength=m * n_regions).reshape(m, n_regions)
+    return counts.astype(np.int64), sums
+
+
 def travel_time_matrix(airspace: Airspace, regions: np.ndarray,
                        distances: np.ndarray | None = None) -> np.ndarray:
     """The regional travel time matrix T of Alg. 3 [s] (zeros in padded cells).

@@ -40,9 +40,11 @@ from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 import math
 
+import numba
 import numpy as np
 
 from uam_common.airspace import Airspace
+from uam_guidance.cost import cell_state
 from uam_guidance.planner import PlannedPath, Planner, PlanResult
 
 
@@ -146,20 +148,55 @@ class _PassByTable:
         Returns:
             (regions (N, M), distances (N, M) [m]) shifted to start at the cells ahead.
         """
+        _advance(self.regions, self.progress, ids, current_regions)
         width = self.regions.shape[1]
-        progress = self.progress[ids]
-        for offset in range(3, -1, -1):
-            col = np.minimum(progress + offset, width - 1)
-            hit = ((progress + offset < width) & (self.regions[ids, col] == current_regions)
-                   & (current_regions >= 0))
-            progress = np.where(hit, progress + offset + 1, progress)
-        self.progress[ids] = progress
-        cols = progress[:, None] + np.arange(width)[None, :]
+        cols = self.progress[ids][:, None] + np.arange(width)[None, :]
         inside = cols < width
         safe = np.where(inside, cols, 0)
         regions = np.where(inside, self.regions[ids[:, None], safe], -1)
         dist = np.where(inside, self.dist_m[ids[:, None], safe], 0.0)
         return regions, dist
+
+    def cell_state(self, ids: np.ndarray, current_regions: np.ndarray, n_regions: int
+                   ) -> tuple[np.ndarray, np.ndarray]:
+        """``remaining`` summed into Alg. 3's cell state (aircraft and distance per column and
+        region), without building the (N, M) matrices.
+        """
+        _advance(self.regions, self.progress, ids, current_regions)
+        return _cell_state(self.regions, self.dist_m, self.progress, ids, n_regions)
+
+
+@numba.njit(cache=True)
+def _advance(regions, progress, ids, current):
+    """Progress of each aircraft past the first of its next 4 pass-by regions it is in."""
+    width = regions.shape[1]
+    for k in range(ids.size):
+        i = ids[k]
+        if current[k] < 0:
+            continue
+        for offset in range(4):
+            col = progress[i] + offset
+            if col >= width:
+                break
+            if regions[i, col] == current[k]:
+                progress[i] = col + 1
+                break
+
+
+@numba.njit(cache=True)
+def _cell_state(regions, dist, progress, ids, n_regions):
+    width = regions.shape[1]
+    counts = np.zeros((width, n_regions), dtype=np.int64)
+    sums = np.zeros((width, n_regions))
+    for k in range(ids.size):
+        i = ids[k]
+        for col in range(progress[i], width):
+            r = regions[i, col]
+            if r < 0:
+                break
+            counts[col - progress[i], r] += 1
+            sums[col - progress[i], r] += dist[i, col]
+    return counts, sums
 
 
 class _IdFlags:
@@ -268,6 +305,7 @@ class GuidanceManager:
         self.paths: dict[int, PlannedPath] = {}
         self.last_result: PlanResult | None = None
         self.last_replan_s: float | None = None
+        self._last_full_s: float | None = None
         self.replan_reasons: list[str] = []
         self.replanned_aircraft = 0
         self._destinations: dict[int, np.ndarray] = {}
@@ -404,9 +442,9 @@ class GuidanceManager:
 
     def _reasons(self, time_s: float, ids: np.ndarray) -> list[str]:
         reasons = []
-        if self.last_replan_s is None:
+        if self._last_full_s is None:
             reasons.append('first plan')
-        elif time_s - self.last_replan_s >= self.replan_period_s:
+        elif time_s - self._last_full_s >= self.replan_period_s:
             reasons.append('period')
         if self.replan_on_new_flights:
             if self._new_flights:
@@ -455,12 +493,9 @@ class GuidanceManager:
             if self.affected_by_new_flights and chosen.any() and bg_rows.size:
                 chosen |= self._sharing_cells(ids, pos, chosen, bg_rows)
                 bg_rows = np.flatnonzero(tracked & ~chosen)
-            if bg_rows.size:
-                current = self.airspace.region_of(pos[bg_rows])
-                background = self._pass_by.remaining(ids[bg_rows], current)
-                background_ids = ids[bg_rows]
-            else:
-                background = (np.full((0, 1), -1, dtype=np.int64), np.zeros((0, 1)))
+            current = self.airspace.region_of(pos[bg_rows])
+            background = self._pass_by.cell_state(ids[bg_rows], current, self.airspace.n_regions)
+            background_ids = ids[bg_rows]
             plan_rows = np.flatnonzero(chosen)
         plan_ids = ids[plan_rows]
         dest = np.array([self._destinations[i] for i in plan_ids.tolist()]).reshape(-1, 3)
@@ -471,6 +506,8 @@ class GuidanceManager:
         # Triggers are consumed when a replan starts (asynchronous: while it runs).
         self._seen.add(ids)
         self.last_replan_s = float(time_s)
+        if background is None:
+            self._last_full_s = float(time_s)      # the period counts from replans of all
         self._planned_version = job.version
         self._planned_status = job.status
         self._new_flights = False
@@ -488,7 +525,8 @@ class GuidanceManager:
         bg = self._pass_by.remaining(ids[bg_rows], current)
         dest = np.array([self._destinations[i] for i in ids[rows].tolist()]).reshape(-1, 3)
         self._use_airspace()
-        trial = self.planner.plan(ids[rows], pos[rows], dest, background=bg)
+        trial = self.planner.plan(ids[rows], pos[rows], dest,
+                                  background=cell_state(bg[0], bg[1], self.airspace.n_regions))
         out = np.zeros(ids.size, dtype=bool)
         if trial.pass_by_regions is None or trial.pass_by_regions.size == 0:
             return out
@@ -504,7 +542,8 @@ class GuidanceManager:
 
     def _use_airspace(self) -> None:
         """Asynchronous: the planner works on a snapshot (the live status may change meanwhile);
-        synchronous: on the live airspace itself."""
+        synchronous: on the live airspace itself.
+        """
         self.planner.use_airspace(self.airspace.snapshot() if self.asynchronous
                                   else self.airspace)
 
@@ -518,6 +557,7 @@ class GuidanceManager:
         """Apply a computed replan (main thread)."""
         self._job = None
         result = job.result if job.future is None else job.future.result()
+        assert result is not None
         for fid in job.unknown.tolist():
             result.failures[int(fid)] = (f'aircraft {fid}: active but has no flight plan '
                                          '(destination unknown to guidance)')
@@ -527,7 +567,8 @@ class GuidanceManager:
             for i in gone:
                 del result.paths[i]
         self.paths.update(result.paths)
-        if result.planned_ids is not None:
+        if result.planned_ids is not None and result.pass_by_regions is not None \
+                and result.pass_by_dist_m is not None:
             keep = np.array([i in self._destinations for i in result.planned_ids.tolist()],
                             dtype=bool)
             self._pass_by.set(result.planned_ids[keep], result.pass_by_regions[keep],
@@ -539,4 +580,5 @@ class GuidanceManager:
         self.replanned_aircraft = int(job.ids.size)
         result.stats['replanned_aircraft'] = int(job.ids.size)
         result.stats['replan_scope'] = ('incremental' if job.background is not None else 'all')
+        result.stats['background_aircraft'] = int(job.background_ids.size)
         return result

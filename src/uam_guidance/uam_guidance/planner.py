@@ -30,8 +30,13 @@ from uam_common.airspace import Airspace
 from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
 from uam_guidance.cost import joint_cost, pass_by_matrix
 from uam_guidance.prediction import predict_trajectories
-from uam_guidance.search import (branch_and_bound, greedy_search, greedy_search_from,
-                                 improve_choice, priority_order)
+from uam_guidance.search import (
+    branch_and_bound,
+    greedy_search,
+    greedy_search_from,
+    improve_choice,
+    priority_order,
+)
 from uam_guidance.speed_rule import inverse_sigmoid_speed
 
 
@@ -388,7 +393,8 @@ class _BasePlanner:
 
     def use_airspace(self, airspace: Airspace) -> None:
         """Plan on another Airspace of the same geometry from now on (e.g. a ``snapshot()`` of
-        the live one, so that a plan running in a worker thread sees one consistent status)."""
+        the live one, so that a plan running in a worker thread sees one consistent status).
+        """
         if airspace.n_regions != self.airspace.n_regions:
             raise ValueError('use_airspace: the airspace must have the same regions')
         self.airspace = airspace
@@ -403,10 +409,10 @@ class _BasePlanner:
             origins: (N, 3) origins or current positions [m].
             destinations: (N, 3) destinations [m].
             time_s: plan time [s] (informational; the airspace status is the current one).
-            background: None, or (regions (B, M) -1 padded, distances (B, M) [m]): the pass-by
-                cells of aircraft that keep their paths ('fast' only); the N aircraft are then
-                added to them in Alg. 4's order (incremental replanning), and cost_s is the J of
-                both together.
+            background: None, or (counts (M, R), sums (M, R) [m]): Alg. 3's cell state of the
+                aircraft that keep their paths (``cost.cell_state``; 'fast' only); the N
+                aircraft are then added to them in Alg. 4's order (incremental replanning), and
+                cost_s is the J of both together.
 
         Returns:
             PlanResult. Raises ValueError only for malformed arrays (shapes, dtypes).
@@ -427,9 +433,8 @@ class _BasePlanner:
         self._build_paths(ids, o, d, table, choice, paths)
         stats['cache_hits'] = self.cache.hits - hits0
         stats['cache_misses'] = self.cache.misses - misses0
-        cost = stats.pop('joint_cost_s', None)
-        if cost is None:
-            cost = self._cost(table, choice)
+        joint = stats.pop('joint_cost_s', None)
+        cost = self._cost(table, choice) if joint is None else float(joint)  # type: ignore[arg-type]
         n = table['rows'].size
         return PlanResult(paths=paths, failures=failures, cost_s=float(cost),
                           plan_ms=(time.perf_counter() - started) * 1e3, stats=stats,
@@ -466,39 +471,28 @@ class FastPlanner(_BasePlanner):
 
     def _choose_against(self, ids, origins, destinations, table, stats, background):
         """Alg. 4 for the new aircraft, the background's cells fixed (incremental)."""
-        bg_regions = np.asarray(background[0], dtype=np.int64)
-        bg_dist = np.asarray(background[1], dtype=float)
-        if bg_regions.ndim != 2 or bg_regions.shape != bg_dist.shape:
-            raise ValueError(f'background: regions and distances must be matching (B, M) '
-                             f'arrays, got {bg_regions.shape} and {bg_dist.shape}')
         airspace = self.airspace
         n_regions = airspace.n_regions
-        m = max(bg_regions.shape[1], table['cand_regions'].shape[2], 1)
-        valid = bg_regions >= 0
-        cols = np.broadcast_to(np.arange(bg_regions.shape[1]), bg_regions.shape)[valid]
-        flat = cols * n_regions + bg_regions[valid]
-        counts = np.bincount(flat, minlength=m * n_regions).reshape(m, n_regions)
-        sums = np.bincount(flat, weights=bg_dist[valid],
-                           minlength=m * n_regions).reshape(m, n_regions)
+        bg_counts = np.asarray(background[0], dtype=np.int64)
+        bg_sums = np.asarray(background[1], dtype=float)
+        if bg_counts.ndim != 2 or bg_counts.shape != bg_sums.shape \
+                or bg_counts.shape[1] != n_regions:
+            raise ValueError(f'background: counts and sums must be matching (M, {n_regions}) '
+                             f'arrays, got {bg_counts.shape} and {bg_sums.shape}')
+        m = max(bg_counts.shape[0], table['cand_regions'].shape[2], 1)
+        counts = np.zeros((m, n_regions), dtype=np.int64)
+        sums = np.zeros((m, n_regions))
+        counts[:bg_counts.shape[0]] = bg_counts
+        sums[:bg_sums.shape[0]] = bg_sums
         ncr = airspace.critical_accumulation.copy()
         vmax = airspace.max_speed_mps
-        stats['background_aircraft'] = int(bg_regions.shape[0])
         if table['rows'].size == 0:
             choice = np.zeros(0, dtype=np.int64)
         else:
             order = self._order(ids, origins, destinations, table)
+            # counts and sums become those of the background and the added aircraft
             choice, _ = greedy_search_from(order, table['cand_regions'], table['cand_dist'],
-                                           table['n_cand'], ncr, vmax, counts.astype(np.int64),
-                                           sums)
-            # greedy_search_from updated counts and sums in place only for its own copies
-            placed = table['cand_regions'][np.arange(table['rows'].size), choice]
-            placed_d = table['cand_dist'][np.arange(table['rows'].size), choice]
-            ok = placed >= 0
-            cols_p = np.broadcast_to(np.arange(placed.shape[1]), placed.shape)[ok]
-            flat_p = cols_p * n_regions + placed[ok]
-            counts = counts + np.bincount(flat_p, minlength=m * n_regions).reshape(m, n_regions)
-            sums = sums + np.bincount(flat_p, weights=placed_d[ok],
-                                      minlength=m * n_regions).reshape(m, n_regions)
+                                           table['n_cand'], ncr, vmax, counts, sums)
         used = counts > 0
         region = np.broadcast_to(np.arange(n_regions), counts.shape)[used]
         stats['joint_cost_s'] = float(np.sum(
