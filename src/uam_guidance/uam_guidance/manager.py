@@ -319,6 +319,10 @@ class GuidanceManager:
         self._pass_by = _PassByTable()
         self._job: _Job | None = None
         self._worker: ThreadPoolExecutor | None = None
+        if self.asynchronous and getattr(planner, 'supports_background', False):
+            # Load the kernels now: loading them later, in the worker, would hold numba's
+            # compiler lock while the step path loads its own.
+            planner.warm_up()
 
     # ------------------------------------------------------------------ flights
     def add_flights(self, ids, origins, destinations) -> None:

@@ -387,7 +387,17 @@ class Simulation:
 class InProcessController:
     """Steps 3-4 in-process: the guidance manager (if the strategy uses it) and the agents."""
 
-    def __init__(self, scenario: Scenario, airspace: Airspace, strategy: str | None = None):
+    def __init__(self, scenario: Scenario, airspace: Airspace, strategy: str | None = None,
+                 asynchronous_guidance: bool = False):
+        """Guidance (unless the strategy is 'baseline') and the agents of a scenario.
+
+        Args:
+            scenario, airspace: the run's (the airspace is shared with the Simulation).
+            strategy: overrides scenario.strategy.
+            asynchronous_guidance: replan in a worker thread, paths used from the step after
+                they are ready (real-time behaviour; not deterministic, so not for the batch
+                runner's reference runs). Call ``close()`` at the end.
+        """
         strategy = strategy or scenario.strategy
         self.scenario = scenario
         self.airspace = airspace
@@ -411,7 +421,12 @@ class InProcessController:
                 replan_on_new_flights=scenario.guidance.replan_on_new_flights,
                 replan_scope=(scenario.guidance.replan_scope if method == 'fast' else 'all'),
                 affected_by_new_flights=scenario.guidance.affected_by_new_flights,
-                closures=list(scenario.closures))
+                closures=list(scenario.closures), asynchronous=asynchronous_guidance)
+
+    def close(self) -> None:
+        """Stop the guidance worker thread (asynchronous guidance)."""
+        if self.guidance is not None:
+            self.guidance.close()
 
     def on_spawn(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray) -> None:
         """New flights: direct route to the agents, flight plans to guidance."""
