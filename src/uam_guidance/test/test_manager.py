@@ -194,6 +194,7 @@ def test_asynchronous_update_never_waits_and_applies_the_plan_a_step_later(air):
     sync.add_flights(ids, origins, destinations)
     expected = sync.update(0.0, ids, origins)
     planner = make_planner('fast', air)
+    m = GuidanceManager(air, planner, replan_period_s=1e6, asynchronous=True)
     gate = threading.Event()
     plan = planner.plan
 
@@ -202,7 +203,6 @@ def test_asynchronous_update_never_waits_and_applies_the_plan_a_step_later(air):
         return plan(*args, **kwargs)
 
     planner.plan = slow_plan
-    m = GuidanceManager(air, planner, replan_period_s=1e6, asynchronous=True)
     m.add_flights(ids, origins, destinations)
     assert m.update(0.0, ids, origins) is None and m.busy()
     assert m.update(1.0, ids, origins + 5.0) is None           # still planning: no new job
