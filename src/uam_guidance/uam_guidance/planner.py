@@ -91,20 +91,11 @@ class Planner(Protocol):
              time_s: float = 0.0, background=None) -> PlanResult:
         """Plan every aircraft; see the module docstring."""
 
-    def warm_up(self) -> None:
-        """Plan one tiny case, so that the numba kernels are loaded (from numba's disk cache)
-        before the first real plan; the candidate cache is left as it was."""
-        centres = self.airspace.centres
-        saved = self.cache.store, self.cache.hits, self.cache.misses
-        self.plan(np.array([0]), centres[:1], centres[-1:])
-        if self.supports_background:
-            self.plan(np.array([0]), centres[:1], centres[-1:],
-                      background=(np.zeros((1, self.airspace.n_regions), dtype=np.int64),
-                                  np.zeros((1, self.airspace.n_regions))))
-        self.cache.store, self.cache.hits, self.cache.misses = saved
-
     def use_airspace(self, airspace: Airspace) -> None:
         """Plan on another Airspace of the same geometry (e.g. a snapshot)."""
+
+    def warm_up(self) -> None:
+        """Load the kernels before the first real plan."""
 
 
 def _fmt(point) -> str:
@@ -402,6 +393,18 @@ class _BasePlanner:
         raise NotImplementedError
 
     supports_background = False
+
+    def warm_up(self) -> None:
+        """Plan one tiny case, so that the numba kernels are loaded (from numba's disk cache)
+        before the first real plan; the candidate cache is left as it was."""
+        centres = self.airspace.centres
+        saved = self.cache.store, self.cache.hits, self.cache.misses
+        self.plan(np.array([0]), centres[:1], centres[-1:])
+        if self.supports_background:
+            self.plan(np.array([0]), centres[:1], centres[-1:],
+                      background=(np.zeros((1, self.airspace.n_regions), dtype=np.int64),
+                                  np.zeros((1, self.airspace.n_regions))))
+        self.cache.store, self.cache.hits, self.cache.misses = saved
 
     def use_airspace(self, airspace: Airspace) -> None:
         """Plan on another Airspace of the same geometry from now on (e.g. a ``snapshot()`` of
