@@ -31,31 +31,48 @@ def _children(pid):
     return out
 
 
-def _sample(pid, peaks, stop):
-    """Peak VmRSS [MB] per role over the launcher's process tree."""
+def _sample(pid, peaks, stop, cpu=None):
+    """Peak VmRSS [MB] per role over the launcher's process tree (and, into ``cpu``, the latest
+    user + system CPU time [s] of every process).
+    """
+    tick = os.sysconf('SC_CLK_TCK')
     while not stop.is_set():
         for child in _children(pid):
             try:
                 cmdline = pathlib.Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ')
                 status = pathlib.Path(f'/proc/{child}/status').read_text()
+                stat = pathlib.Path(f'/proc/{child}/stat').read_text()
             except OSError:
                 continue
             rss = [line for line in status.splitlines() if line.startswith('VmRSS:')]
             if not rss:
                 continue
             mb = int(rss[0].split()[1]) / 1024
+            fields = stat.rsplit(')', 1)[1].split()
+            cpu_s = (int(fields[11]) + int(fields[12])) / tick      # utime + stime
             for role, needle in ROLES:
                 if needle.encode() in cmdline:
                     key = (role, child)
                     peaks[key] = max(peaks.get(key, 0.0), mb)
+                    if cpu is not None:
+                        cpu[key] = cpu_s
         stop.wait(0.5)
 
 
-def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
-    """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes})."""
+def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario_data=None,
+               cpu=None):
+    """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes}).
+
+    Args:
+        scenario_data: a scenario dictionary instead of sim-batch's (n_aircraft is then only a
+            label).
+        cpu: a dict that receives {role: [CPU seconds of each process of that role]}.
+    """
     with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp, reserved_domain() as domain_id:
         scenario = pathlib.Path(tmp) / 'scenario.yaml'
-        scenario.write_text(yaml.safe_dump(scenario_dict(n_aircraft, strategy, steps)))
+        data = scenario_data if scenario_data is not None else scenario_dict(n_aircraft, strategy,
+                                                                             steps)
+        scenario.write_text(yaml.safe_dump(data))
         out = pathlib.Path(tmp) / 'run'
         env = dict(os.environ, ROS_DOMAIN_ID=str(domain_id),
                    ROS_AUTOMATIC_DISCOVERY_RANGE='LOCALHOST')
@@ -63,8 +80,9 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
                    '--hosts', str(hosts), '--mode', mode, '--no-report', *extra_args]
         launcher = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, text=True)
-        peaks, stop = {}, threading.Event()
-        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop), daemon=True)
+        peaks, stop, cpu_by_process = {}, threading.Event(), {}
+        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop,
+                                                         cpu_by_process), daemon=True)
         sampler.start()
         lines = []
         for line in launcher.stdout:
@@ -81,6 +99,9 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=()):
     rss = {}
     for (role, _pid), mb in peaks.items():
         rss[role] = max(rss.get(role, 0.0), mb)
+    if cpu is not None:
+        for (role, _pid), seconds in cpu_by_process.items():
+            cpu.setdefault(role, []).append(seconds)
     return summary, rss
 
 

@@ -44,7 +44,8 @@ def rings_for(n_aircraft: int) -> int:
 
 def city_tubes(rings: int) -> list[list[int]]:
     """city.yaml's tube pattern for any ring count: the centre and the six corners of rings
-    4, 10, 16, ... (region k of layer 0 joined to the same place of layer 1)."""
+    4, 10, 16, ... (region k of layer 0 joined to the same place of layer 1).
+    """
     per = 1 + 3 * rings * (rings + 1)
     tubes = [[0, per]]
     for k in range(4, rings + 1, 6):

@@ -396,7 +396,8 @@ class _BasePlanner:
 
     def warm_up(self) -> None:
         """Plan one tiny case, so that the numba kernels are loaded (from numba's disk cache)
-        before the first real plan; the candidate cache is left as it was."""
+        before the first real plan; the candidate cache is left as it was.
+        """
         centres = self.airspace.centres
         saved = self.cache.store, self.cache.hits, self.cache.misses
         self.plan(np.array([0]), centres[:1], centres[-1:])

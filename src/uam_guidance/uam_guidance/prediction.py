@@ -51,21 +51,27 @@ class PredictionResult:
 
 
 def _pad_waypoints(waypoint_lists) -> tuple[np.ndarray, np.ndarray]:
-    n = len(waypoint_lists)
-    lengths = np.array([len(w) for w in waypoint_lists], dtype=np.int64)
+    """(N, W, 3) waypoints padded with each path's destination, and the (N,) path lengths."""
+    paths = [np.asarray(w, dtype=float) for w in waypoint_lists]
+    n = len(paths)
+    for i, w in enumerate(paths):
+        if w.ndim != 2 or w.shape[1] != 3:
+            raise ValueError(f'predict_trajectories: path {i} must be a finite (m, 3) array')
+    lengths = np.array([len(w) for w in paths], dtype=np.int64)
     if n and lengths.min() < 2:
         bad = int(np.argmin(lengths))
         raise ValueError(f'predict_trajectories: path {bad} needs at least an origin and a '
                          f'destination waypoint, got {lengths[bad]}')
     width = int(lengths.max()) if n else 2
-    out = np.empty((n, width, 3))
-    for i, w in enumerate(waypoint_lists):
-        w = np.asarray(w, dtype=float)
-        if w.ndim != 2 or w.shape[1] != 3 or not np.isfinite(w).all():
-            raise ValueError(f'predict_trajectories: path {i} must be a finite (m, 3) array')
-        out[i, :len(w)] = w
-        out[i, len(w):] = w[-1]
-    return out, lengths
+    if n == 0:
+        return np.empty((0, width, 3)), lengths
+    flat = np.concatenate(paths)
+    if not np.isfinite(flat).all():
+        bad = next(i for i, w in enumerate(paths) if not np.isfinite(w).all())
+        raise ValueError(f'predict_trajectories: path {bad} must be a finite (m, 3) array')
+    starts = np.concatenate([[0], np.cumsum(lengths)[:-1]])
+    column = np.minimum(np.arange(width)[None, :], lengths[:, None] - 1)
+    return flat[starts[:, None] + column], lengths
 
 
 def _regional_speed(airspace: Airspace, positions: np.ndarray, regions: np.ndarray,
