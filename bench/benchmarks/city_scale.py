@@ -124,8 +124,9 @@ def one_run(config: dict) -> dict:
     later = wall[1:] or wall
     later_cpu = cpu[1:] or cpu
     record.update({
-        'step_median_ms': statistics.median(later), 'step_p99_ms': float(np.percentile(later, 99)),
-        'step_mean_ms': statistics.fmean(later), 'step_cpu_median_ms': statistics.median(later_cpu),
+        'step_median_ms': statistics.median(later),
+        'step_p99_ms': float(np.percentile(later, 99)), 'step_mean_ms': statistics.fmean(later),
+        'step_cpu_median_ms': statistics.median(later_cpu),
         'step_cpu_mean_ms': statistics.fmean(later_cpu)})
     if guidance is not None:
         full = [r for r in replans if {'first plan', 'period', 'request'} & set(r['reasons'])]
