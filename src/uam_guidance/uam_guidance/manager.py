@@ -316,6 +316,7 @@ class GuidanceManager:
         self._planned_status: tuple | None = None
         self._owned: set = set()       # cells the schedule closed (and may reopen)
         self._seen = _IdFlags()        # ids included in a plan (planned or failed)
+        self._known = _IdFlags()       # ids with a flight plan (the keys of _destinations)
         self._pass_by = _PassByTable()
         self._job: _Job | None = None
         self._worker: ThreadPoolExecutor | None = None
@@ -336,6 +337,7 @@ class GuidanceManager:
         for k, fid in enumerate(ids.tolist()):
             self._destinations[fid] = d[k].copy()
             self._origins[fid] = o[k].copy()
+        self._known.add(ids)
         if ids.size:
             self._new_flights = True
 
@@ -347,6 +349,7 @@ class GuidanceManager:
             self._origins.pop(fid, None)
             self.paths.pop(fid, None)
         self._seen.discard(ids)
+        self._known.discard(ids)
         self._pass_by.clear(ids)
 
     def destination_of(self, aircraft_id: int) -> np.ndarray | None:
@@ -477,7 +480,7 @@ class GuidanceManager:
 
     def _start(self, time_s: float, reasons: list, ids: np.ndarray, pos: np.ndarray) -> _Job:
         """Choose the aircraft to plan and consume the triggers."""
-        known = np.array([i in self._destinations for i in ids.tolist()], dtype=bool)
+        known = self._known.contains(ids)
         unknown = ids[~known]
         plan_rows = np.flatnonzero(known)
         background = None
@@ -573,8 +576,7 @@ class GuidanceManager:
         self.paths.update(result.paths)
         if result.planned_ids is not None and result.pass_by_regions is not None \
                 and result.pass_by_dist_m is not None:
-            keep = np.array([i in self._destinations for i in result.planned_ids.tolist()],
-                            dtype=bool)
+            keep = self._known.contains(result.planned_ids)
             self._pass_by.set(result.planned_ids[keep], result.pass_by_regions[keep],
                               result.pass_by_dist_m[keep])
         if result.paths:
