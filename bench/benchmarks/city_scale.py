@@ -115,6 +115,7 @@ def one_run(config: dict) -> dict:
             replans.append({'step': sim.step_index - 1, 'reasons': guidance.replan_reasons,
                             'aircraft': guidance.replanned_aircraft,
                             'plan_ms': seen_result.plan_ms,
+                            'plan_cpu_ms': seen_result.stats.get('plan_cpu_ms', float('nan')),
                             'new_pairs': seen_result.stats.get('cache_misses', 0)})
     record = {'n_aircraft': n, 'rings': scenario.airspace.rings,
               'regions': sim.airspace.n_regions, 'strategy': strategy,
@@ -134,8 +135,11 @@ def one_run(config: dict) -> dict:
         periodic = [r for r in full if 'period' in r['reasons']]
         incremental = [r for r in replans if r not in full]
         record['first_plan_ms'] = first['plan_ms'] if first else float('nan')
+        record['first_plan_cpu_ms'] = first['plan_cpu_ms'] if first else float('nan')
         record['first_plan_step'] = first['step'] if first else -1
         record['periodic_replan_ms'] = periodic[0]['plan_ms'] if periodic else float('nan')
+        record['periodic_replan_cpu_ms'] = (periodic[0]['plan_cpu_ms'] if periodic
+                                            else float('nan'))
         record['periodic_new_pairs'] = periodic[0]['new_pairs'] if periodic else -1
         record['incremental_replans'] = len(incremental)
         record['incremental_median_ms'] = (statistics.median(r['plan_ms'] for r in incremental)
@@ -149,6 +153,7 @@ def one_run(config: dict) -> dict:
                 guidance.request_replan()
                 result = guidance.update(sim.time_s, traffic.ids, traffic.positions)
                 record[f'{key}_ms'] = result.plan_ms if result else float('nan')
+                record[f'{key}_cpu_ms'] = result.stats['plan_cpu_ms'] if result else float('nan')
                 record[f'{key}_new_pairs'] = result.stats.get('cache_misses', -1) \
                     if result else -1
     if config.get('exercise') and guidance is not None:

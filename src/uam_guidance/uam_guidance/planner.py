@@ -434,6 +434,7 @@ class _BasePlanner:
             PlanResult. Raises ValueError only for malformed arrays (shapes, dtypes).
         """
         started = time.perf_counter()
+        started_cpu = time.process_time()
         ids, o, d = _check_arrays(aircraft_ids, origins, destinations)
         if background is not None and not self.supports_background:
             raise ValueError(f'planner {self.name!r} does not plan against a background')
@@ -449,6 +450,8 @@ class _BasePlanner:
         self._build_paths(ids, o, d, table, choice, paths)
         stats['cache_hits'] = self.cache.hits - hits0
         stats['cache_misses'] = self.cache.misses - misses0
+        # CPU of the whole process (the candidate threads included) while planning [ms]
+        stats['plan_cpu_ms'] = (time.process_time() - started_cpu) * 1e3
         joint = stats.pop('joint_cost_s', None)
         cost = self._cost(table, choice) if joint is None else float(joint)  # type: ignore[arg-type]
         n = table['rows'].size
