@@ -3,10 +3,12 @@
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 import tempfile
 import threading
+import time
 
 import yaml
 
@@ -31,31 +33,40 @@ def _children(pid):
     return out
 
 
-def _sample(pid, peaks, stop, cpu=None):
-    """Peak VmRSS [MB] per role over the launcher's process tree (and, into ``cpu``, the latest
-    user + system CPU time [s] of every process).
-    """
+def _cpu_by_role(pid):
+    """{(role, pid): user + system CPU time [s]} of the launcher's processes now."""
     tick = os.sysconf('SC_CLK_TCK')
+    out = {}
+    for child in _children(pid):
+        try:
+            cmdline = pathlib.Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ')
+            stat = pathlib.Path(f'/proc/{child}/stat').read_text()
+        except OSError:
+            continue
+        fields = stat.rsplit(')', 1)[1].split()
+        for role, needle in ROLES:
+            if needle.encode() in cmdline:
+                out[(role, child)] = (int(fields[11]) + int(fields[12])) / tick
+    return out
+
+
+def _sample(pid, peaks, stop):
+    """Peak VmRSS [MB] per role over the launcher's process tree."""
     while not stop.is_set():
         for child in _children(pid):
             try:
                 cmdline = pathlib.Path(f'/proc/{child}/cmdline').read_bytes().replace(b'\0', b' ')
                 status = pathlib.Path(f'/proc/{child}/status').read_text()
-                stat = pathlib.Path(f'/proc/{child}/stat').read_text()
             except OSError:
                 continue
             rss = [line for line in status.splitlines() if line.startswith('VmRSS:')]
             if not rss:
                 continue
             mb = int(rss[0].split()[1]) / 1024
-            fields = stat.rsplit(')', 1)[1].split()
-            cpu_s = (int(fields[11]) + int(fields[12])) / tick      # utime + stime
             for role, needle in ROLES:
                 if needle.encode() in cmdline:
                     key = (role, child)
                     peaks[key] = max(peaks.get(key, 0.0), mb)
-                    if cpu is not None:
-                        cpu[key] = cpu_s
         stop.wait(0.5)
 
 
@@ -63,10 +74,16 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario
                cpu=None):
     """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes}).
 
+    The summary gets 'steady_steps_per_s': steps per second between the simulator's first and
+    last progress report (start-up and the first plan left out).
+
     Args:
         scenario_data: a scenario dictionary instead of sim-batch's (n_aircraft is then only a
             label).
-        cpu: a dict that receives {role: [CPU seconds of each process of that role]}.
+        cpu: a dict that receives {role: [CPU time per step [s] of each process of that
+            role]}, from the processes' CPU times when the simulator reports its progress
+            (between its first report and its last one, so that start-up and the first plan do
+            not count).
     """
     with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp, reserved_domain() as domain_id:
         scenario = pathlib.Path(tmp) / 'scenario.yaml'
@@ -80,15 +97,19 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario
                    '--hosts', str(hosts), '--mode', mode, '--no-report', *extra_args]
         launcher = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, text=True)
-        peaks, stop, cpu_by_process = {}, threading.Event(), {}
-        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop,
-                                                         cpu_by_process), daemon=True)
+        peaks, stop, marks = {}, threading.Event(), []
+        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop),
+                                   daemon=True)
         sampler.start()
         lines = []
         for line in launcher.stdout:
             lines.append(line)
             if 'steps/s' in line and '[sim]' in line:
                 print('  ' + line.rstrip()[-110:], file=sys.stderr)
+                progress = re.search(r'step (\d+)/\d+', line)
+                if progress:
+                    marks.append((int(progress.group(1)), time.monotonic(),
+                                  _cpu_by_role(launcher.pid) if cpu is not None else {}))
         launcher.wait()
         stop.set()
         sampler.join()
@@ -99,9 +120,16 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario
     rss = {}
     for (role, _pid), mb in peaks.items():
         rss[role] = max(rss.get(role, 0.0), mb)
-    if cpu is not None:
-        for (role, _pid), seconds in cpu_by_process.items():
-            cpu.setdefault(role, []).append(seconds)
+    if len(marks) >= 2 and marks[-1][0] > marks[0][0]:
+        # steps per second between the simulator's first and last progress report (the first
+        # plan and start-up left out)
+        summary['steady_steps_per_s'] = ((marks[-1][0] - marks[0][0])
+                                         / max(marks[-1][1] - marks[0][1], 1e-9))
+    if cpu is not None and len(marks) >= 2:
+        (step_a, _, cpu_a), (step_b, _, cpu_b) = marks[0], marks[-1]
+        for key, seconds in cpu_b.items():
+            if key in cpu_a and step_b > step_a:
+                cpu.setdefault(key[0], []).append((seconds - cpu_a[key]) / (step_b - step_a))
     return summary, rss
 
 
