@@ -97,10 +97,12 @@ def one_run(config: dict) -> dict:
     asynchronous = bool(config.get('asynchronous', False))
     data = city_scenario(n, strategy, steps, **config.get('guidance', {}))
     started = time.perf_counter()
+    started_cpu = time.process_time()
     scenario = scenario_from_dict(data, source=f'<city {n}>')
     sim = Simulation(scenario)
     controller = InProcessController(scenario, sim.airspace, asynchronous_guidance=asynchronous)
     setup_ms = (time.perf_counter() - started) * 1e3
+    setup_cpu_ms = (time.process_time() - started_cpu) * 1e3
     wall, cpu, replans = [], [], []
     guidance = controller.guidance
     seen_result = None
@@ -121,7 +123,8 @@ def one_run(config: dict) -> dict:
               'regions': sim.airspace.n_regions, 'strategy': strategy,
               'mode': 'async' if asynchronous else 'sync', 'steps': len(wall),
               'active_at_end': int(len(sim.active_ids)), 'setup_ms': setup_ms,
-              'first_step_ms': wall[0]}
+              'setup_cpu_ms': setup_cpu_ms, 'first_step_ms': wall[0],
+              'first_step_cpu_ms': cpu[0]}
     later = wall[1:] or wall
     later_cpu = cpu[1:] or cpu
     record.update({

@@ -688,7 +688,9 @@ class Airspace:
             # the tolerance of the nearest one, so region_of finds this hexagon and keeps it.
             ex, ey = x_m - d * (q + 0.5 * r), y_m - 0.5 * SQRT3 * d * r
             inner = self.apothem_m - 1e-3
-            if all(abs(ex * ux + ey * uy) <= inner for ux, uy in self._edge_normals_list):
+            (ax, ay), (bx, by), (cx, cy) = self._edge_normals_list
+            if abs(ex * ax + ey * ay) <= inner and abs(ex * bx + ey * by) <= inner \
+                    and abs(ex * cx + ey * cy) <= inner:
                 return True
         best_d = math.inf
         candidates = []

@@ -136,30 +136,37 @@ class _RecentOrigins:
     def __init__(self, separation_m: float):
         self.cell_m = max(float(separation_m), 1e-9)
         self.separation_m = float(separation_m)
-        self.cells: dict[tuple[int, int], list[int]] = {}
+        self.cells: dict[tuple[int, int], list[tuple[int, float, float, float]]] = {}
 
-    def _key(self, point) -> tuple[int, int]:
-        return (math.floor(point[0] / self.cell_m), math.floor(point[1] / self.cell_m))
+    def _key(self, x: float, y: float) -> tuple[int, int]:
+        return (math.floor(x / self.cell_m), math.floor(y / self.cell_m))
 
     def add(self, row: int, point) -> None:
-        self.cells.setdefault(self._key(point), []).append(row)
+        x, y, z = (float(v) for v in point)
+        self.cells.setdefault(self._key(x, y), []).append((row, x, y, z))
 
     def remove(self, row: int, point) -> None:
-        key = self._key(point)
-        bucket = self.cells[key]
-        bucket.remove(row)
-        if not bucket:
+        key = self._key(float(point[0]), float(point[1]))
+        bucket = [entry for entry in self.cells[key] if entry[0] != row]
+        if bucket:
+            self.cells[key] = bucket
+        else:
             del self.cells[key]
 
-    def clear_of(self, point, origins: np.ndarray) -> bool:
+    def clear_of(self, point) -> bool:
         """No hashed origin lies closer than the separation (3D distance) [m]."""
-        kx, ky = self._key(point)
-        rows = [row for dx in (-1, 0, 1) for dy in (-1, 0, 1)
-                for row in self.cells.get((kx + dx, ky + dy), ())]
-        if not rows:
-            return True
-        # the norm exactly as np.linalg.norm(recent - origin, axis=1) computes it
-        return bool(np.min(np.linalg.norm(origins[rows] - point, axis=1)) >= self.separation_m)
+        x, y, z = (float(v) for v in point)
+        kx, ky = self._key(x, y)
+        separation = self.separation_m
+        cells = self.cells
+        for dx in (-1, 0, 1):
+            for dy in (-1, 0, 1):
+                for _, ox, oy, oz in cells.get((kx + dx, ky + dy), ()):
+                    ex, ey, ez = ox - x, oy - y, oz - z
+                    # the arithmetic of np.linalg.norm(recent - origin, axis=1)
+                    if math.sqrt((ex * ex + ey * ey) + ez * ez) < separation:
+                        return False
+        return True
 
 
 def generate_flights(scenario: Scenario, seed: int | None = None,
@@ -223,7 +230,7 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
         origin_sampler, destination_sampler = samplers[index]
         for _ in range(_TRIES):
             origin = origin_sampler.sample(rng)
-            if separation <= 0 or first == i or recent.clear_of(origin, origins):
+            if separation <= 0 or first == i or recent.clear_of(origin):
                 break
         for _ in range(_TRIES):
             destination = destination_sampler.sample(rng)
