@@ -39,14 +39,14 @@ def traffic_bytes(n_aircraft: int) -> int:
 def run(quick):
     warm_up()
     n = 2000 if quick else 10_000
-    host_counts = [2] if quick else [1, 2, 4]
-    lock_steps = 20 if quick else 60
-    rt_steps = 30 if quick else 300
     records = []
-    for hosts in host_counts:
+    # Lock-step: a deadline long enough for the first plan of the whole fleet on a loaded
+    # machine, so that lock-step stays lock-step (no deadline miss).
+    for hosts in ([2] if quick else [1, 4]):
+        steps = 20 if quick else 40
         print(f'{NAME}: lock-step {n} aircraft, {hosts} host(s)', file=sys.stderr)
-        summary, rss = run_system(n, 'guidance', lock_steps, hosts, 'lockstep',
-                                  scenario_data=city_scenario(n, 'guidance', lock_steps))
+        summary, rss = run_system(n, 'guidance', steps, hosts, 'lockstep', ('--deadline', '300'),
+                                  scenario_data=city_scenario(n, 'guidance', steps))
         records.append({
             'n_aircraft': n, 'mode': 'lockstep', 'hosts': hosts, 'steps': summary['steps'],
             'steps_per_s': summary['steps_per_wall_s'],
@@ -57,11 +57,12 @@ def run(quick):
             **{f'rss_mb_{role}': round(mb, 1) for role, mb in rss.items()}})
         print(f'{NAME}: {records[-1]}', file=sys.stderr)
     size = traffic_bytes(n)
-    for hosts in ([2] if quick else [4, 2]):
-        print(f'{NAME}: real time {n} aircraft, {hosts} hosts, {rt_steps} s', file=sys.stderr)
+    runs = [(2, 30)] if quick else [(4, 300), (2, 120), (1, 120)]
+    for hosts, steps in runs:
+        print(f'{NAME}: real time {n} aircraft, {hosts} hosts, {steps} s', file=sys.stderr)
         cpu = {}
-        summary, rss = run_system(n, 'guidance', rt_steps, hosts, 'realtime', ('--rate', '1'),
-                                  scenario_data=city_scenario(n, 'guidance', rt_steps), cpu=cpu)
+        summary, rss = run_system(n, 'guidance', steps, hosts, 'realtime', ('--rate', '1'),
+                                  scenario_data=city_scenario(n, 'guidance', steps), cpu=cpu)
         records.append({
             'n_aircraft': n, 'mode': 'realtime', 'hosts': hosts, 'steps': summary['steps'],
             'step_p50_ms': summary['step_latency_p50_ms'],
