@@ -27,7 +27,9 @@ Alg. 1 as built: shortest path from the origin node to the destination node, rem
 of its intermediate regions (every region on it other than the origin's and the destination's),
 repeat; at most ``max_candidates`` paths, shortest first. The loop also stops after a path that
 has no intermediate region (removing nothing would find it again), so an origin and a
-destination in the same or adjacent regions get a single candidate.
+destination in the same or adjacent regions get a single candidate. The shortest path is a
+Dijkstra search's with ties by node id; it and the candidate data are computed in numba for many
+pairs at once (candidate_kernels.py), and kept in a ``CandidateStore`` by ``CandidateCache``.
 """
 
 from concurrent.futures import ThreadPoolExecutor
