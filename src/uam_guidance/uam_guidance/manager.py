@@ -21,7 +21,8 @@ Replan scope (``replan_scope``):
       continued from the fixed aircraft's cells). 'first plan', 'period' and 'request' still
       replan every aircraft, so the periodic replan of the paper keeps re-optimising the whole
       fleet. With ``affected_by_new_flights``, the aircraft that share an Alg. 3 cell (column,
-      region) with a new flight's chosen path are re-chosen with it.
+      region) with a new flight's chosen path are re-chosen with it (a trial plan finds those
+      cells; it runs within ``update``, also in asynchronous mode).
 
 Asynchronous mode (``asynchronous=True``, for real time): ``update`` never waits for a plan. A
 triggered replan is computed in a worker thread on a ``snapshot()`` of the airspace and the
@@ -413,6 +414,8 @@ class GuidanceManager:
         if not reasons or ids.size == 0:
             return finished
         job = self._start(time_s, reasons, ids, pos)
+        if job is None:
+            return finished                  # incremental, and nobody to plan
         if not self.asynchronous:
             job.result = self._run(job)
             return self._finish(job)
@@ -478,8 +481,9 @@ class GuidanceManager:
         return np.flatnonzero((closed != now_closed) | (subcells != now_sub).any(axis=1)
                               | (ncr != now_ncr))
 
-    def _start(self, time_s: float, reasons: list, ids: np.ndarray, pos: np.ndarray) -> _Job:
-        """Choose the aircraft to plan and consume the triggers."""
+    def _start(self, time_s: float, reasons: list, ids: np.ndarray, pos: np.ndarray
+               ) -> _Job | None:
+        """Choose the aircraft to plan and consume the triggers (None: nobody to plan)."""
         known = self._known.contains(ids)
         unknown = ids[~known]
         plan_rows = np.flatnonzero(known)
@@ -500,10 +504,16 @@ class GuidanceManager:
             if self.affected_by_new_flights and chosen.any() and bg_rows.size:
                 chosen |= self._sharing_cells(ids, pos, chosen, bg_rows)
                 bg_rows = np.flatnonzero(tracked & ~chosen)
+            plan_rows = np.flatnonzero(chosen)
+            if plan_rows.size == 0 and unknown.size == 0:
+                self._seen.add(ids)
+                self._planned_version = self.airspace.status_version
+                self._planned_status = self._status()
+                self._new_flights = False
+                return None
             current = self.airspace.region_of(pos[bg_rows])
             background = self._pass_by.cell_state(ids[bg_rows], current, self.airspace.n_regions)
             background_ids = ids[bg_rows]
-            plan_rows = np.flatnonzero(chosen)
         plan_ids = ids[plan_rows]
         dest = np.array([self._destinations[i] for i in plan_ids.tolist()]).reshape(-1, 3)
         job = _Job(time_s=float(time_s), reasons=reasons, ids=plan_ids,
