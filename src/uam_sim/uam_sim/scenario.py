@@ -178,6 +178,11 @@ class Scenario:
         """Planner method for the strategy ('exhaustive' forces the exhaustive search)."""
         return 'exhaustive' if self.strategy == 'exhaustive' else self.guidance.planner
 
+    @property
+    def replan_scope(self) -> str:
+        """guidance.replan_scope for the planner method ('incremental' needs 'fast')."""
+        return self.guidance.replan_scope if self.planner_method == 'fast' else 'all'
+
     def to_dict(self) -> dict:
         """The (possibly overridden) source dictionary; ``scenario_from_dict`` rebuilds it."""
         return copy.deepcopy(self.raw)

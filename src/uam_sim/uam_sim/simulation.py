@@ -419,6 +419,8 @@ class InProcessController:
             self.guidance = GuidanceManager(
                 airspace, planner, replan_period_s=scenario.guidance.replan_period_s,
                 replan_on_new_flights=scenario.guidance.replan_on_new_flights,
+                # the strategy given here may differ from the scenario's ('incremental' needs
+                # the 'fast' planner)
                 replan_scope=(scenario.guidance.replan_scope if method == 'fast' else 'all'),
                 affected_by_new_flights=scenario.guidance.affected_by_new_flights,
                 closures=list(scenario.closures), asynchronous=asynchronous_guidance)

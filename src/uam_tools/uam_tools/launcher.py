@@ -43,7 +43,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
     guidance = {'use_sim_time': True, 'planner': scenario.planner_method,
                 'replan_period_s': float(scenario.guidance.replan_period_s),
                 'replan_on_new_flights': bool(scenario.guidance.replan_on_new_flights),
-                'replan_scope': scenario.guidance.replan_scope,
+                'replan_scope': scenario.replan_scope,
                 'affected_by_new_flights': bool(scenario.guidance.affected_by_new_flights),
                 'asynchronous_replans': args.mode == 'realtime',
                 'planner_params': yaml.safe_dump(scenario.guidance.planner_kwargs(),
