@@ -158,3 +158,30 @@ def test_scheduled_no_fly_zone_empties_the_closed_regions():
     during = closed[(time_s >= 330) & (time_s < 600)].mean()
     assert before > 0.5
     assert during < 0.1 * before
+
+
+@pytest.mark.parametrize('n_due', [5, 300])
+def test_clearance_conflicts_equals_the_sequential_rule(n_due):
+    """Vectorised departure clearance == checking the due flights one by one against the
+    active aircraft and the ones cleared before them (small sets brute force, large ones via
+    k-d tree pairs).
+    """
+    from uam_sim.simulation import clearance_conflicts
+    rng = np.random.default_rng(n_due)
+    occupied = np.c_[rng.uniform(0, 3000, (60, 2)), np.full(60, 500.0)]
+    origins = np.c_[rng.uniform(0, 3000, (n_due, 2)), np.full(n_due, 500.0)]
+    origins[1::2] = origins[::2][:len(origins[1::2])] + [30.0, 0.0, 0.0]   # due-due conflicts
+    clearance = 100.0
+    expected, cleared = [], occupied
+    for origin in origins:
+        offset = cleared - origin
+        wait = bool(np.min(np.einsum('ij,ij->i', offset, offset)) < clearance ** 2)
+        expected.append(wait)
+        if not wait:
+            cleared = np.vstack([cleared, origin])
+    got = clearance_conflicts(occupied, origins, clearance)
+    np.testing.assert_array_equal(got, expected)
+    assert 0 < got.sum() < n_due
+    # Nobody airborne: of two departures 30 m apart the first goes, the second waits.
+    np.testing.assert_array_equal(clearance_conflicts(np.zeros((0, 3)), origins[:2], 100.0),
+                                  [False, True])
