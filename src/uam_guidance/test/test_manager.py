@@ -223,3 +223,31 @@ def test_asynchronous_plan_sees_a_consistent_status_snapshot(air):
     assert air.closed_regions[0] and not snap.closed_regions[0]
     assert snap.status_version == air.status_version - 1
     assert snap.centres is air.centres                      # geometry shared
+
+
+def test_a_running_asynchronous_replan_does_not_hold_the_process_up():
+    """A process (e.g. the guidance node on SIGTERM) exits at once while a replan runs."""
+    import subprocess
+    import sys
+    import time
+    code = """
+import time
+import numpy as np
+from uam_common.airspace import Airspace, AirspaceConfig
+from uam_guidance.manager import GuidanceManager
+from uam_guidance.planner import make_planner
+air = Airspace(AirspaceConfig())
+planner = make_planner('fast', air)
+m = GuidanceManager(air, planner, asynchronous=True)
+planner.plan = lambda *a, **k: time.sleep(60)
+m.add_flights([1], air.centres[[13]], air.centres[[7]])
+m.update(0.0, [1], air.centres[[13]])
+assert m.busy()
+print('planning', flush=True)
+"""
+    started = time.monotonic()
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert 'planning' in done.stdout
+    assert time.monotonic() - started < 50       # not the 60 s of the plan

@@ -28,7 +28,8 @@ Asynchronous mode (``asynchronous=True``, for real time): ``update`` never waits
 triggered replan is computed in a worker thread on a ``snapshot()`` of the airspace and the
 positions of that step; its result is applied and returned by the first ``update`` after it is
 ready (so a new path snapshot is used from the step after it is ready), and triggers that fire
-meanwhile start the next one. The synchronous default plans within ``update`` (lock-step runs
+meanwhile start the next one. The worker is a daemon thread: stopping the process does not wait
+for a running replan. The synchronous default plans within ``update`` (lock-step runs
 and the batch runner: deterministic).
 
 Closures: a ``Closure`` is active for ``start_s <= t < end_s``. The manager closes what an active
@@ -36,10 +37,11 @@ closure covers and reopens it when no active closure covers it any more; it neve
 or sub-cell that was already closed by someone else when the closure started.
 """
 
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
 import math
+import threading
 
 import numba
 import numpy as np
@@ -320,7 +322,7 @@ class GuidanceManager:
         self._known = _IdFlags()       # ids with a flight plan (the keys of _destinations)
         self._pass_by = _PassByTable()
         self._job: _Job | None = None
-        self._worker: ThreadPoolExecutor | None = None
+        self._closed = False
         if self.asynchronous and getattr(planner, 'supports_background', False):
             # Load the kernels now: loading them later, in the worker, would hold numba's
             # compiler lock while the step path loads its own.
@@ -400,6 +402,8 @@ class GuidanceManager:
             the replan that became ready since the last call). Active aircraft without a known
             flight appear in its failures.
         """
+        if self._closed:
+            raise RuntimeError('update: the GuidanceManager was closed')
         ids = np.atleast_1d(np.asarray(active_ids)).astype(np.int64)
         pos = np.asarray(positions, dtype=float).reshape(-1, 3) if ids.size else np.zeros((0, 3))
         if pos.shape[0] != ids.size:
@@ -420,9 +424,17 @@ class GuidanceManager:
             job.result = self._run(job)
             return self._finish(job)
         self._job = job
-        if self._worker is None:
-            self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix='replan')
-        job.future = self._worker.submit(self._run, job)
+        job.future = Future()
+
+        def work(future: Future = job.future) -> None:
+            try:
+                future.set_result(self._run(job))
+            except BaseException as error:      # handed to the main thread by _finish
+                future.set_exception(error)
+
+        # A daemon thread: a replan still running when the node is stopped must not hold the
+        # process up (its result would be thrown away anyway).
+        threading.Thread(target=work, name='replan', daemon=True).start()
         return finished
 
     def busy(self) -> bool:
@@ -444,11 +456,14 @@ class GuidanceManager:
             return False
         return True
 
-    def close(self) -> None:
-        """Stop the worker thread (after the running replan)."""
-        if self._worker is not None:
-            self._worker.shutdown(wait=True)
-            self._worker = None
+    def close(self, timeout_s: float | None = 0.0) -> None:
+        """Drop the running asynchronous replan (waiting at most ``timeout_s`` for it; the
+        thread is a daemon, so a process may exit while it runs).
+        """
+        if self._job is not None and self._job.future is not None:
+            self.wait(timeout_s)
+        self._job = None
+        self._closed = True
 
     def _reasons(self, time_s: float, ids: np.ndarray) -> list[str]:
         reasons = []
