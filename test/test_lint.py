@@ -30,9 +30,10 @@ def _tool(name):
 def ros_free_modules():
     """Package modules (not tests, not setup.py) that import no ROS library."""
     modules = []
-    for path in sorted((ROOT / 'src').glob('*/*/*.py')):
-        if path.parent.name != path.parent.parent.name:      # src/<pkg>/<pkg>/*.py only
-            continue
+    paths = [p for package in sorted((ROOT / 'src').glob('*/*/'))
+             if package.name == package.parent.name          # src/<pkg>/<pkg>/ and below
+             for p in sorted(package.rglob('*.py'))]
+    for path in paths:
         imported = set()
         for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'))):
             if isinstance(node, ast.Import):

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from uam_experiments import experiments, paper_report, reproduce
+from uam_experiments.report.common import airspace_of
 from uam_sim import mfd
 
 # The tiny runs' few MFD samples are degenerate; scipy's least squares warns while fitting them.
@@ -162,7 +163,7 @@ def test_no_fly_table_counts_aircraft_inside_from_the_trajectories(tiny_out):
     for run, row in zip(runs, rows):
         scenario = run.scenario()
         closure = scenario.closures[0]
-        airspace = paper_report._airspace(run)
+        airspace = airspace_of(run)
         s = run.series
         k0 = int(round(closure.start_s / scenario.dt_s))
         at_close = s['traj_pos'][s['traj_step'] == k0]
