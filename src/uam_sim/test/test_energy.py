@@ -52,3 +52,25 @@ def test_step_energy_in_kwh_and_unknown_model():
     np.testing.assert_allclose(e, [0.0, energy.safadi_vertical_power_w() / 1000.0])
     with pytest.raises(ValueError, match='unknown energy model'):
         energy.power_w('bogus', np.zeros((1, 3)))
+
+
+def test_variant_charges_the_vertical_power_every_airborne_second():
+    p_v = energy.safadi_vertical_power_w()
+    v = np.array([[0.0, 0.0, 0.0], [0.5, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 0.0, 2.0]])
+    np.testing.assert_allclose(energy.power_w('safadi_pv_throughout', v),
+                               [p_v, p_v, p_v + energy.safadi_horizontal_power_w(10.0),
+                                p_v + energy.safadi_horizontal_power_w(10.0)])
+    # The literal model for the same velocities: stopped 0, hover P_V, cruise P_H alone.
+    literal = energy.power_w('safadi', v)
+    assert literal[0] == 0.0 and literal[1] == pytest.approx(p_v)
+    assert literal[2] == pytest.approx(energy.safadi_horizontal_power_w(10.0))
+
+
+def test_waiting_power_is_the_hover_power_of_each_model():
+    assert energy.waiting_power_w('safadi') == pytest.approx(energy.safadi_vertical_power_w())
+    assert energy.waiting_power_w('safadi_pv_throughout') == pytest.approx(
+        energy.safadi_vertical_power_w())
+    assert energy.waiting_power_w('zeng2019') == pytest.approx(
+        energy.ZENG_BLADE_PROFILE_POWER_W + energy.ZENG_INDUCED_POWER_W)
+    with pytest.raises(ValueError, match='unknown energy model'):
+        energy.waiting_power_w('magic')

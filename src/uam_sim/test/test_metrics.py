@@ -102,3 +102,86 @@ def test_los_onsets_count_again_after_separating():
     summary = recorder.summary(sim_time_s=7.0)
     assert summary['los_pair_steps'] == 4          # 90, 80, 99.9, 50 (100.0 is not < 100)
     assert summary['los_events'] == 3
+
+
+def test_time_average_nearest_neighbour_distance_of_two_aircraft_at_known_distances():
+    # A at the origin, B at distances 100, 200, 300, 400 m over four steps; C joins at step 2,
+    # 1000 m from A (its nearest is B: 1000 - 300 = 700 m, then 600 m).
+    recorder = MetricsRecorder(n_flights=3, dt_s=1.0, safety_radius_m=50.0, n_regions=19)
+    for k, d in enumerate((100.0, 200.0, 300.0, 400.0)):
+        ids = [0, 1] + ([2] if k >= 2 else [])
+        pos = [[0.0, 0.0, 500.0], [d, 0.0, 500.0]] + ([[1000.0, 0.0, 500.0]] if k >= 2 else [])
+        recorder.update(float(k), np.array(ids), np.array(pos), np.array(pos),
+                        np.zeros(len(ids), dtype=int))
+    series = recorder.timeseries()
+    np.testing.assert_allclose(series['flight_mean_nn_distance_m'], [250.0, 250.0, 650.0])
+    summary = recorder.summary(sim_time_s=4.0)
+    assert summary['average_nearest_neighbour_distance_m'] == pytest.approx(
+        (250.0 + 250.0 + 650.0) / 3)
+    # The per-flight minimum of the same run, for contrast: 100, 100, 600.
+    assert summary['average_min_separation_m'] == pytest.approx((100.0 + 100.0 + 600.0) / 3)
+
+
+def test_completion_rate_in_a_fixed_window_with_known_arrivals():
+    # Four flights arrive at the ends of steps 2, 5, 9 and 14 (t_a = 3, 6, 10, 15 s).
+    arrive_at = {2: 0, 5: 1, 9: 2, 14: 3}
+
+    def run(window, steps):
+        recorder = MetricsRecorder(n_flights=4, dt_s=1.0, safety_radius_m=50.0, n_regions=19,
+                                   completion_window_s=window)
+        active = [0, 1, 2, 3]
+        for k in range(steps):
+            ids = np.array(active)
+            pos = np.c_[1000.0 * ids, np.zeros((len(ids), 1)), np.full((len(ids), 1), 500.0)]
+            arrived = [arrive_at[k]] if k in arrive_at else []
+            recorder.update(float(k), ids, pos, pos, np.zeros(len(ids), dtype=int), arrived)
+            active = [i for i in active if i not in arrived]
+        return recorder.summary(sim_time_s=float(steps))
+
+    summary = run((5.0, 15.0), 20)            # t_a in (5, 15]: 6, 10, 15
+    assert summary['trips_completed_in_window'] == 3
+    assert summary['window_trip_completion_rate_per_s'] == pytest.approx(3 / 10)
+    assert summary['trip_completion_rate_per_s'] == pytest.approx(4 / 20)   # the old figure
+    assert run((0.0, 6.0), 20)['trips_completed_in_window'] == 2            # 3 and 6
+    short = run((5.0, 15.0), 12)              # the run ended before the window did
+    assert short['trips_completed_in_window'] is None
+    assert np.isnan(short['window_trip_completion_rate_per_s'])
+    assert 'window_trip_completion_rate_per_s' not in run(None, 20)
+    with pytest.raises(ValueError, match='completion_window_s'):
+        MetricsRecorder(n_flights=1, dt_s=1.0, safety_radius_m=50.0, n_regions=19,
+                        completion_window_s=(10.0, 5.0))
+
+
+def test_queue_term_charges_the_waiting_power_for_the_known_waiting_time():
+    # Flight 1 waits on the ground for 7 steps, then both cruise at 10 m/s for 20 steps.
+    def run(charge):
+        recorder = MetricsRecorder(n_flights=2, dt_s=1.0, safety_radius_m=50.0, n_regions=19,
+                                   charge_waiting=charge)
+        for k in range(27):
+            ids = [0] if k < 7 else [0, 1]
+            waiting = [1] if k < 7 else []
+            x = 10.0 * k
+            before = np.array([[x, 0.0, 500.0], [x - 70.0, 300.0, 500.0]][:len(ids)])
+            after = before + [10.0, 0.0, 0.0]
+            arrived = [0, 1] if k == 26 else []
+            recorder.update(float(k), np.array(ids), before, after,
+                            np.zeros(len(ids), dtype=int), arrived, waiting_ids=waiting)
+        return recorder
+
+    p_h = energy.safadi_horizontal_power_w(10.0)
+    p_v = energy.safadi_vertical_power_w()
+    charged, uncharged = run(True), run(False)
+    np.testing.assert_allclose(charged.timeseries()['flight_waiting_s'], [0.0, 7.0])
+    np.testing.assert_allclose(charged.energy_kwh,
+                               np.array([27 * p_h, 20 * p_h + 7 * p_v]) / 3.6e6)
+    np.testing.assert_allclose(uncharged.energy_kwh, np.array([27 * p_h, 20 * p_h]) / 3.6e6)
+    summary = charged.summary(sim_time_s=27.0)
+    assert summary['waiting_aircraft_s'] == 7.0 and summary['energy_charges_waiting']
+    assert summary['energy_per_trip_kwh'] == pytest.approx((47 * p_h + 7 * p_v) / 2 / 3.6e6)
+    # Every model from the same steps: the variant pays P_V on top of P_H in the air too.
+    by_model = summary['energy_per_trip_kwh_by_model']
+    assert by_model['safadi'] == pytest.approx(summary['energy_per_trip_kwh'])
+    assert by_model['safadi_pv_throughout'] == pytest.approx(
+        (47 * (p_v + p_h) + 7 * p_v) / 2 / 3.6e6)
+    zeng = energy.zeng2019_power_w(np.array([[10.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
+    assert by_model['zeng2019'] == pytest.approx((47 * zeng[0] + 7 * zeng[1]) / 2 / 3.6e6)

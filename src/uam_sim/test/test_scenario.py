@@ -92,6 +92,12 @@ def broken(path_keys, value, delete=False):
      'dim', 'dim 2 flies one flat layer'),
     (['closures'], [{'regions': [0, 40], 'start_s': 10.0, 'end_s': 20.0}], False,
      'closures[0].regions', 'region ids in 0..18'),
+    (['metrics'], {'completion_window_s': [50.0, 20.0]}, False,
+     'metrics.completion_window_s', '0 <= t0 < t1 <= duration_s'),
+    (['metrics'], {'completion_window_s': [0.0, 1e6]}, False,
+     'metrics.completion_window_s', '0 <= t0 < t1 <= duration_s'),
+    (['energy_charges_waiting'], 'yes', False, 'energy_charges_waiting', 'true or false'),
+    (['energy_model'], 'magic', False, 'energy_model', "'safadi_pv_throughout'"),
 ])
 def test_bad_input_names_file_key_and_expectation(tmp_path, keys, value, delete, where,
                                                   expected):

@@ -158,3 +158,42 @@ def test_scheduled_no_fly_zone_empties_the_closed_regions():
     during = closed[(time_s >= 330) & (time_s < 600)].mean()
     assert before > 0.5
     assert during < 0.1 * before
+
+
+@pytest.mark.parametrize('charges', [True, False])
+def test_waiting_aircraft_pay_the_hover_power_for_their_departure_delay(charges):
+    from uam_sim import energy
+    scenario = small(energy_charges_waiting=charges,
+                     demand={'departure_clearance_m': 100.0, 'flights': [
+                         {'origin_m': [0.0, 0.0, 500.0], 'destination_m': [600.0, 0.0, 500.0]},
+                         {'origin_m': [30.0, 0.0, 500.0],
+                          'destination_m': [-600.0, 0.0, 500.0]}]})
+    sim = Simulation(scenario)
+    controller = InProcessController(sim.scenario, sim.airspace)
+    while not sim.done:
+        sim.step(controller)
+    delay = sim.activation_time_s - sim.flights.departure_s
+    assert delay[0] == 0.0 and delay[1] > 0
+    series = sim.metrics.timeseries()
+    np.testing.assert_allclose(series['flight_waiting_s'], delay)
+    assert series['waiting'].sum() == delay[1]
+    # The same flights without the term: the difference is P_V for every second waited.
+    reference = Simulation(small(energy_charges_waiting=False,
+                                 demand=scenario.to_dict()['demand']))
+    controller = InProcessController(reference.scenario, reference.airspace)
+    while not reference.done:
+        reference.step(controller)
+    extra = sim.metrics.energy_kwh - reference.metrics.energy_kwh
+    expected = delay * energy.safadi_vertical_power_w() / 3.6e6 if charges else 0 * delay
+    np.testing.assert_allclose(extra, expected, atol=1e-15)
+    assert sim.summary()['energy_charges_waiting'] is charges
+
+
+def test_completion_window_counts_arrivals_of_the_plateau_without_stopping_early():
+    scenario = small(stop_when_all_arrived=False, metrics={'completion_window_s': [60.0, 200.0]})
+    run = batch.run(scenario, out_dir=None, progress=False)
+    arrivals = run.timeseries['flight_arrival_time_s']
+    expected = np.count_nonzero((arrivals > 60.0) & (arrivals <= 200.0))
+    assert run.metrics['sim_time_s'] == 240.0                  # ran its whole duration
+    assert run.metrics['trips_completed_in_window'] == expected > 0
+    assert run.metrics['window_trip_completion_rate_per_s'] == pytest.approx(expected / 140.0)

@@ -26,12 +26,26 @@ d0 = 0.6, air density rho = 1.225 kg/m^3, rotor solidity s = 0.05, rotor disc ar
            + 1/2 d0 rho s A V^3                                                     [W]
 
 with V the horizontal speed (the model is for level flight; vertical speed is ignored).
+
+``'safadi_pv_throughout'`` (a variant, not Safadi's code): Safadi's powers, with the vertical
+power P_V charged for every second an aircraft is airborne, P_H added when it moves
+horizontally (|v_xy| > 1 m/s): P = P_V + P_H, or P_V when |v_xy| <= 1. It exists because the
+paper's absolute energy per trip (0.0148 kWh, Table 3) is P_V for about three minutes, a whole
+trip at hover power, which the literal model (P_H alone in level flight, 20-30 W) cannot give;
+it is a reading of how the paper may have computed its figure, selectable, never the default.
+
+Waiting to depart (Safadi's queue term). In Safadi's simulator an aircraft whose departure is
+due but held on the ground (its origin not clear) is charged P_V for every step it waits; the
+simulator calls this per waiting aircraft and step with ``waiting_power_w`` of the model (P_V
+for the Safadi models, the hover power P(0) = P0 + Pi for zeng2019). A scenario can switch the
+term off (``energy_charges_waiting: false``, the behaviour before the term was added).
+
 Energy of a step: E = P dt. Reported in kWh.
 """
 
 import numpy as np
 
-MODELS = ('safadi', 'zeng2019')
+MODELS = ('safadi', 'safadi_pv_throughout', 'zeng2019')
 
 # Safadi et al. (XaMobility CalEC_AG) parameters.
 SAFADI_DRAG_COEFFICIENT = 0.025
@@ -97,13 +111,35 @@ def zeng2019_power_w(velocities: np.ndarray) -> np.ndarray:
     return blade + induced + parasite
 
 
+def safadi_pv_throughout_power_w(velocities: np.ndarray) -> np.ndarray:
+    """Power [W] of the variant charging P_V every airborne second (module docstring)."""
+    velocities = np.asarray(velocities, dtype=float).reshape(-1, 3)
+    horizontal = np.hypot(velocities[:, 0], velocities[:, 1])
+    p_h = np.where(horizontal > 1.0, safadi_horizontal_power_w(horizontal), 0.0)
+    return safadi_vertical_power_w() + p_h
+
+
+def _check(model: str) -> None:
+    if model not in MODELS:
+        raise ValueError(f'unknown energy model {model!r}; known: {", ".join(MODELS)}')
+
+
 def power_w(model: str, velocities: np.ndarray) -> np.ndarray:
-    """Power [W] per aircraft of the named model ('safadi' or 'zeng2019') at (N, 3) velocities."""
+    """Power [W] per aircraft of the named model (``MODELS``) at (N, 3) velocities [m/s]."""
+    _check(model)
     if model == 'safadi':
         return safadi_power_w(velocities)
+    if model == 'safadi_pv_throughout':
+        return safadi_pv_throughout_power_w(velocities)
+    return zeng2019_power_w(velocities)
+
+
+def waiting_power_w(model: str) -> float:
+    """Power [W] charged to an aircraft waiting on the ground to depart (the queue term)."""
+    _check(model)
     if model == 'zeng2019':
-        return zeng2019_power_w(velocities)
-    raise ValueError(f'unknown energy model {model!r}; known: {", ".join(MODELS)}')
+        return float(zeng2019_power_w(np.zeros((1, 3)))[0])
+    return safadi_vertical_power_w()
 
 
 def step_energy_kwh(model: str, velocities: np.ndarray, dt_s: float) -> np.ndarray:

@@ -7,13 +7,25 @@ publishes as traffic, and the positions after the step at t_k + dt):
   the centre distance to the nearest other active aircraft (any distance: global truth, not
   limited to the detection radius); averaged over the aircraft that ever shared the sky with
   another one.
+- time-average nearest-neighbour distance [m] (``average_nearest_neighbour_distance_m``): for
+  each aircraft, the mean over the steps it is active with at least one other aircraft of the
+  centre distance to the nearest other active aircraft; averaged over those aircraft. The
+  paper's "average minimum separation" read as the average over time of the minimum over the
+  other aircraft (the minimum over a whole flight saturates at one ORCA encounter, 2 r_s).
 - average travel speed [m/s]: total distance flown / total time flown over all active
   aircraft-steps (TTD/TTT, the space-mean speed). Also ``mean_trip_speed_mps``: the mean over
   completed trips of distance flown / flight time.
 - trip completion rate [trip/s]: completed trips per second of simulated time (the MFD sense).
+- trip completion rate in a window [trip/s] (``window_trip_completion_rate_per_s``, when a
+  completion window (t0, t1) is given): trips whose arrival time t_a (the end of the step in
+  which they arrived) satisfies t0 < t_a <= t1, divided by t1 - t0; NaN when the run ended
+  before t1.
 - energy per trip [kWh/trip]: mean over completed trips of the energy of the trip, each step
   costing P(v) dt with v = (p_{k+1} - p_k) / dt the mean velocity over the step and P the
-  scenario's power model (energy.py).
+  scenario's power model (energy.py); with ``charge_waiting`` every step an aircraft waits on
+  the ground for its departure costs ``energy.waiting_power_w`` dt to that aircraft (Safadi's
+  queue term). ``energy_per_trip_kwh_by_model`` gives the same figure for every model of
+  energy.py, computed from the same steps.
 - loss of separation: a pair closer than 2 r_s (centre distance). ``los_pair_steps`` counts
   (pair, step) samples, ``los_events`` counts onsets (a pair in LoS at step k and not at k-1).
 - per-region accumulation [aircraft] at each step (region of the position at t_k).
@@ -33,7 +45,9 @@ class MetricsRecorder:
 
     def __init__(self, n_flights: int, dt_s: float, safety_radius_m: float, n_regions: int,
                  circle_centre_m=(0.0, 0.0), circle_radius_m: float = 400.0,
-                 energy_model: str = 'safadi', record_trajectories: bool = True):
+                 energy_model: str = 'safadi', record_trajectories: bool = True,
+                 charge_waiting: bool = False,
+                 completion_window_s: tuple[float, float] | None = None):
         """Create an empty recorder.
 
         Args:
@@ -43,10 +57,21 @@ class MetricsRecorder:
             n_regions: number of airspace regions (columns of the accumulation series).
             circle_centre_m: (x, y) of the measurement circle [m].
             circle_radius_m: radius of the measurement circle [m].
-            energy_model: 'safadi' or 'zeng2019' (energy.py).
+            energy_model: one of energy.MODELS.
             record_trajectories: keep every aircraft's position at every step.
+            charge_waiting: charge aircraft waiting to depart (the ``waiting_ids`` of
+                ``update``) the model's waiting power every step.
+            completion_window_s: (t0, t1) [s] of the windowed trip completion rate, or None.
         """
         energy.power_w(energy_model, np.zeros((1, 3)))   # validates the name
+        if completion_window_s is not None:
+            t0, t1 = (float(t) for t in completion_window_s)
+            if not (np.isfinite(t0) and np.isfinite(t1) and 0.0 <= t0 < t1):
+                raise ValueError(f'completion_window_s must be (t0, t1) with 0 <= t0 < t1, got '
+                                 f'{completion_window_s!r}')
+            completion_window_s = (t0, t1)
+        self.charge_waiting = bool(charge_waiting)
+        self.completion_window_s = completion_window_s
         self.n_flights = int(n_flights)
         self.dt_s = float(dt_s)
         self.los_distance_m = 2.0 * float(safety_radius_m)
@@ -60,13 +85,17 @@ class MetricsRecorder:
         self.flight_s = np.zeros(self.n_flights)
         self.energy_kwh = np.zeros(self.n_flights)
         self.arrival_time_s = np.full(self.n_flights, np.nan)
+        self.nn_distance_sum_m = np.zeros(self.n_flights)
+        self.nn_samples = np.zeros(self.n_flights, dtype=np.int64)
+        self.energy_kwh_by_model = np.zeros((len(energy.MODELS), self.n_flights))
+        self.waiting_s = np.zeros(self.n_flights)
         self.steps = 0
         self.los_pair_steps = 0
         self.los_events = 0
         self.excluded_agent_steps = 0
         self._los_pairs_prev = np.zeros(0, dtype=np.int64)
         self._series: dict[str, list] = {key: [] for key in (
-            'time_s', 'active', 'los_pairs', 'arrivals', 'circle_accumulation',
+            'time_s', 'active', 'los_pairs', 'arrivals', 'waiting', 'circle_accumulation',
             'circle_distance_m', 'circle_exits', 'circle_entries', 'region_accumulation')}
         self._traj_step: list[np.ndarray] = []
         self._traj_id: list[np.ndarray] = []
@@ -81,10 +110,15 @@ class MetricsRecorder:
         self.flight_s = np.concatenate([self.flight_s, np.zeros(count)])
         self.energy_kwh = np.concatenate([self.energy_kwh, np.zeros(count)])
         self.arrival_time_s = np.concatenate([self.arrival_time_s, np.full(count, np.nan)])
+        self.nn_distance_sum_m = np.concatenate([self.nn_distance_sum_m, np.zeros(count)])
+        self.nn_samples = np.concatenate([self.nn_samples, np.zeros(count, dtype=np.int64)])
+        self.energy_kwh_by_model = np.concatenate(
+            [self.energy_kwh_by_model, np.zeros((len(energy.MODELS), count))], axis=1)
+        self.waiting_s = np.concatenate([self.waiting_s, np.zeros(count)])
 
     def update(self, time_s: float, ids: np.ndarray, positions: np.ndarray,
                new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids=(),
-               excluded_count: int = 0) -> None:
+               excluded_count: int = 0, waiting_ids=()) -> None:
         """Add step k.
 
         Args:
@@ -95,6 +129,8 @@ class MetricsRecorder:
             region_ids: (N,) region of each at t_k (-1 outside).
             arrived_ids: ids (a subset of ``ids``) that arrived at the end of the step.
             excluded_count: agents whose command could not be computed this step.
+            waiting_ids: ids of flights due but held on the ground during the step (not in
+                ``ids``); charged the waiting power when ``charge_waiting``.
         """
         ids = np.asarray(ids, dtype=np.int64)
         positions = np.asarray(positions, dtype=float).reshape(-1, 3)
@@ -110,6 +146,8 @@ class MetricsRecorder:
             tree = cKDTree(positions)
             dist, _ = tree.query(positions, k=2)
             np.minimum.at(self.min_separation_m, ids, dist[:, 1])
+            self.nn_distance_sum_m[ids] += dist[:, 1]
+            self.nn_samples[ids] += 1
             # query_pairs takes r inclusive; LoS is strictly closer than 2 r_s.
             pairs = tree.query_pairs(np.nextafter(self.los_distance_m, 0.0), output_type='ndarray')
             n_los = len(pairs)
@@ -129,8 +167,17 @@ class MetricsRecorder:
         step_m = np.linalg.norm(step_vectors, axis=1)
         self.flown_m[ids] += step_m
         self.flight_s[ids] += self.dt_s
-        self.energy_kwh[ids] += energy.step_energy_kwh(
-            self.energy_model, step_vectors / self.dt_s, self.dt_s)
+        velocities = step_vectors / self.dt_s
+        for m, model in enumerate(energy.MODELS):
+            self.energy_kwh_by_model[m, ids] += energy.step_energy_kwh(model, velocities,
+                                                                       self.dt_s)
+        waiting = np.asarray(waiting_ids, dtype=np.int64).reshape(-1)
+        self.waiting_s[waiting] += self.dt_s
+        if self.charge_waiting and len(waiting):
+            for m, model in enumerate(energy.MODELS):
+                self.energy_kwh_by_model[m, waiting] += (energy.waiting_power_w(model)
+                                                         * self.dt_s / energy.J_PER_KWH)
+        self.energy_kwh = self.energy_kwh_by_model[energy.MODELS.index(self.energy_model)]
         self.arrival_time_s[ids[arrived]] = time_s + self.dt_s
 
         inside = self._inside_circle(positions)
@@ -142,6 +189,7 @@ class MetricsRecorder:
         series['active'].append(n)
         series['los_pairs'].append(n_los)
         series['arrivals'].append(int(arrived.sum()))
+        series['waiting'].append(len(waiting))
         series['circle_accumulation'].append(int(inside.sum()))
         series['circle_distance_m'].append(float(step_m[inside].sum()))
         series['circle_exits'].append(int(np.count_nonzero(inside & ~inside_next)))
@@ -174,6 +222,7 @@ class MetricsRecorder:
         time_total = float(self.flight_s.sum())
         n_completed = int(completed.sum())
         trip_speeds = self.flown_m[completed] / np.maximum(self.flight_s[completed], 1e-12)
+        sampled = self.nn_samples > 0
         return {
             'flights_scheduled': self.n_flights,
             'flights_departed': int(np.count_nonzero(self.flight_s > 0)),
@@ -189,12 +238,35 @@ class MetricsRecorder:
                                     if n_completed else float('nan')),
             'energy_total_kwh': float(self.energy_kwh.sum()),
             'energy_model': self.energy_model,
+            'average_nearest_neighbour_distance_m': (
+                float((self.nn_distance_sum_m[sampled] / self.nn_samples[sampled]).mean())
+                if sampled.any() else float('nan')),
+            **self._window_completion(sim_time_s),
+            'energy_charges_waiting': self.charge_waiting,
+            'energy_per_trip_kwh_by_model': {
+                model: (float(self.energy_kwh_by_model[m, completed].mean())
+                        if n_completed else float('nan'))
+                for m, model in enumerate(energy.MODELS)},
+            'waiting_aircraft_s': float(self.waiting_s.sum()),
             'los_events': self.los_events,
             'los_pair_steps': self.los_pair_steps,
             'excluded_agent_steps': self.excluded_agent_steps,
             'wall_s': float(wall_s) if wall_s is not None else float('nan'),
             'steps_per_wall_s': (self.steps / wall_s) if wall_s else float('nan'),
         }
+
+    def _window_completion(self, sim_time_s: float) -> dict:
+        if self.completion_window_s is None:
+            return {}
+        t0, t1 = self.completion_window_s
+        arrivals = self.arrival_time_s
+        with np.errstate(invalid='ignore'):
+            count = int(np.count_nonzero((arrivals > t0 + 1e-9) & (arrivals <= t1 + 1e-9)))
+        covered = sim_time_s >= t1 - 1e-9
+        return {'completion_window_s': [t0, t1],
+                'trips_completed_in_window': count if covered else None,
+                'window_trip_completion_rate_per_s': (count / (t1 - t0) if covered
+                                                      else float('nan'))}
 
     def timeseries(self) -> dict[str, np.ndarray]:
         """Per-step series (time_s, active, region_accumulation (K, R), circle_*, los_pairs,
@@ -211,6 +283,10 @@ class MetricsRecorder:
         out['flight_time_s'] = self.flight_s.copy()
         out['flight_energy_kwh'] = self.energy_kwh.copy()
         out['flight_arrival_time_s'] = self.arrival_time_s.copy()
+        out['flight_mean_nn_distance_m'] = np.divide(
+            self.nn_distance_sum_m, self.nn_samples, out=np.full(self.n_flights, np.nan),
+            where=self.nn_samples > 0)
+        out['flight_waiting_s'] = self.waiting_s.copy()
         if self.record_trajectories and self._traj_step:
             out['traj_step'] = np.concatenate(self._traj_step)
             out['traj_id'] = np.concatenate(self._traj_id)

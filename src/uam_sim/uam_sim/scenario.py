@@ -16,7 +16,9 @@ Schema (units in the key names; defaults in brackets):
     strategy: baseline | guidance | exhaustive     # ['guidance']
     stop_when_all_arrived: bool     # [true] end early once every flight has arrived
     record_trajectories: bool       # [true] keep per-step positions in the time series
-    energy_model: safadi | zeng2019 # ['safadi'] (energy.py)
+    energy_model: safadi | safadi_pv_throughout | zeng2019   # ['safadi'] (energy.py)
+    energy_charges_waiting: bool    # [true] aircraft waiting to depart pay the hover power
+                                    # every step (Safadi's queue term; false = not charged)
     airspace:                       # AirspaceConfig (uam_common.airspace); or preset: two_layer
       rings, region_radius_m, layers: [{z_m, z_min_m, z_max_m}], tubes: [[a, b]],
       critical_accumulation, max_speed_mps
@@ -44,7 +46,9 @@ Schema (units in the key names; defaults in brackets):
       planner_params: {}            # passed to make_planner(method, airspace, **params)
     closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
     measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
-    metrics: {window_s: [60]}       # Edie window for the MFD samples
+    metrics: {window_s: [60],       # Edie window for the MFD samples
+              completion_window_s: [t0, t1] | null}   # [null] trips completed in this window
+                                    # of the demand plateau / (t1 - t0), besides trips / run
 """
 
 import copy
@@ -59,9 +63,10 @@ import yaml
 from uam_avoidance.orca import OrcaParams
 from uam_common.airspace import Airspace, AirspaceConfig, LayerConfig
 from uam_guidance.manager import Closure
+from uam_sim import energy
 
 STRATEGIES = ('baseline', 'guidance', 'exhaustive')
-ENERGY_MODELS = ('safadi', 'zeng2019')
+ENERGY_MODELS = energy.MODELS
 
 
 class ScenarioError(ValueError):
@@ -156,6 +161,8 @@ class Scenario:
     energy_model: str = 'safadi'
     measurement: MeasurementCircle = MeasurementCircle()
     metrics_window_s: float = 60.0
+    energy_charges_waiting: bool = True
+    completion_window_s: tuple[float, float] | None = None   # (t0, t1) [s]
     stop_when_all_arrived: bool = True
     record_trajectories: bool = True
     description: str = ''
@@ -544,6 +551,7 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     stop = top.get('stop_when_all_arrived', 'bool', True)
     record = top.get('record_trajectories', 'bool', True)
     energy_model = top.get('energy_model', 'str', 'safadi', choices=ENERGY_MODELS)
+    charges_waiting = top.get('energy_charges_waiting', 'bool', True)
     airspace_config = _airspace(top.sub('airspace'))
     airspace = Airspace(airspace_config)
     if dim == 2 and (airspace.n_layers != 1
@@ -561,13 +569,21 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     measure.finish()
     metrics = top.sub('metrics')
     window = metrics.get('window_s', 'float', 60.0, exclusive_minimum=0.0)
+    completion: tuple[float, float] | None = None
+    window_pair = metrics.vector('completion_window_s', 2, None)
+    if window_pair is not None:
+        if not 0.0 <= window_pair[0] < window_pair[1] <= duration_s:
+            metrics.fail('completion_window_s', f'[t0, t1] with 0 <= t0 < t1 <= duration_s '
+                         f'({duration_s:g})', list(window_pair))
+        completion = (window_pair[0], window_pair[1])
     metrics.finish()
     top.finish()
     return Scenario(name=name, source=source, seed=seed, dt_s=dt_s, duration_s=duration_s,
                     dim=dim, strategy=strategy, airspace=airspace_config, aircraft=aircraft,
                     demand=demand, guidance=guidance, closures=closures,
                     energy_model=energy_model, measurement=MeasurementCircle(centre, radius),
-                    metrics_window_s=window, stop_when_all_arrived=stop,
+                    metrics_window_s=window, energy_charges_waiting=charges_waiting,
+                    completion_window_s=completion, stop_when_all_arrived=stop,
                     record_trajectories=record, description=description, raw=raw)
 
 

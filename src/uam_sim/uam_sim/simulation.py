@@ -101,7 +101,9 @@ class Simulation:
             n_flights=n, dt_s=self.dt_s, safety_radius_m=scenario.aircraft.orca.safety_radius_m,
             n_regions=self.airspace.n_regions, circle_centre_m=scenario.measurement.centre_m,
             circle_radius_m=scenario.measurement.radius_m, energy_model=scenario.energy_model,
-            record_trajectories=scenario.record_trajectories)
+            record_trajectories=scenario.record_trajectories,
+            charge_waiting=scenario.energy_charges_waiting,
+            completion_window_s=scenario.completion_window_s)
 
     # -- state ----------------------------------------------------------------------------------
 
@@ -280,7 +282,7 @@ class Simulation:
         arrived = self.arrivals()
         self.metrics.update(traffic.time_s, traffic.ids, traffic.positions,
                             self.positions[traffic.ids], traffic.region_ids, arrived,
-                            excluded_count=excluded_count)
+                            excluded_count=excluded_count, waiting_ids=self._waiting)
         self._traffic = None
         self._arrived_last = arrived
         self.step_index += 1

@@ -67,12 +67,14 @@ def metrics_from_recording(path):
                           'traffic of at least one step and the state after it')
     traffic.sort(key=lambda t: t.step)
     airspace = Airspace(scenario.airspace)
+    departures, first_step = _departure_queue(scenario, airspace, traffic)
     recorder = MetricsRecorder(
         n_flights=_flight_count(scenario, traffic), dt_s=scenario.dt_s,
         safety_radius_m=scenario.aircraft.orca.safety_radius_m, n_regions=airspace.n_regions,
         circle_centre_m=scenario.measurement.centre_m,
         circle_radius_m=scenario.measurement.radius_m, energy_model=scenario.energy_model,
-        record_trajectories=True)
+        record_trajectories=True, charge_waiting=scenario.energy_charges_waiting,
+        completion_window_s=scenario.completion_window_s)
     gaps = 0
     for now, after in zip(traffic, traffic[1:]):
         if after.step != now.step + 1:
@@ -85,8 +87,12 @@ def metrics_from_recording(path):
             raise ReportError(f'{path}: step {now.step}: aircraft {missing[:5]} vanished without '
                               'arriving (recording incomplete?)')
         new_positions = np.array([where[int(i)] for i in now.ids]).reshape(-1, 3)
+        # Due but not yet in the air: held on the ground by the departure clearance.
+        waiting = np.flatnonzero((departures <= now.time_s + 1e-9 * scenario.dt_s)
+                                 & (first_step > now.step))
         recorder.update(now.time_s, now.ids, now.positions, new_positions, now.regions,
-                        after.arrived_ids, excluded_count=excluded_per_step.get(now.step, 0))
+                        after.arrived_ids, excluded_count=excluded_per_step.get(now.step, 0),
+                        waiting_ids=waiting)
     sim_time_s = (traffic[-1].step) * scenario.dt_s
     wall_s = (last_wall - first_wall) * 1e-9 if last_wall and last_wall > first_wall else None
     summary = recorder.summary(sim_time_s=sim_time_s, wall_s=wall_s)
@@ -94,6 +100,25 @@ def metrics_from_recording(path):
                     'seed': scenario.seed, 'dim': scenario.dim, 'source': str(path),
                     'traffic_messages': len(traffic), 'step_gaps': gaps})
     return summary, recorder.timeseries(), scenario
+
+
+def _departure_queue(scenario, airspace, traffic):
+    """(departure time [s] of every scheduled flight, first step each is in the traffic).
+
+    The scenario's flight table is drawn again (the demand is deterministic in the seed), so
+    the aircraft waiting to depart at a step are the due ones not yet in the traffic; flights
+    submitted during the run are not in the table and are never counted as waiting.
+    """
+    from uam_sim.demand import generate_flights
+    flights = generate_flights(scenario, airspace=airspace)
+    departures = np.full(len(flights), np.inf)
+    departures[np.asarray(flights.ids, dtype=np.int64)] = flights.departure_s
+    first_step = np.full(len(departures), np.iinfo(np.int64).max, dtype=np.int64)
+    for t in reversed(traffic):
+        ids = np.asarray(t.ids, dtype=np.int64)
+        ids = ids[ids < len(departures)]
+        first_step[ids] = t.step
+    return departures, first_step
 
 
 def _flight_count(scenario, traffic):
