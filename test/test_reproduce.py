@@ -8,7 +8,7 @@ import shutil
 import numpy as np
 import pytest
 
-from uam_experiments import experiments, paper_report, reproduce
+from uam_experiments import derived, experiments, paper_report, reproduce
 from uam_experiments.report.common import airspace_of
 from uam_sim import mfd
 
@@ -24,8 +24,8 @@ EXPECTED_FIGURES = {
     'fig_gap_paths.png', 'anim_plus_3d_200.gif'}
 EXPECTED_TABLES = {
     'table_motivating', 'table_intersection_accumulation', 'table_mfd_critical_points',
-    'table2_capacity', 'table3_metrics', 'table3_metrics_x2', 'table_two_layer',
-    'table_two_layer_x2', 'table_no_fly_dynamic',
+    'table2_capacity', 'table3_metrics', 'table3_demand', 'table3_metrics_x0.5',
+    'table_two_layer', 'table_two_layer_x0.5', 'table_no_fly_dynamic',
     'table_no_fly_subcells', 'table_gap', 'parameters_common', 'parameters_per_scenario'}
 
 
@@ -219,3 +219,46 @@ def test_every_profile_file_loads_and_defines_every_experiment():
             pairs.setdefault((s.experiment, s.name, s.seed), []).append(json.dumps(
                 data, sort_keys=True))
         assert all(len(set(v)) == 1 for v in pairs.values())
+
+
+def test_near_critical_demand_is_the_derived_critical_outflow(tiny_out):
+    values = json.loads((tiny_out / 'derived.json').read_text())
+    assert values == json.loads(json.dumps(derived.derive(tiny_out)))  # from the stored runs
+    near = values['near_critical']
+    assert near['runs'] == [f'intersections/plus_2d/baseline/seed{s}'
+                            for s in experiments.load_profile('tiny').seeds]
+    file_rates = [s['rate_per_s'] for s in experiments._scenario_dict(
+        'plus_2d_near_critical')['demand']['inflow']]
+    for run in experiments.load_runs(tiny_out, 'near_critical', 'plus_2d_near_critical'):
+        rates = [s.profile[0][1] for s in run.scenario().demand.inflow]
+        if near['inside_data']:
+            assert rates == pytest.approx([near['critical_outflow_per_s'] / 4] * 4)
+        else:                       # tiny runs rarely show a critical point: the file's rate
+            assert rates == pytest.approx(file_rates)
+    # A fitted point inside the data sets every stream to its share; one beyond it does not.
+    fitted = {'near_critical': {'inside_data': True, 'critical_outflow_per_s': 0.48}}
+    data = experiments.near_critical_scenario(fitted)
+    assert [s['rate_per_s'] for s in data['demand']['inflow']] == pytest.approx([0.12] * 4)
+    fitted['near_critical']['inside_data'] = False
+    data = experiments.near_critical_scenario(fitted)
+    assert [s['rate_per_s'] for s in data['demand']['inflow']] == pytest.approx(file_rates)
+
+
+def test_gap_uses_the_measured_critical_accumulation(tiny_out):
+    values = json.loads((tiny_out / 'derived.json').read_text())['gap']
+    records = experiments.load_gap(tiny_out)
+    assert records
+    expected = values['critical_accumulation']
+    if expected is None:                       # no capacity fit: the airspace default
+        from uam_common.airspace import Airspace, AirspaceConfig
+        expected = float(Airspace(AirspaceConfig()).critical_accumulation[0])
+    assert all(r['critical_accumulation'] == pytest.approx(expected) for r in records)
+
+
+def test_completion_window_is_scaled_with_the_profile():
+    profile = experiments.load_profile('quick')
+    spec = next(s for s in experiments.run_specs(profile, ('near_critical',))
+                if s.name == 'plus_2d_near_critical')
+    window = experiments._scenario_dict('plus_2d_near_critical')['metrics']['completion_window_s']
+    assert spec.data['metrics']['completion_window_s'] == [t * 0.5 for t in window]
+    assert spec.data['stop_when_all_arrived'] is False

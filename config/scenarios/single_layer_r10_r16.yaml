@@ -1,12 +1,14 @@
 # uam-atm scenario. Schema: src/uam_sim/uam_sim/scenario.py; demand profiles: docs/simulator.md.
 name: single_layer_r10_r16
-description: 'Single-layer comparison of two_layer (z = 400 m only): OD between R10 and R16
-  in the lower layer, 0.15/s each way over [0, 1200] s (above one layer''s capacity)'
+description: 'Single-layer comparison of two_layer (z = 400 m only): OD between R10 and R16,
+  0.3/s each way over [0, 1200] s (over one layer''s capacity: the fitted critical outflow of
+  the "+" 2D baseline is about 0.4/s for four streams); trips counted in [300, 1200] s'
 seed: 1
 dt_s: 1.0
 duration_s: 1800.0
 dim: 3
 strategy: guidance
+stop_when_all_arrived: false
 energy_model: safadi
 airspace:
   rings: 2
@@ -19,16 +21,16 @@ guidance: {planner: fast, replan_period_s: 60.0, replan_on_new_flights: true}
 measurement:
   centre_m: [0.0, 0.0]
   radius_m: 400.0
-metrics: {window_s: 60.0}
+metrics: {window_s: 60.0, completion_window_s: [300.0, 1200.0]}
 demand:
   inflow:
   - name: R10_to_R16
     origin: {region: 10, spread_m: 200.0, z_m: 400.0}
     destination: {region: 16, spread_m: 200.0, z_m: 400.0}
-    rate_per_s: 0.15
+    rate_per_s: 0.3
     end_s: 1200.0
   - name: R16_to_R10
     origin: {region: 16, spread_m: 200.0, z_m: 400.0}
     destination: {region: 10, spread_m: 200.0, z_m: 400.0}
-    rate_per_s: 0.15
+    rate_per_s: 0.3
     end_s: 1200.0

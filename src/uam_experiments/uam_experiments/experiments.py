@@ -6,7 +6,8 @@ Seven experiments of issue 6, as run definitions over the scenario files in conf
     intersections  2.+3. "+", "#", "*" x (2D, [450, 550] m, [400, 600] m), baseline vs guidance
                    under the ramped demand: heat maps, outflow-accumulation MFDs, and the
                    flow-density MFDs / capacity table per altitude band (paper Table 2)
-    near_critical  4. demand near the critical flow, baseline vs guidance (paper Table 3)
+    near_critical  4. demand at the critical flow, baseline vs guidance (paper Table 3); the
+                   demand is our own fitted MFD critical point (derived.py)
     two_layer      5. two-layer vs single-layer network, same oversaturated demand (sec. 3.2.2)
     no_fly         6. dynamic no-fly zone R0, R1, R4 during [2400, 3000] s, and the triangular
                    sub-cell no-fly zone vs the union of hexagons (sec. 3.2.3)
@@ -22,6 +23,13 @@ Runs go to ``<out>/runs/<experiment>/<scenario>/<strategy>/seed<k>/`` (the batch
 layout); a run whose metrics.json and timeseries.npz both exist is not redone. The planner
 comparison writes ``<out>/runs/gap/n<N>.json`` per problem size. ``<out>/profile.json`` records
 the profile the directory was made with; resuming with a different profile is an error.
+
+Two experiments take a value from our own measurements (``uam_experiments.derived``): the
+near-critical demand (the fitted critical point of the "+" 2D baseline MFD) and the planner
+comparison's N_cr (our K_cr x hexagon area). ``run_all`` therefore runs in two phases: first
+everything else (and the intersection runs these values need, when not chosen), then the
+values are derived and kept in ``<out>/derived.json``, then the near-critical runs and the
+planner comparison.
 """
 
 import copy
@@ -84,6 +92,7 @@ class GapSettings:
     picture_size: int = 10             # the size of the path-difference picture (paper: 10)
     min_od_distance_m: float = 1000.0  # OD pairs at least this far apart
     seed: int = 2025
+    critical_accumulation: str = 'measured'   # N_cr: 'measured' (derived.py) or 'paper'
 
 
 @dataclass(frozen=True)
@@ -185,6 +194,11 @@ def profile_from_dict(data: Any, source: str = '<dict>') -> Profile:
         for key in ('enumerate_max_space', 'exact_budget_s', 'min_od_distance_m'):
             if key in gap:
                 g[key] = float(_number(source, f'gap.{key}', gap[key], 0.0))
+        if 'critical_accumulation' in gap:
+            if gap['critical_accumulation'] not in ('measured', 'paper'):
+                raise ProfileError(f"{source}: gap.critical_accumulation: expected 'measured' "
+                                   f"or 'paper', got {gap['critical_accumulation']!r}")
+            g['critical_accumulation'] = gap['critical_accumulation']
         settings = GapSettings(**g)
         if settings.picture_size not in settings.sizes:
             raise ProfileError(f'{source}: gap.picture_size: expected one of gap.sizes '
@@ -272,7 +286,14 @@ def scale_times(data: dict, factor: float) -> dict:
     for closure in data.get('closures') or []:
         closure['start_s'] = float(closure['start_s']) * factor
         closure['end_s'] = float(closure['end_s']) * factor
+    _scale_completion_window(data, factor)
     return data
+
+
+def _scale_completion_window(data: dict, factor: float) -> None:
+    window = (data.get('metrics') or {}).get('completion_window_s')
+    if window is not None:
+        data['metrics']['completion_window_s'] = [float(t) * factor for t in window]
 
 
 def _prepare(data: dict, profile: Profile, scaled: bool, keep_trajectories: bool = True) -> dict:
@@ -285,12 +306,14 @@ def _prepare(data: dict, profile: Profile, scaled: bool, keep_trajectories: bool
         for closure in data.get('closures') or []:
             closure['start_s'] = float(closure['start_s']) * shrink
             closure['end_s'] = float(closure['end_s']) * shrink
+        _scale_completion_window(data, shrink)
     data.setdefault('metrics', {})['window_s'] = profile.metrics_window_s
     data['record_trajectories'] = bool(keep_trajectories)
     return data
 
 
-SENSITIVITY_DEMAND_FACTOR = 2.0     # the one extra demand level of experiments 4 and 5
+SENSITIVITY_DEMAND_FACTOR = 0.5     # the one extra demand level of experiments 4 and 5
+SENSITIVITY_SUFFIX = f'_x{SENSITIVITY_DEMAND_FACTOR:g}'
 
 
 def demand_scaled(data: dict, factor: float, name: str) -> dict:
@@ -332,8 +355,37 @@ def _subcell_scenarios(profile: Profile) -> list[tuple[str, dict]]:
     return [('no_fly_subcell', spindle), ('no_fly_hexagons', hexes)]
 
 
-def run_specs(profile: Profile, experiments=EXPERIMENTS) -> list[RunSpec]:
-    """Every simulation run of the chosen experiments (the gap experiment has none)."""
+def near_critical_scenario(derived_values: dict | None) -> dict:
+    """plus_2d_near_critical with every stream at its share of our fitted critical outflow
+    (``derived.near_critical_rate_per_stream``); the file's rate when nothing was derived.
+    """
+    from uam_experiments import derived
+    data = _scenario_dict('plus_2d_near_critical')
+    streams = data['demand']['inflow']
+    rate = derived.near_critical_rate_per_stream(derived_values, len(streams))
+    if rate is not None:
+        for stream in streams:
+            stream['rate_per_s'] = rate
+        data['description'] = (f'{data.get("description", "")} [demand derived: '
+                               f'{rate:.4g}/s per stream, {rate * len(streams):.4g}/s in all, '
+                               'the fitted critical outflow of the "+" 2D baseline MFD]')
+    return data
+
+
+# The intersection runs each derived value is computed from (derived.py).
+DERIVATION_SOURCES = {'near_critical': ('plus_2d',), 'gap': tuple(f'{s}_2d' for s in SHAPES)}
+
+
+def run_specs(profile: Profile, experiments=EXPERIMENTS,
+              derived_values: dict | None = None) -> list[RunSpec]:
+    """Every simulation run of the chosen experiments (the gap experiment has none).
+
+    Args:
+        profile: the profile.
+        experiments: canonical experiment names.
+        derived_values: ``derived.derive``'s values for the near-critical demand; None = the
+            scenario file's rate (enough to list and estimate the runs).
+    """
     specs: list[RunSpec] = []
     seeds = profile.seeds
 
@@ -341,6 +393,8 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS) -> list[RunSpec]:
         if isinstance(stem_or_data, str):
             data, source = _scenario_dict(stem_or_data), str(SCENARIO_DIR /
                                                             f'{stem_or_data}.yaml')
+        elif len(stem_or_data) == 3:
+            _name, data, source = stem_or_data
         else:
             (_name, data), source = stem_or_data, '<experiments>'
         for strategy in strategies:
@@ -369,12 +423,14 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS) -> list[RunSpec]:
             for band in BANDS:
                 add('intersections', f'{shape}_{band}', ('baseline', 'guidance'), scaled=True,
                     trajectories_for=profile.trajectory_seeds)
-    x2 = f'_x{SENSITIVITY_DEMAND_FACTOR:g}'
+    x2 = SENSITIVITY_SUFFIX
     if 'near_critical' in experiments:
-        add('near_critical', 'plus_2d_near_critical', ('baseline', 'guidance'), scaled=True)
+        near = near_critical_scenario(derived_values)
+        add('near_critical', ('plus_2d_near_critical', near,
+                              str(SCENARIO_DIR / 'plus_2d_near_critical.yaml')),
+            ('baseline', 'guidance'), scaled=True)
         name = 'plus_2d_near_critical' + x2
-        add('near_critical', (name, demand_scaled(_scenario_dict('plus_2d_near_critical'),
-                                                  SENSITIVITY_DEMAND_FACTOR, name)),
+        add('near_critical', (name, demand_scaled(near, SENSITIVITY_DEMAND_FACTOR, name)),
             ('baseline', 'guidance'), scaled=True)
     if 'two_layer' in experiments:
         for stem in ('single_layer_r10_r16', 'two_layer'):
@@ -491,10 +547,10 @@ def _od_pairs(airspace, rng, n, min_distance_m, z_m):
 
 def _gap_job(job: tuple) -> tuple[str, float, str]:
     """Worker: the planner comparison at one problem size -> runs/gap/n<N>.json."""
-    n, settings, out = job
+    n, settings, out, critical_accumulation = job
     started = time.perf_counter()
     try:
-        record = gap_size(n, settings)
+        record = gap_size(n, settings, critical_accumulation)
     except Exception as error:
         return (f'gap/n{n}', time.perf_counter() - started, f'{type(error).__name__}: {error}')
     path = gap_path(out, n)
@@ -503,18 +559,25 @@ def _gap_job(job: tuple) -> tuple[str, float, str]:
     return (f'gap/n{n}', time.perf_counter() - started, '')
 
 
-def gap_size(n: int, settings: GapSettings) -> dict:
+def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None = None
+             ) -> dict:
     """Fast approximation (Alg. 4), exact branch and bound and (small spaces) plain enumeration
     on ``settings.sets_per_size`` random OD sets of ``n`` aircraft, on the default airspace.
 
+    Args:
+        n: aircraft per OD set.
+        settings: the profile's planner-comparison settings.
+        critical_accumulation: N_cr of every region [aircraft]; None = the airspace default
+            (the paper's Table 2 K_cr x hexagon area).
+
     Returns:
-        {'n_aircraft', 'sets': [{origins_m, destinations_m, fast_ms, exact_ms, enumerate_ms,
-        improved_ms, fast_cost_s, exact_cost_s, improved_cost_s, joint_space, fast_paths,
-        exact_paths}]} with paths as lists of waypoint lists [m].
+        {'n_aircraft', 'critical_accumulation', 'sets': [{origins_m, destinations_m, fast_ms,
+        exact_ms, enumerate_ms, improved_ms, fast_cost_s, exact_cost_s, improved_cost_s,
+        joint_space, fast_paths, exact_paths}]} with paths as lists of waypoint lists [m].
     """
     from uam_common.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
-    airspace = Airspace(AirspaceConfig())
+    airspace = Airspace(AirspaceConfig(critical_accumulation=critical_accumulation))
     z_m = float(airspace.centres[0, 2])
     fast = make_planner('fast', airspace)
     improved = make_planner('fast', airspace, improvement_passes=3)
@@ -549,7 +612,8 @@ def gap_size(n: int, settings: GapSettings) -> dict:
             'improved_cost_s': b.cost_s, 'joint_space': float(e.stats['joint_space']),
             'fast_paths': [a.paths[i].waypoints.tolist() for i in ids],
             'exact_paths': [e.paths[i].waypoints.tolist() for i in ids]})
-    return {'n_aircraft': n, 'settings': asdict(settings), 'sets': sets}
+    return {'n_aircraft': n, 'settings': asdict(settings),
+            'critical_accumulation': float(airspace.critical_accumulation[0]), 'sets': sets}
 
 
 def write_profile_marker(profile: Profile, out: pathlib.Path) -> None:
@@ -568,9 +632,24 @@ def write_profile_marker(profile: Profile, out: pathlib.Path) -> None:
     marker.write_text(json.dumps(mine, indent=2) + '\n')
 
 
+def dependency_specs(profile: Profile, experiments) -> list[RunSpec]:
+    """Intersection runs the derived values of the chosen experiments need (derived.py), when
+    the intersections are not chosen themselves.
+    """
+    if 'intersections' in experiments:
+        return []
+    wanted = set()
+    if 'near_critical' in experiments:
+        wanted |= {(name, 'baseline') for name in DERIVATION_SOURCES['near_critical']}
+    if 'gap' in experiments:
+        wanted |= {(name, strategy) for name in DERIVATION_SOURCES['gap']
+                   for strategy in ('baseline', 'guidance')}
+    return [s for s in run_specs(profile, ('intersections',)) if (s.name, s.strategy) in wanted]
+
+
 def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPERIMENTS,
             log=print) -> dict:
-    """Run what is not done yet.
+    """Run what is not done yet, in two phases (module docstring).
 
     Args:
         profile: the profile.
@@ -580,54 +659,80 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
         log: progress printer (one line per finished run).
 
     Returns:
-        {'ran': [keys], 'skipped': [keys], 'failed': {key: error}, 'wall_s': float}.
+        {'ran': [keys], 'skipped': [keys], 'failed': {key: error}, 'wall_s': float,
+        'derived': the derived values (or None)}.
     """
+    from uam_experiments import derived
     out = pathlib.Path(out)
     write_profile_marker(profile, out)
-    specs = run_specs(profile, experiments)
-    todo: list[tuple] = [(_execute, (s, str(out))) for s in specs if not s.done(out)]
-    skipped = [_key(s) for s in specs if s.done(out)]
-    if 'gap' in experiments:
-        for n in profile.gap.sizes:
-            if gap_path(out, n).is_file():
-                skipped.append(f'gap/n{n}')
-            else:
-                todo.append((_gap_job, (n, profile.gap, str(out))))
-    # Longest first keeps both workers busy to the end.
-    todo.sort(key=lambda item: -(_estimate_run_s(item[1][0], profile)
-                                 if item[0] is _execute else 1.0))
+    first = run_specs(profile, [e for e in experiments if e != 'near_critical'])
+    first += dependency_specs(profile, experiments)
     started = time.perf_counter()
-    ran, failed = [], {}
-    total = len(todo)
+    ran: list[str] = []
+    skipped: list[str] = []
+    failed: dict[str, str] = {}
+    count = [0]
 
-    def report(done_count, result):
+    def report(result, total):
         key, wall, error = result
+        count[0] += 1
         if error:
             failed[key] = error
-            log(f'[{done_count}/{total}] FAILED {key}: {error}')
+            log(f'[{count[0]}/{total}] FAILED {key}: {error}')
         else:
             ran.append(key)
-            log(f'[{done_count}/{total}] {key} in {wall:.1f} s '
+            log(f'[{count[0]}/{total}] {key} in {wall:.1f} s '
                 f'(elapsed {time.perf_counter() - started:.0f} s)')
 
-    if jobs <= 1 or len(todo) <= 1:
-        for i, (fn, job) in enumerate(todo, 1):
-            report(i, fn(job))
-    else:
-        context = multiprocessing.get_context('spawn')
-        with context.Pool(min(jobs, len(todo))) as pool:
-            results = [pool.apply_async(fn, (job,)) for fn, job in todo]
-            pending = list(results)
-            count = 0
-            while pending:
-                for r in list(pending):
-                    if r.ready():
-                        pending.remove(r)
-                        count += 1
-                        report(count, r.get())
-                time.sleep(0.2)
+    def phase(specs, gap_jobs, pool):
+        todo: list[tuple] = [(_execute, (s, str(out))) for s in specs if not s.done(out)]
+        skipped.extend(_key(s) for s in specs if s.done(out))
+        todo += gap_jobs
+        # Longest first keeps both workers busy to the end.
+        todo.sort(key=lambda item: -(_estimate_run_s(item[1][0], profile)
+                                     if item[0] is _execute else 1.0))
+        total = count[0] + len(todo)
+        if pool is None:
+            for fn, job in todo:
+                report(fn(job), total)
+            return
+        pending = [pool.apply_async(fn, (job,)) for fn, job in todo]
+        while pending:
+            for r in list(pending):
+                if r.ready():
+                    pending.remove(r)
+                    report(r.get(), total)
+            time.sleep(0.2)
+
+    def second_phase_jobs(values):
+        specs = run_specs(profile, ('near_critical',), values) \
+            if 'near_critical' in experiments else []
+        gap_jobs = []
+        if 'gap' in experiments:
+            n_cr = (derived.gap_critical_accumulation(values)
+                    if profile.gap.critical_accumulation == 'measured' else None)
+            for n in profile.gap.sizes:
+                if gap_path(out, n).is_file():
+                    skipped.append(f'gap/n{n}')
+                else:
+                    gap_jobs.append((_gap_job, (n, profile.gap, str(out), n_cr)))
+        return specs, gap_jobs
+
+    needs_values = 'near_critical' in experiments or 'gap' in experiments
+    pool = None
+    if jobs > 1:
+        pool = multiprocessing.get_context('spawn').Pool(jobs)
+    try:
+        phase(first, [], pool)
+        values = derived.load_or_derive(out) if needs_values else None
+        second_specs, gap_jobs = second_phase_jobs(values)
+        phase(second_specs, gap_jobs, pool)
+    finally:
+        if pool is not None:
+            pool.close()
+            pool.join()
     return {'ran': ran, 'skipped': skipped, 'failed': failed,
-            'wall_s': time.perf_counter() - started}
+            'wall_s': time.perf_counter() - started, 'derived': values}
 
 
 # ---------------------------------------------------------------------------------------------

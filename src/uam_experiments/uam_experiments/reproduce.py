@@ -53,7 +53,9 @@ def main(argv=None) -> int:
         print(f'uam reproduce: {error}', file=sys.stderr)
         return 2
     out = pathlib.Path(args.out or DEFAULT_OUT.format(profile=profile.name))
-    specs = experiments.run_specs(profile, chosen)
+    from uam_experiments import derived
+    specs = (experiments.run_specs(profile, chosen, derived.stored(out))
+             + experiments.dependency_specs(profile, chosen))
     left_s, whole_s = experiments.estimate_s(profile, specs, out, args.jobs, chosen)
     print(f'uam reproduce: profile {profile.name!r} ({profile.source}) -> {out}')
     print(f'  experiments: {", ".join(chosen)}; {len(specs)} simulation runs'

@@ -21,6 +21,14 @@ from uam_experiments.report.common import (
 from uam_experiments.report.paper import PAPER
 
 TITLE = '1. Motivating example: uniform vs directional demand'
+ROWS = (
+    ('average_nearest_neighbour_distance_m', 'Average minimum separation [m], headline: '
+     'time-average nearest-neighbour distance', 'average_min_separation_m'),
+    ('average_min_separation_m', 'Average minimum separation [m], per-flight minimum',
+     'average_min_separation_m'),
+    ('average_travel_speed_mps', METRIC_LABELS['average_travel_speed_mps'],
+     'average_travel_speed_mps'),
+)
 
 
 def section(out, fig_dir, profile) -> Section:
@@ -34,13 +42,13 @@ def section(out, fig_dir, profile) -> Section:
                   ['metric', 'uniform OD (ours)', 'directional OD (ours)',
                    'change (ours, paired by seed)', 'change (paper)', 'agreement'])
     changes = {}
-    for key in ('average_min_separation_m', 'average_travel_speed_mps'):
+    for key, label, paper_key in ROWS:
         ch = paired_changes(uni, dirn, key)
         changes[key] = mean_std(ch)
-        table.add(METRIC_LABELS[key], fmt_ms(mean_std(r.metrics.get(key) for r in uni)),
+        table.add(label, fmt_ms(mean_std(r.metrics.get(key) for r in uni)),
                   fmt_ms(mean_std(r.metrics.get(key) for r in dirn)),
-                  fmt_ms(changes[key], 3, pct=True), f'{paper[key]:+.1f} %',
-                  agreement(changes[key][0], paper[key]))
+                  fmt_ms(changes[key], 3, pct=True), f'{paper[paper_key]:+.1f} %',
+                  agreement(changes[key][0], paper[paper_key]))
     en_route = {id(r): en_route_min_separation_m(r.series) for r in uni + dirn}
     base = {r.seed: en_route[id(r)] for r in uni}
     ch = mean_std(pct_change(en_route[id(r)], base.get(r.seed)) for r in dirn)
@@ -65,18 +73,19 @@ def section(out, fig_dir, profile) -> Section:
         figures.append(Figure('fig_motivating_trajectories.png', 'Motivating example: '
                               'collision-free trajectories of 20 aircraft (paper Fig. 1)', path))
     text, discussion = [], []
-    sep, spd = changes['average_min_separation_m'][0], changes['average_travel_speed_mps'][0]
-    if math.isfinite(sep):
-        text.append(f'Directional demand lowers our average minimum separation by {-sep:.1f} % '
-                    f'(paper: {-paper["average_min_separation_m"]:.1f} %) and our average '
-                    f'travel speed by {-spd:.1f} % (paper: '
-                    f'{-paper["average_travel_speed_mps"]:.1f} %).')
-        sep_ratio = sep / paper['average_min_separation_m']
-        spd_ratio = spd / paper['average_travel_speed_mps']
+    nn = changes['average_nearest_neighbour_distance_m'][0]
+    low = changes['average_min_separation_m'][0]
+    spd = changes['average_travel_speed_mps'][0]
+    if math.isfinite(nn):
+        text.append(f'Directional demand changes our time-average nearest-neighbour distance by '
+                    f'{nn:+.1f} % and our per-flight minimum separation by {low:+.1f} % (paper: '
+                    f'{paper["average_min_separation_m"]:+.1f} %), and our average travel speed '
+                    f'by {spd:+.1f} % (paper: {paper["average_travel_speed_mps"]:+.1f} %).')
         discussion.append(
-            f'**Motivating example**: our separation change is {sep_ratio:.2f} times the '
-            f"paper's and our speed change {spd_ratio:.2f} times. The per-flight minimum "
-            'saturates (see the separation point below): in the uniform case too, most of the '
-            '20 aircraft meet someone once, so both OD patterns end up near the ORCA boundary. '
-            'The speed effect does not saturate like this.')
+            f'**Motivating example**: our separation change is '
+            f'{nn / paper["average_min_separation_m"]:.2f} times the paper\'s with the '
+            f'nearest-neighbour reading, {low / paper["average_min_separation_m"]:.2f} times '
+            'with the per-flight minimum (which saturates: in the uniform case too, most of the '
+            '20 aircraft meet someone once and end near the ORCA boundary); the speed change is '
+            f'{spd / paper["average_travel_speed_mps"]:.2f} times the paper\'s.')
     return Section(TITLE, [table], figures, text, discussion)

@@ -10,7 +10,6 @@ from uam_experiments.report.common import (
     figures_module,
     fmt_ms,
     mean_std,
-    METRIC_LABELS,
     paired_changes,
     Section,
     Table,
@@ -18,7 +17,18 @@ from uam_experiments.report.common import (
 from uam_experiments.report.paper import PAPER
 
 TITLE = '5. Two-layer vs single-layer network'
-X2 = f'_x{ex.SENSITIVITY_DEMAND_FACTOR:g}'
+SENSITIVITY = ex.SENSITIVITY_SUFFIX
+ROWS = (
+    ('average_nearest_neighbour_distance_m', 'Average minimum separation [m], headline: '
+     'time-average nearest-neighbour distance', 'average_min_separation_m'),
+    ('average_min_separation_m', 'Average minimum separation [m], per-flight minimum',
+     'average_min_separation_m'),
+    ('average_travel_speed_mps', 'Average travel speed [m/s]', 'average_travel_speed_mps'),
+    ('window_trip_completion_rate_per_s', 'Trip completion rate [trip/s], headline: in the '
+     'fixed window of the demand plateau', 'trip_completion_rate_per_s'),
+    ('trip_completion_rate_per_s', 'Trip completion rate [trip/s], trips / simulated time',
+     'trip_completion_rate_per_s'),
+)
 
 
 def upper_layer_share_pct(run) -> float:
@@ -34,30 +44,31 @@ def section(out, fig_dir, profile) -> Section:
     runs = ex.load_runs(out, 'two_layer')
     paper = PAPER['two_layer']
     tables = []
-    shares = []
-    for suffix, key_suffix, what in (
-            ('', '', 'Two-layer vs single-layer network under the same demand (scenario '
-             'files), both with guidance'),
-            (X2, '_x2', f'Sensitivity, not in the paper: both at {ex.SENSITIVITY_DEMAND_FACTOR:g}'
-             ' x the demand')):
+    level_means = []
+    for suffix, what in (
+            ('', 'Two-layer vs single-layer network under the same demand (scenario files), '
+             'both with guidance'),
+            (SENSITIVITY, 'Sensitivity, not in the paper: both at '
+             f'{ex.SENSITIVITY_DEMAND_FACTOR:g} x the demand')):
         single = [r for r in runs if r.name == 'single_layer_r10_r16' + suffix]
         double = [r for r in runs if r.name == 'two_layer' + suffix]
-        table = Table('table_two_layer' + key_suffix, f'{what} (paper {paper["cite"]})',
+        table = Table('table_two_layer' + suffix, f'{what} (paper {paper["cite"]})',
                       ['metric', 'single layer (ours)', 'two layers (ours)',
                        'change (ours, paired)', 'change (paper)', 'agreement'])
-        for key in ('average_min_separation_m', 'average_travel_speed_mps',
-                    'trip_completion_rate_per_s'):
+        m = {}
+        for key, label, paper_key in ROWS:
             ch = mean_std(paired_changes(single, double, key))
-            table.add(METRIC_LABELS[key],
-                      fmt_ms(mean_std(r.metrics.get(key) for r in single)),
-                      fmt_ms(mean_std(r.metrics.get(key) for r in double)),
-                      fmt_ms(ch, 3, pct=True), f'{paper[key]:+.1f} %',
-                      agreement(ch[0], paper[key]))
+            ss = mean_std(r.metrics.get(key) for r in single)
+            sd = mean_std(r.metrics.get(key) for r in double)
+            table.add(label, fmt_ms(ss), fmt_ms(sd), fmt_ms(ch, 3, pct=True),
+                      f'{paper[paper_key]:+.1f} %', agreement(ch[0], paper[paper_key]))
+            m[key] = (ss[0], sd[0], ch[0])
         share = [upper_layer_share_pct(r) for r in double]
         table.add('share of aircraft-time in the upper layer [%] (two layers)', '',
                   fmt_ms(mean_std(share), 3), '', 'most traffic redistributed (no number)', '')
+        m['upper_share_pct'] = mean_std(share)[0]
         tables.append(table)
-        shares.append(mean_std(share)[0])
+        level_means.append(m)
     single = [r for r in runs if r.name == 'single_layer_r10_r16']
     double = [r for r in runs if r.name == 'two_layer']
     figures = []
@@ -89,11 +100,19 @@ def section(out, fig_dir, profile) -> Section:
                               'tube climbs between them are not drawn)', path))
     discussion = []
     if single and double:
-        speed = mean_std(r.metrics.get('average_travel_speed_mps') for r in single)[0]
-        v_max = single[0].scenario().aircraft.orca.max_speed_mps
+        m = level_means[0]
+        scn = single[0].scenario()
+        rate = sum(stream.profile[0][1] for stream in scn.demand.inflow)
         discussion.append(
-            f'**Two-layer network**: {shares[0]:.1f} % of the aircraft-time is in the upper '
-            'layer (last row of the two-layer table). The paper reports most traffic '
-            f'redistributed; our single layer flies at {speed:.1f} m/s (v_max {v_max:g} m/s), '
-            'so where it is not congested there is little for the second layer to relieve.')
+            f'**Two-layer network** (demand {rate:.3g} aircraft/s in all between R10 and R16): '
+            f'the single layer flies at {m["average_travel_speed_mps"][0]:.1f} m/s and the '
+            f'second layer changes the speed by {m["average_travel_speed_mps"][2]:+.1f} %, the '
+            'completion in the window by '
+            f'{m["window_trip_completion_rate_per_s"][2]:+.1f} % and the nearest-neighbour '
+            f'distance by {m["average_nearest_neighbour_distance_m"][2]:+.1f} % (paper '
+            f'{paper["average_travel_speed_mps"]:+.1f}, {paper["trip_completion_rate_per_s"]:+.1f}'
+            f' and {paper["average_min_separation_m"]:+.1f} %); {m["upper_share_pct"]:.1f} % of '
+            "the aircraft-time is in the upper layer. The paper's single layer is over "
+            'capacity: guidance is "unable to alleviate traffic accumulation within regions '
+            'R10 and R16, where oversaturated demand is directly imposed" (sec. 3.2.2).')
     return Section(TITLE, tables, figures, discussion=discussion)
