@@ -93,6 +93,7 @@ class GapSettings:
     min_od_distance_m: float = 1000.0  # OD pairs at least this far apart
     seed: int = 2025
     critical_accumulation: str = 'measured'   # N_cr: 'measured' (derived.py) or 'paper'
+    predictive_max_evaluations: int = 5_000   # prediction budget of the exact Alg. 2 search
 
 
 @dataclass(frozen=True)
@@ -187,7 +188,7 @@ def profile_from_dict(data: Any, source: str = '<dict>') -> Profile:
             for i, s in enumerate(sizes):
                 _number(source, f'gap.sizes[{i}]', s, 1, integer=True)
             g['sizes'] = tuple(sorted(set(sizes)))
-        for key in ('sets_per_size', 'picture_size', 'seed'):
+        for key in ('sets_per_size', 'picture_size', 'seed', 'predictive_max_evaluations'):
             if key in gap:
                 g[key] = _number(source, f'gap.{key}', gap[key], 1 if key != 'seed' else 0,
                                  integer=True)
@@ -561,8 +562,11 @@ def _gap_job(job: tuple) -> tuple[str, float, str]:
 
 def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None = None
              ) -> dict:
-    """Fast approximation (Alg. 4), exact branch and bound and (small spaces) plain enumeration
-    on ``settings.sets_per_size`` random OD sets of ``n`` aircraft, on the default airspace.
+    """Fast approximation (Alg. 4) against the exact optimum of the 4D-prediction objective
+    (Alg. 2; 'exhaustive_predictive') and of the fast cost (Alg. 3; branch and bound and, for
+    small spaces, plain enumeration) on ``settings.sets_per_size`` random OD sets of ``n``
+    aircraft, on the default airspace. Alg. 4's and the Alg. 3 optimum's joint paths are also
+    scored by Alg. 2.
 
     Args:
         n: aircraft per OD set.
@@ -572,20 +576,31 @@ def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None 
 
     Returns:
         {'n_aircraft', 'critical_accumulation', 'sets': [{origins_m, destinations_m, fast_ms,
-        exact_ms, enumerate_ms, improved_ms, fast_cost_s, exact_cost_s, improved_cost_s,
-        joint_space, fast_paths, exact_paths}]} with paths as lists of waypoint lists [m].
+        exact_ms, enumerate_ms, improved_ms, fast_cost_s, exact_cost_s, improved_cost_s (Alg. 3
+        costs), fast_predicted_cost_s, exact3_predicted_cost_s, exact_predicted_cost_s (Alg. 2
+        costs), exact_predicted_ms, exact_predicted_complete, exact_predicted_evaluations,
+        joint_space, fast_paths, exact_paths, exact_predicted_paths}]} with paths as lists of
+        waypoint lists [m] and costs in s.
     """
     from uam_common.airspace import Airspace, AirspaceConfig
     from uam_guidance.planner import make_planner
+    from uam_guidance.prediction import predict_trajectories
     airspace = Airspace(AirspaceConfig(critical_accumulation=critical_accumulation))
     z_m = float(airspace.centres[0, 2])
     fast = make_planner('fast', airspace)
     improved = make_planner('fast', airspace, improvement_passes=3)
     exact = make_planner('exhaustive', airspace)
     enumerate_all = make_planner('exhaustive', airspace, prune=False)
+    exact_predicted = make_planner('exhaustive_predictive', airspace,
+                                   max_evaluations=settings.predictive_max_evaluations)
     rng = np.random.default_rng(settings.seed + 1000 * n)
     warm_o, warm_d = _od_pairs(airspace, rng, 3, settings.min_od_distance_m, z_m)
-    for planner in (fast, improved, exact, enumerate_all):     # numba kernels before timing
+
+    def predicted(result):            # J of eq. 1 under the 4D prediction (Alg. 2) [s]
+        return predict_trajectories(airspace, [result.paths[i].waypoints for i in ids]
+                                    ).total_cost_s
+
+    for planner in (fast, improved, exact, enumerate_all, exact_predicted):   # numba first
         planner.plan(np.arange(3), warm_o, warm_d)
     sets = []
     exact_total_s = 0.0
@@ -599,7 +614,8 @@ def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None 
         a = fast.plan(ids, o, d)
         b = improved.plan(ids, o, d)
         e = exact.plan(ids, o, d)
-        exact_total_s += e.plan_ms / 1e3
+        p = exact_predicted.plan(ids, o, d)
+        exact_total_s += (e.plan_ms + p.plan_ms) / 1e3
         if not e.stats.get('complete', True):
             raise RuntimeError(f'exhaustive search incomplete at N={n}')
         enum_ms = None
@@ -611,7 +627,13 @@ def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None 
             'enumerate_ms': enum_ms, 'fast_cost_s': a.cost_s, 'exact_cost_s': e.cost_s,
             'improved_cost_s': b.cost_s, 'joint_space': float(e.stats['joint_space']),
             'fast_paths': [a.paths[i].waypoints.tolist() for i in ids],
-            'exact_paths': [e.paths[i].waypoints.tolist() for i in ids]})
+            'exact_paths': [e.paths[i].waypoints.tolist() for i in ids],
+            'fast_predicted_cost_s': predicted(a), 'exact3_predicted_cost_s': predicted(e),
+            'exact_predicted_cost_s': float(p.stats['predicted_cost_s']),
+            'exact_predicted_check_s': predicted(p), 'exact_predicted_ms': p.plan_ms,
+            'exact_predicted_complete': bool(p.stats['complete']),
+            'exact_predicted_evaluations': int(p.stats['evaluations']),
+            'exact_predicted_paths': [p.paths[i].waypoints.tolist() for i in ids]})
     return {'n_aircraft': n, 'settings': asdict(settings),
             'critical_accumulation': float(airspace.critical_accumulation[0]), 'sets': sets}
 

@@ -268,7 +268,7 @@ def gap_plots(sizes, times_ms, gaps_pct, out_path) -> pathlib.Path:
     ax2.set_xticks(sizes)
     ax2.set_xlabel('problem size N [aircraft]')
     ax2.set_ylabel('cost gap to the exact optimum [%]')
-    ax2.set_title('cost gap (Alg. 3 cost)', fontsize=9)
+    ax2.set_title('cost gap to the exact optimum of each objective', fontsize=9)
     ax2.grid(alpha=0.3)
     ax2.legend(fontsize=7)
     fig.tight_layout()

@@ -13,7 +13,8 @@ def air():
 
 
 def test_unknown_method_and_parameter_named(air):
-    with pytest.raises(ValueError, match='known: direct, fast, exhaustive, predictive'):
+    with pytest.raises(ValueError, match='known: direct, fast, exhaustive, predictive, '
+                                         'exhaustive_predictive'):
         make_planner('astar', air)
     with pytest.raises(ValueError, match='horizon'):
         make_planner('fast', air, horizon=3)
@@ -198,3 +199,56 @@ def test_two_layer_prediction_arrives_through_tubes():
     result = make_planner('fast', air).plan(np.arange(3), o, d)
     pred = predict_trajectories(air, [result.paths[i].waypoints for i in range(3)])
     assert pred.arrived.all()
+
+
+def _scattered_ods(air, n, seed):
+    """OD pairs of n aircraft between distinct ring-2 regions, off the centroids [m]."""
+    rng = np.random.default_rng(seed)
+    ring2 = np.arange(7, 19)
+    o_reg = rng.choice(ring2, n, replace=False)
+    d_reg = np.array([(r - 7 + 6) % 12 + 7 for r in o_reg])       # the opposite end
+    jitter = np.c_[rng.uniform(-60, 60, (n, 2)), np.zeros(n)]
+    return air.centres[o_reg] + jitter, air.centres[d_reg] - jitter
+
+
+@pytest.mark.parametrize('n_cr', [None, 10.0])
+def test_exhaustive_predictive_is_the_alg2_optimum_by_brute_force(n_cr):
+    import itertools
+
+    from uam_guidance.prediction import predict_trajectories
+    air = Airspace(AirspaceConfig(critical_accumulation=n_cr))
+    ids = np.arange(4)
+    o, d = _scattered_ods(air, 4, seed=7)
+    planner = make_planner('exhaustive_predictive', air)
+    result = planner.plan(ids, o, d)
+    assert result.stats['complete'] and not result.failures
+    # Every joint choice of the candidates, each scored by the 4D prediction.
+    table = planner._candidate_table(ids, o, d, {})
+    lists = [[planner._waypoints(o[row][None], d[row][None], c.waypoints,
+                                 c.waypoint_regions)[0]
+              for c in planner._candidates_of(table, i)] for i, row in enumerate(table['rows'])]
+    costs = [predict_trajectories(air, [lists[i][k] for i, k in enumerate(choice)]).total_cost_s
+             for choice in itertools.product(*[range(len(c)) for c in lists])]
+    assert len(costs) > 20                            # a real search, not a single candidate
+    assert result.stats['predicted_cost_s'] == pytest.approx(min(costs), rel=1e-12)
+    chosen = predict_trajectories(air, [result.paths[i].waypoints for i in ids]).total_cost_s
+    assert chosen == pytest.approx(min(costs), rel=1e-12)
+    # At most every leaf and the two starting points; with a mild speed rule (N_cr = 10) the
+    # free-flow bound cuts nearly every subtree.
+    assert result.stats['evaluations'] <= len(costs) + 2
+    if n_cr is not None:
+        assert result.stats['evaluations'] < len(costs) / 4
+    fast = make_planner('fast', air).plan(ids, o, d)
+    assert predict_trajectories(air, [fast.paths[i].waypoints for i in ids]).total_cost_s \
+        >= min(costs) - 1e-9
+
+
+def test_exhaustive_predictive_budget_returns_the_best_incumbent(air):
+    from uam_guidance.prediction import predict_trajectories
+    ids = np.arange(5)
+    o, d = _scattered_ods(air, 5, seed=3)
+    result = make_planner('exhaustive_predictive', air, max_evaluations=2).plan(ids, o, d)
+    assert not result.stats['complete'] and result.stats['evaluations'] == 2
+    fast = make_planner('fast', air).plan(ids, o, d)
+    fast_cost = predict_trajectories(air, [fast.paths[i].waypoints for i in ids]).total_cost_s
+    assert result.stats['predicted_cost_s'] <= fast_cost + 1e-9

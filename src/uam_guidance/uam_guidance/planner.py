@@ -8,6 +8,9 @@ Methods:
                   small fleets); reports whether the search completed.
     'predictive'  Alg. 4 with the cost of Alg. 2 (4D prediction) instead of Alg. 3; O(N^2 K)
                   predictions, so for small fleets.
+    'exhaustive_predictive'  exact minimum of eq. 1 with the Alg. 2 travel times (the paper's
+                  exhaustive search, sec. 3.2.4): branch and bound with a free-flow bound, one
+                  prediction per leaf; small fleets.
 
 Waypoint altitudes: an intermediate waypoint gets the altitude interpolated between the
 origin's and the destination's z by the fraction of horizontal path length flown up to it,
@@ -595,6 +598,106 @@ class PredictivePlanner(FastPlanner):
         return choice
 
 
+class PredictiveExhaustivePlanner(FastPlanner):
+    """'exhaustive_predictive': the exact minimum of eq. 1 with the travel times of the 4D
+    prediction (Alg. 2), the objective the paper's exhaustive search optimises (sec. 3.2.4).
+
+    Branch and bound over the joint decision, aircraft in Alg. 4's order, each aircraft's
+    candidates shortest first. Every leaf is one prediction (Alg. 2) of the whole joint path.
+    The bound is free flow: in Alg. 2 an aircraft never flies faster than V_max / (1 +
+    exp(-N_cr)) (eq. 3 with N >= 0), so its travel time is at least its path length over that
+    speed, whatever the others do; a subtree is cut when the assigned aircraft's bounds plus
+    the others' smallest bounds already reach the best cost found. The search starts from the
+    better of Alg. 4's choice and the exact Alg. 3 choice (both scored by Alg. 2), so it only
+    improves on them. The result is exact when ``stats['complete']``; a budget of
+    ``max_evaluations`` predictions ends it early otherwise (the best found is returned).
+
+    Args:
+        time_step_s, horizon_s: of the prediction (Alg. 2).
+        max_evaluations: prediction budget.
+    """
+
+    name = 'exhaustive_predictive'
+    supports_background = False
+
+    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
+                 time_step_s: float = 1.0, horizon_s: float = 3600.0,
+                 max_evaluations: int = 5_000):
+        super().__init__(airspace, max_candidates, allow_closed_origin)
+        self.time_step_s = float(time_step_s)
+        self.horizon_s = float(horizon_s)
+        self.max_evaluations = int(max_evaluations)
+
+    def _predicted_cost(self, waypoint_lists) -> float:
+        return predict_trajectories(self.airspace, waypoint_lists, self.time_step_s,
+                                    self.horizon_s).total_cost_s
+
+    def _choose(self, ids, origins, destinations, table, stats):
+        rows = table['rows']
+        n = rows.size
+        if n == 0:
+            stats.update(complete=True, evaluations=0, predicted_cost_s=0.0)
+            return np.zeros(0, dtype=np.int64)
+        order = self._order(ids, origins, destinations, table)
+        airspace = self.airspace
+        v_bound = float(np.max(airspace.max_speed_mps
+                               / (1.0 + np.exp(-airspace.critical_accumulation))))
+        # Every candidate's waypoints and free-flow bound.
+        wps, bound = [], []
+        for i in range(n):
+            row = rows[i]
+            lists = [self._waypoints(origins[row][None], destinations[row][None],
+                                     cand.waypoints, cand.waypoint_regions)[0]
+                     for cand in self._candidates_of(table, i)]
+            wps.append(lists)
+            bound.append(np.array([np.linalg.norm(np.diff(w, axis=0), axis=1).sum()
+                                   for w in lists]) / v_bound)
+        # Incumbents: Alg. 4 and the exact Alg. 3 choice, scored by Alg. 2.
+        ncr = airspace.critical_accumulation.copy()
+        vmax = airspace.max_speed_mps
+        greedy, greedy_cost = greedy_search(order, table['cand_regions'], table['cand_dist'],
+                                            table['n_cand'], ncr, vmax)
+        alg3, _, _, _ = branch_and_bound(order, table['cand_regions'], table['cand_dist'],
+                                         table['n_cand'], ncr, vmax, greedy, greedy_cost,
+                                         200_000_000, True)
+        best_choice, best = None, np.inf
+        evaluations = 0
+        for start in (greedy, alg3):
+            cost = self._predicted_cost([wps[i][start[i]] for i in range(n)])
+            evaluations += 1
+            if cost < best:
+                best_choice, best = start.copy(), cost
+        ranked = [np.argsort(bound[i], kind='stable') for i in order]
+        rest = np.concatenate([np.cumsum([bound[i].min() for i in order][::-1])[::-1], [0.0]])
+        choice = np.zeros(n, dtype=np.int64)
+        complete = True
+
+        def search(depth, partial):
+            nonlocal best, best_choice, evaluations, complete
+            if depth == n:                  # a leaf: one prediction of the joint path
+                if evaluations >= self.max_evaluations:
+                    complete = False
+                    return
+                cost = self._predicted_cost([wps[i][choice[i]] for i in range(n)])
+                evaluations += 1
+                if cost < best - 1e-9:
+                    best_choice, best = choice.copy(), cost
+                return
+            aircraft = order[depth]
+            for k in ranked[depth]:
+                below = partial + bound[aircraft][k]
+                if below + rest[depth + 1] >= best - 1e-9 or not complete:
+                    break                   # shortest first: the later candidates are cut too
+                choice[aircraft] = k
+                search(depth + 1, below)
+
+        search(0, 0.0)
+        stats.update(complete=bool(complete), evaluations=int(evaluations),
+                     predicted_cost_s=float(best),
+                     joint_space=float(np.prod(table['n_cand'].astype(float))))
+        return best_choice
+
+
 class DirectPlanner(_BasePlanner):
     """'direct': the baseline without guidance, origin -> destination with no waypoint.
 
@@ -656,18 +759,20 @@ class DirectPlanner(_BasePlanner):
 
 
 _METHODS = {'direct': DirectPlanner, 'fast': FastPlanner, 'exhaustive': ExhaustivePlanner,
-            'predictive': PredictivePlanner}
+            'predictive': PredictivePlanner,
+            'exhaustive_predictive': PredictiveExhaustivePlanner}
 
 
 def make_planner(method: str, airspace: Airspace, **params) -> Planner:
     """Planner by name.
 
     Args:
-        method: 'direct', 'fast', 'exhaustive' or 'predictive'.
+        method: 'direct', 'fast', 'exhaustive', 'predictive' or 'exhaustive_predictive'.
         airspace: the airspace (its status is read at every plan call).
         **params: max_candidates (6), allow_closed_origin (False: an origin in a closed cell is
             a failure; True: the aircraft is routed out of it); 'exhaustive': max_nodes, prune;
-            'predictive': time_step_s, horizon_s. 'direct' takes none.
+            'predictive': time_step_s, horizon_s; 'exhaustive_predictive': time_step_s,
+            horizon_s, max_evaluations. 'direct' takes none.
 
     Raises:
         ValueError naming the known methods, or the unknown parameter.
