@@ -9,6 +9,7 @@
     replan_on_new_flights: true
     replan_scope: all
     affected_by_new_flights: false
+    keep_tube_commitments: true
     asynchronous_replans: false
     airspace.rings: 2
     airspace.region_radius_m: 250.0

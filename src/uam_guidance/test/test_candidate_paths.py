@@ -125,11 +125,12 @@ def test_no_open_path_gives_no_candidate(air):
     assert candidate_paths(graph, 10, 16)          # ring 2 still connects around
 
 
-def test_tube_used_between_layers():
+@pytest.mark.parametrize('tube_foot', [False, True])
+def test_tube_used_between_layers(tube_foot):
     air = Airspace(AirspaceConfig.two_layer())
     graph = RoutingGraph(air)
     for o, d in [(13, 26), (0, 19), (10, 35), (7, 30)]:
-        cands = candidate_paths(graph, o, d)
+        cands = candidate_paths(graph, o, d, tube_foot_waypoints=tube_foot)
         assert cands
         for c in cands:
             layers = air.region_layer[list(c.nodes)]
@@ -139,15 +140,21 @@ def test_tube_used_between_layers():
             assert len(hops) >= 1
             for a, b in hops:
                 assert tuple(sorted((a, b))) in {(10, 29), (16, 35)}
-            # The tube is flown vertically: both ends are waypoints at the same x, y.
+            # A tube between intermediate regions is flown vertically: both ends are waypoints
+            # at the same x, y.
             for k in range(len(c.waypoints) - 1):
                 if c.waypoint_regions[k] in (10, 16) and c.waypoint_regions[k + 1] in (29, 35) \
                         or c.waypoint_regions[k] in (29, 35) \
                         and c.waypoint_regions[k + 1] in (10, 16):
                     np.testing.assert_allclose(c.waypoints[k, :2], c.waypoints[k + 1, :2])
-    # R10 -> R29 directly through the tube: the two tube ends are the waypoints.
-    c = candidate_paths(graph, 10, 29)[0]
-    np.testing.assert_array_equal(c.waypoint_regions, [10, 29])
+            # A tube at the origin region: its foot is a waypoint only with tube_foot.
+            if air.region_layer[c.nodes[1]] != air.region_layer[c.nodes[0]]:
+                assert (c.waypoint_regions[0] == c.nodes[0]) == tube_foot
+                assert c.waypoint_regions[int(tube_foot)] == c.nodes[1]
+    # R10 -> R29 directly through the tube: the two tube ends are the waypoints with tube_foot,
+    # none without (origin and destination lie in the tube's column: eq. 2 has no waypoint).
+    c = candidate_paths(graph, 10, 29, tube_foot_waypoints=tube_foot)[0]
+    np.testing.assert_array_equal(c.waypoint_regions, [10, 29] if tube_foot else [])
 
 
 def test_subcells_route_through_open_part(air):
@@ -261,12 +268,12 @@ def _reference_dijkstra(graph, source, target, removed):
     return None
 
 
-def _reference_cost_data(graph, path):
+def _reference_cost_data(graph, path, tube_foot=False):
     """Waypoint nodes, pass-by regions and in-region distances of a node path, per the
     CandidatePath docstring, in plain Python.
     """
     inner = list(path[1:-1])
-    if len(path) >= 2:
+    if len(path) >= 2 and tube_foot:
         if (min(path[0], path[1]), max(path[0], path[1])) in graph.tube_edges:
             inner.insert(0, path[0])
         if (min(path[-2], path[-1]), max(path[-2], path[-1])) in graph.tube_edges:
@@ -317,9 +324,10 @@ def test_kernels_equal_a_plain_dijkstra_and_the_cost_rules(seed):
             air.set_subcells_closed(int(r), rng.choice(6, int(rng.integers(1, 6)), replace=False))
         graph = RoutingGraph(air)
         open_nodes = np.flatnonzero(~graph.blocked)
-        for _ in range(40):
+        for trial in range(40):
             o, d = (int(x) for x in rng.choice(open_nodes, 2))
-            cands = candidate_paths(graph, o, d)
+            tube_foot = trial % 2 == 1
+            cands = candidate_paths(graph, o, d, tube_foot_waypoints=tube_foot)
             removed = set(np.flatnonzero(graph.blocked).tolist()) - {o}
             expected = []
             while len(expected) < 6:
@@ -335,7 +343,7 @@ def test_kernels_equal_a_plain_dijkstra_and_the_cost_rules(seed):
                     removed.update(graph.nodes_of_region(r))
             assert [list(c.nodes) for c in cands] == expected
             for c, path in zip(cands, expected):
-                inner, regions, dist, first, last = _reference_cost_data(graph, path)
+                inner, regions, dist, first, last = _reference_cost_data(graph, path, tube_foot)
                 np.testing.assert_array_equal(c.waypoints,
                                               graph.node_position[inner].reshape(-1, 3))
                 assert c.cost_regions.tolist() == regions

@@ -223,3 +223,43 @@ def test_asynchronous_plan_sees_a_consistent_status_snapshot(air):
     assert air.closed_regions[0] and not snap.closed_regions[0]
     assert snap.status_version == air.status_version - 1
     assert snap.centres is air.centres                      # geometry shared
+
+
+@pytest.mark.parametrize('keep', [True, False])
+def test_aircraft_committed_to_a_tube_keeps_its_path(keep):
+    """An aircraft caught climbing in the R10-R29 tube (destination in the lower layer) keeps
+    its path at the next replan, as background; without the option it is replanned and sent
+    back to the lower end (the tube end of its destination's layer)."""
+    air = Airspace(AirspaceConfig.two_layer())
+    m = GuidanceManager(air, make_planner('fast', air), keep_tube_commitments=keep)
+    # A plans from R10 to R16 (lower layer); B is on its way through the lower layer.
+    origin = np.array([*air.centres[10, :2], 400.0])
+    m.add_flights([1, 2], np.array([origin, air.centres[13]]),
+                  np.array([[*air.centres[16, :2], 400.0], air.centres[7]]))
+    m.update(0.0, np.array([1, 2]), np.array([origin, air.centres[13]]))
+    before = m.paths[1]
+    # A is now between the bands inside the tube (as if its path had climbed there).
+    in_tube = np.array([*air.centres[10, :2] + [5.0, 0.0], 500.0])
+    m.add_flights([3], air.centres[[13]], air.centres[[7]])      # a departure: replan all
+    result = m.update(1.0, np.array([1, 2, 3]), np.array([in_tube, air.centres[4],
+                                                          air.centres[13]]))
+    assert result is not None
+    if keep:
+        assert 1 not in result.paths and m.paths[1] is before
+        assert result.stats['committed_aircraft'] == 1
+        assert result.stats['background_aircraft'] == 1
+        assert {2, 3} <= set(result.paths)
+    else:
+        assert 1 in result.paths and result.stats['committed_aircraft'] == 0
+        # planned from the tube end whose layer is the destination's: back down first
+        np.testing.assert_allclose(result.paths[1].waypoints[1, 2], 400.0)
+        assert result.paths[1].region_ids[0] == 10
+
+
+def test_single_layer_aircraft_are_never_committed(air):
+    m = _manager(air)
+    m.add_flights([1], air.centres[[13]], air.centres[[7]])
+    m.update(0.0, [1], air.centres[[13]])
+    m.add_flights([2], air.centres[[16]], air.centres[[10]])
+    result = m.update(1.0, [1, 2], air.centres[[4, 16]])
+    assert set(result.paths) == {1, 2} and result.stats['committed_aircraft'] == 0

@@ -251,7 +251,7 @@ def _grow_float(arr, needed):
 @numba.njit(cache=True, nogil=True)
 def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_region, blocked,
                     partial, n_regions, origins, destinations, max_candidates,
-                    allow_blocked_origin):
+                    allow_blocked_origin, tube_foot_waypoints):
     """Algorithm 1 and the candidate data for many (origin node, destination node) pairs.
 
     Args:
@@ -263,6 +263,8 @@ def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_regi
         n_regions: R.
         origins, destinations: (P,) node pairs.
         max_candidates: Alg. 1's limit; allow_blocked_origin: start from a blocked origin.
+        tube_foot_waypoints: a path that enters (leaves) by a tube at its origin (destination)
+            region also gets that region's centroid as its first (last) waypoint.
 
     Returns:
         (pair_count (P,), then per candidate in pair order: path_len, wp_len, cost_len,
@@ -324,14 +326,15 @@ def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_regi
             n_path += length
             path_len[n_cand] = length
             m = 0
-            if length >= 2 and _is_tube(indptr, indices, edge_tube, path[0], path[1]):
+            if tube_foot_waypoints and length >= 2 and _is_tube(indptr, indices, edge_tube,
+                                                                 path[0], path[1]):
                 inner[m] = path[0]          # fly the tube vertically from its foot
                 m += 1
             for k in range(1, length - 1):
                 inner[m] = path[k]
                 m += 1
-            if length >= 2 and _is_tube(indptr, indices, edge_tube, path[length - 2],
-                                        path[length - 1]):
+            if tube_foot_waypoints and length >= 2 and _is_tube(
+                    indptr, indices, edge_tube, path[length - 2], path[length - 1]):
                 inner[m] = path[length - 1]  # and leave it vertically at its head
                 m += 1
             wp_flat = _grow_int(wp_flat, n_wp + m)

@@ -28,6 +28,17 @@ of its intermediate regions (every region on it other than the origin's and the 
 repeat; at most ``max_candidates`` paths, shortest first. The loop also stops after a path that
 has no intermediate region (removing nothing would find it again), so an origin and a
 destination in the same or adjacent regions get a single candidate.
+
+Waypoints are eq. 2's: the centroids of the intermediate regions R_{i,1}..R_{i,m_i} ("p^w_{i,j}
+is the centroid of region R_{i,j}, for all j = 1..m_i", Alg. 1), never the origin's or the
+destination's region. A path that climbs at its origin region (its first edge is a tube) thus
+flies from the origin straight to the tube's head, and one that descends into its destination
+region flies from the tube's head to the destination: both legs lie in the tube's hexagonal
+column (the origin is inside the foot's hexagon), and the avoidance agents fly the vertical part
+first (docs/simulator.md), so the layer change still happens in the tube. With
+``tube_foot_waypoints`` (the behaviour before, selectable) such a path also gets the foot
+region's centroid as a waypoint, so that every aircraft using the tube first converges on its
+foot centroid.
 """
 
 from concurrent.futures import ThreadPoolExecutor
@@ -344,18 +355,19 @@ class CandidateStore:
 
 
 def _batch(graph: RoutingGraph, origins: np.ndarray, destinations: np.ndarray,
-           max_candidates: int, allow_blocked_origin: bool) -> tuple:
+           max_candidates: int, allow_blocked_origin: bool, tube_foot_waypoints: bool) -> tuple:
     return kernels.candidate_batch(
         graph.indptr, graph.indices, graph.weights, graph.edge_tube, graph.node_position,
         graph.lattice, graph.node_region, graph.blocked, graph.partial, graph.n_regions,
         np.ascontiguousarray(origins, dtype=np.int64),
         np.ascontiguousarray(destinations, dtype=np.int64), int(max_candidates),
-        bool(allow_blocked_origin))
+        bool(allow_blocked_origin), bool(tube_foot_waypoints))
 
 
 def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int,
                     max_candidates: int = MAX_CANDIDATES,
-                    allow_blocked_origin: bool = False) -> list[CandidatePath]:
+                    allow_blocked_origin: bool = False,
+                    tube_foot_waypoints: bool = False) -> list[CandidatePath]:
     """Algorithm 1: up to ``max_candidates`` paths, shortest first, intermediate regions disjoint.
 
     Args:
@@ -364,6 +376,7 @@ def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int
         max_candidates: at most this many paths (the paper: 6).
         allow_blocked_origin: start from a blocked origin node (an aircraft already inside a
             closed cell leaves it); otherwise a blocked origin yields no path.
+        tube_foot_waypoints: see the module docstring (False: eq. 2, the paper's waypoints).
 
     Returns:
         The candidate paths; empty when the origin or destination node is blocked or no open
@@ -372,7 +385,7 @@ def candidate_paths(graph: RoutingGraph, origin_node: int, destination_node: int
     store = CandidateStore()
     store.append(np.zeros(1, dtype=np.int64),
                  _batch(graph, np.array([origin_node]), np.array([destination_node]),
-                        max_candidates, allow_blocked_origin))
+                        max_candidates, allow_blocked_origin, tube_foot_waypoints))
     return [store.candidate(graph, c) for c in range(store.n_cand)]
 
 
@@ -388,7 +401,7 @@ class CandidateCache:
     Args:
         airspace: the airspace (its status_version is checked at every call).
         max_candidates: Alg. 1's limit.
-        allow_blocked_origin: see ``candidate_paths``.
+        allow_blocked_origin, tube_foot_waypoints: see ``candidate_paths``.
         threads: threads for large batches of new pairs (results do not depend on it).
         max_pairs: pairs held before the unused ones are dropped.
     """
@@ -397,7 +410,7 @@ class CandidateCache:
 
     def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
                  allow_blocked_origin: bool = False, threads: int | None = None,
-                 max_pairs: int = 40_000):
+                 max_pairs: int = 40_000, tube_foot_waypoints: bool = False):
         if int(max_candidates) < 1:
             raise ValueError(f'max_candidates must be >= 1, got {max_candidates!r}')
         if threads is not None and int(threads) < 1:
@@ -407,6 +420,7 @@ class CandidateCache:
         self.airspace = airspace
         self.max_candidates = int(max_candidates)
         self.allow_blocked_origin = bool(allow_blocked_origin)
+        self.tube_foot_waypoints = bool(tube_foot_waypoints)
         self.threads = int(threads) if threads is not None else min(4, os.cpu_count() or 1)
         self.max_pairs = int(max_pairs)
         self._graph: RoutingGraph | None = None
@@ -428,12 +442,13 @@ class CandidateCache:
         n = origins.size
         if self.threads == 1 or n < 2 * self._CHUNK:
             return _batch(graph, origins, destinations, self.max_candidates,
-                          self.allow_blocked_origin)
+                          self.allow_blocked_origin, self.tube_foot_waypoints)
         bounds = list(range(0, n, self._CHUNK)) + [n]
         with ThreadPoolExecutor(max_workers=self.threads) as pool:
             parts = list(pool.map(
                 lambda ab: _batch(graph, origins[ab[0]:ab[1]], destinations[ab[0]:ab[1]],
-                                  self.max_candidates, self.allow_blocked_origin),
+                                  self.max_candidates, self.allow_blocked_origin,
+                                  self.tube_foot_waypoints),
                 zip(bounds[:-1], bounds[1:])))
         return tuple(np.concatenate([part[k] for part in parts]) for k in range(len(parts[0])))
 

@@ -50,6 +50,8 @@ PARAMETERS = {
                             "'incremental' (new flights and touched aircraft only)"),
     'affected_by_new_flights': (False, "with 'incremental': also replan the aircraft sharing "
                                        "a cell with a new flight's path"),
+    'keep_tube_commitments': (True, "aircraft out of their destination's layer keep their "
+                                    'paths at replans (tube decisions stick)'),
     'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
                                     'time); false plans within the traffic callback (lock-step)'),
 }
@@ -74,7 +76,8 @@ class GuidanceNode(Node):
             replan_on_new_flights=bool(values['replan_on_new_flights']),
             replan_scope=str(values['replan_scope']),
             affected_by_new_flights=bool(values['affected_by_new_flights']),
-            asynchronous=bool(values['asynchronous_replans']))
+            asynchronous=bool(values['asynchronous_replans']),
+            keep_tube_commitments=bool(values['keep_tube_commitments']))
         self.plans = {}            # id -> (origin, destination)
         self.known = set()         # ids handed to the manager
         self.pending = collections.deque()

@@ -23,6 +23,16 @@ Replan scope (``replan_scope``):
       fleet. With ``affected_by_new_flights``, the aircraft that share an Alg. 3 cell (column,
       region) with a new flight's chosen path are re-chosen with it.
 
+Tube commitments (``keep_tube_commitments``, default true): in a multi-layer airspace an
+aircraft that has left its destination's layer (climbing or descending in a tube, or flying
+in another layer, which it can only leave through a tube) keeps the path it is flying at
+every replan until it is back in its destination's layer; the planner sees it as background
+(its remaining pass-by cells load the regions like any other aircraft's). Without this a replan
+caught an aircraft in the middle of a climb and, planning from the tube end nearer its
+destination's layer, sent it back down, and every replan could flip an aircraft between the
+layers, so few aircraft ever used the second layer. The paper does not describe replanning an
+aircraft inside a tube; ``False`` restores the behaviour before (every aircraft replanned).
+
 Asynchronous mode (``asynchronous=True``, for real time): ``update`` never waits for a plan. A
 triggered replan is computed in a worker thread on a ``snapshot()`` of the airspace and the
 positions of that step; its result is applied and returned by the first ``update`` after it is
@@ -264,6 +274,8 @@ class GuidanceManager:
         affected_by_new_flights: with 'incremental', also re-choose the aircraft that share an
             Alg. 3 cell with a new flight's path.
         asynchronous: plan in a worker thread, never blocking ``update`` (module docstring).
+        keep_tube_commitments: aircraft out of their destination's layer keep their paths
+            (module docstring).
 
     Attributes:
         revision: bumped at every replan that produced at least one path.
@@ -277,7 +289,8 @@ class GuidanceManager:
 
     def __init__(self, airspace: Airspace, planner: Planner, replan_period_s: float = 60.0,
                  replan_on_new_flights: bool = True, closures=(), replan_scope: str = 'all',
-                 affected_by_new_flights: bool = False, asynchronous: bool = False):
+                 affected_by_new_flights: bool = False, asynchronous: bool = False,
+                 keep_tube_commitments: bool = True):
         if not replan_period_s > 0:
             raise ValueError(f'replan_period_s must be > 0, got {replan_period_s!r}')
         if replan_scope not in REPLAN_SCOPES:
@@ -293,6 +306,8 @@ class GuidanceManager:
         self.replan_scope = replan_scope
         self.affected_by_new_flights = bool(affected_by_new_flights)
         self.asynchronous = bool(asynchronous)
+        self.keep_tube_commitments = bool(keep_tube_commitments)
+        self.committed_aircraft = 0
         self.closures = list(closures)
         for k, closure in enumerate(self.closures):
             if not isinstance(closure, Closure):
@@ -504,6 +519,17 @@ class GuidanceManager:
             background = self._pass_by.cell_state(ids[bg_rows], current, self.airspace.n_regions)
             background_ids = ids[bg_rows]
             plan_rows = np.flatnonzero(chosen)
+        committed = self._committed(ids, pos, known)
+        self.committed_aircraft = int(np.count_nonzero(committed[plan_rows]))
+        if self.committed_aircraft:
+            plan_rows = plan_rows[~committed[plan_rows]]
+            if getattr(self.planner, 'supports_background', False):
+                bg_rows = np.union1d(np.flatnonzero(np.isin(ids, background_ids)),
+                                     np.flatnonzero(committed))
+                current = self.airspace.region_of(pos[bg_rows])
+                background = self._pass_by.cell_state(ids[bg_rows], current,
+                                                      self.airspace.n_regions)
+                background_ids = ids[bg_rows]
         plan_ids = ids[plan_rows]
         dest = np.array([self._destinations[i] for i in plan_ids.tolist()]).reshape(-1, 3)
         job = _Job(time_s=float(time_s), reasons=reasons, ids=plan_ids,
@@ -513,13 +539,27 @@ class GuidanceManager:
         # Triggers are consumed when a replan starts (asynchronous: while it runs).
         self._seen.add(ids)
         self.last_replan_s = float(time_s)
-        if background is None:
+        if self.replan_scope != 'incremental' or full:
             self._last_full_s = float(time_s)      # the period counts from replans of all
         self._planned_version = job.version
         self._planned_status = job.status
         self._new_flights = False
         self._requested = False
         return job
+
+    def _committed(self, ids: np.ndarray, pos: np.ndarray, known: np.ndarray) -> np.ndarray:
+        """(N,) bool: aircraft out of their destination's layer that keep their paths."""
+        out = np.zeros(ids.size, dtype=bool)
+        if not self.keep_tube_commitments or self.airspace.n_layers < 2 or ids.size == 0:
+            return out
+        rows = np.flatnonzero(known & self._pass_by.tracked(ids))
+        if rows.size == 0:
+            return out
+        dest = np.array([self._destinations[i] for i in ids[rows].tolist()]).reshape(-1, 3)
+        here = self.airspace.layer_of(pos[rows, 2])
+        there = self.airspace.layer_of(dest[:, 2])
+        out[rows] = (here < 0) | (here != there)
+        return out
 
     def _sharing_cells(self, ids, pos, chosen, bg_rows) -> np.ndarray:
         """Background aircraft that share an Alg. 3 cell with the chosen ones' planned paths.
@@ -587,4 +627,5 @@ class GuidanceManager:
         result.stats['replanned_aircraft'] = int(job.ids.size)
         result.stats['replan_scope'] = ('incremental' if job.background is not None else 'all')
         result.stats['background_aircraft'] = int(job.background_ids.size)
+        result.stats['committed_aircraft'] = self.committed_aircraft
         return result

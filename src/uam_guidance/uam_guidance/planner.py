@@ -125,11 +125,12 @@ class _BasePlanner:
     name = 'base'
 
     def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
-                 allow_closed_origin: bool = False):
+                 allow_closed_origin: bool = False, tube_foot_waypoints: bool = False):
         if not isinstance(airspace, Airspace):
             raise ValueError(f'planner needs an Airspace, got {type(airspace).__name__}')
         self.airspace = airspace
-        self.cache = CandidateCache(airspace, max_candidates, allow_closed_origin)
+        self.cache = CandidateCache(airspace, max_candidates, allow_closed_origin,
+                                    tube_foot_waypoints=tube_foot_waypoints)
         self.allow_closed_origin = bool(allow_closed_origin)
 
     # -------------------------------------------------------------- validation
@@ -476,8 +477,8 @@ class FastPlanner(_BasePlanner):
     name = 'fast'
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 improvement_passes: int = 0):
-        super().__init__(airspace, max_candidates, allow_closed_origin)
+                 improvement_passes: int = 0, tube_foot_waypoints: bool = False):
+        super().__init__(airspace, max_candidates, allow_closed_origin, tube_foot_waypoints)
         if int(improvement_passes) < 0:
             raise ValueError(f'improvement_passes must be >= 0, got {improvement_passes!r}')
         self.improvement_passes = int(improvement_passes)
@@ -548,8 +549,10 @@ class ExhaustivePlanner(FastPlanner):
     supports_background = False
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 max_nodes: int = 200_000_000, prune: bool = True):
-        super().__init__(airspace, max_candidates, allow_closed_origin)
+                 max_nodes: int = 200_000_000, prune: bool = True,
+                 tube_foot_waypoints: bool = False):
+        super().__init__(airspace, max_candidates, allow_closed_origin,
+                         tube_foot_waypoints=tube_foot_waypoints)
         self.max_nodes = int(max_nodes)
         self.prune = bool(prune)
 
@@ -581,8 +584,10 @@ class PredictivePlanner(FastPlanner):
     supports_background = False
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 time_step_s: float = 1.0, horizon_s: float = 3600.0):
-        super().__init__(airspace, max_candidates, allow_closed_origin)
+                 time_step_s: float = 1.0, horizon_s: float = 3600.0,
+                 tube_foot_waypoints: bool = False):
+        super().__init__(airspace, max_candidates, allow_closed_origin,
+                         tube_foot_waypoints=tube_foot_waypoints)
         self.time_step_s = float(time_step_s)
         self.horizon_s = float(horizon_s)
 
@@ -638,8 +643,9 @@ class PredictiveExhaustivePlanner(FastPlanner):
 
     def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
                  time_step_s: float = 1.0, horizon_s: float = 3600.0,
-                 max_evaluations: int = 5_000):
-        super().__init__(airspace, max_candidates, allow_closed_origin)
+                 max_evaluations: int = 5_000, tube_foot_waypoints: bool = False):
+        super().__init__(airspace, max_candidates, allow_closed_origin,
+                         tube_foot_waypoints=tube_foot_waypoints)
         self.time_step_s = float(time_step_s)
         self.horizon_s = float(horizon_s)
         self.max_evaluations = int(max_evaluations)
@@ -786,7 +792,9 @@ def make_planner(method: str, airspace: Airspace, **params) -> Planner:
         method: 'direct', 'fast', 'exhaustive', 'predictive' or 'exhaustive_predictive'.
         airspace: the airspace (its status is read at every plan call).
         **params: max_candidates (6), allow_closed_origin (False: an origin in a closed cell is
-            a failure; True: the aircraft is routed out of it); 'exhaustive': max_nodes, prune;
+            a failure; True: the aircraft is routed out of it), tube_foot_waypoints (False:
+            eq. 2's waypoints; True: a tube at the origin or destination region also gets the
+            foot's centroid, candidate_paths.py); 'exhaustive': max_nodes, prune;
             'predictive': time_step_s, horizon_s; 'exhaustive_predictive': time_step_s,
             horizon_s, max_evaluations. 'direct' takes none.
 

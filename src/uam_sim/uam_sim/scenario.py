@@ -44,6 +44,7 @@ Schema (units in the key names; defaults in brackets):
     guidance:
       planner: [fast]  replan_period_s: [60]  replan_on_new_flights: [true]
       replan_scope: [all] | incremental   affected_by_new_flights: [false]   (manager.py)
+      keep_tube_commitments: [true] # aircraft out of their destination's layer keep their paths
       planner_params: {}            # passed to make_planner(method, airspace, **params)
     closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
     measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
@@ -132,6 +133,8 @@ class GuidanceParams:
     planner_params: tuple[tuple[str, Any], ...] = ()   # frozen items of a dict
     replan_scope: str = 'all'                # 'all' (the paper's) or 'incremental'
     affected_by_new_flights: bool = False
+    keep_tube_commitments: bool = True       # aircraft out of their destination's layer keep
+                                             # their paths (manager.py)
 
     def planner_kwargs(self) -> dict:
         return dict(self.planner_params)
@@ -503,12 +506,13 @@ def _guidance(node: _Node) -> GuidanceParams:
     params = node.get('planner_params', 'dict', {})
     scope = node.get('replan_scope', 'str', 'all', choices=REPLAN_SCOPES)
     affected = node.get('affected_by_new_flights', 'bool', False)
+    commitments = node.get('keep_tube_commitments', 'bool', True)
     if scope == 'incremental' and planner != 'fast':
         node.fail('replan_scope', "'all' with a planner other than 'fast'", scope)
     node.finish()
     return GuidanceParams(planner=planner, replan_period_s=period, replan_on_new_flights=on_new,
                           planner_params=tuple(sorted(params.items())), replan_scope=scope,
-                          affected_by_new_flights=affected)
+                          affected_by_new_flights=affected, keep_tube_commitments=commitments)
 
 
 def _closures(nodes: list[_Node], airspace: Airspace) -> tuple[Closure, ...]:

@@ -423,7 +423,8 @@ class InProcessController:
                 replan_on_new_flights=scenario.guidance.replan_on_new_flights,
                 replan_scope=(scenario.guidance.replan_scope if method == 'fast' else 'all'),
                 affected_by_new_flights=scenario.guidance.affected_by_new_flights,
-                closures=list(scenario.closures), asynchronous=asynchronous_guidance)
+                closures=list(scenario.closures), asynchronous=asynchronous_guidance,
+                keep_tube_commitments=scenario.guidance.keep_tube_commitments)
 
     def close(self) -> None:
         """Stop the guidance worker thread (asynchronous guidance)."""

@@ -45,6 +45,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
                 'replan_on_new_flights': bool(scenario.guidance.replan_on_new_flights),
                 'replan_scope': scenario.guidance.replan_scope,
                 'affected_by_new_flights': bool(scenario.guidance.affected_by_new_flights),
+                'keep_tube_commitments': bool(scenario.guidance.keep_tube_commitments),
                 'asynchronous_replans': args.mode == 'realtime',
                 'planner_params': yaml.safe_dump(scenario.guidance.planner_kwargs(),
                                                  default_flow_style=True).strip(),
