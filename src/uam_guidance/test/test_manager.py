@@ -229,7 +229,8 @@ def test_asynchronous_plan_sees_a_consistent_status_snapshot(air):
 def test_aircraft_committed_to_a_tube_keeps_its_path(keep):
     """An aircraft caught climbing in the R10-R29 tube (destination in the lower layer) keeps
     its path at the next replan, as background; without the option it is replanned and sent
-    back to the lower end (the tube end of its destination's layer)."""
+    back to the lower end (the tube end of its destination's layer).
+    """
     air = Airspace(AirspaceConfig.two_layer())
     m = GuidanceManager(air, make_planner('fast', air), keep_tube_commitments=keep)
     # A plans from R10 to R16 (lower layer); B is on its way through the lower layer.

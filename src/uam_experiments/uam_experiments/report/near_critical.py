@@ -195,15 +195,20 @@ def _discussion(groups, means) -> list[str]:
         r_b, r_g, r_ch = m[COMPLETION_RUN[0]]
         out.append(
             f'**Trip completion** is counted in the fixed window [{window[0]:g}, {window[1]:g}] '
-            's of the demand plateau (runs do not stop early): ours {w_ch:+.1f} % (paper '
+            f's of the demand plateau (runs do not stop early): ours {w_ch:+.1f} % (paper '
             f'{paper["trip_completion_rate_per_s"][2]:+.1f} %). Trips over the whole run '
             f'({r_ch:+.1f} %) measure how long the last flights take to drain once every '
             'flight has been served, not the throughput the paper compares.')
     e = {model: m[f'energy:{model}'] for model in ENERGY_ROWS}
     p_e = paper['energy_per_trip_kwh']
     p_v = energy.safadi_vertical_power_w()
-    closest = min(e, key=lambda k: abs(math.log(e[k][0] / p_e[0])) if e[k][0] and e[k][0] > 0
-                  and math.isfinite(e[k][0]) else math.inf)
+    def distance(model):                # |log ours / paper| over both strategies
+        b, g = e[model][0], e[model][1]
+        if not all(math.isfinite(v) and v > 0 for v in (b, g)):
+            return math.inf
+        return abs(math.log(b / p_e[0])) + abs(math.log(g / p_e[1]))
+
+    closest = min(e, key=distance)
     p_h = energy.safadi_horizontal_power_w(np.array([v_b, v_g]))
     out.append(
         "**Energy**: Safadi's model as coded (the default) charges level flight only "
@@ -214,7 +219,9 @@ def _discussion(groups, means) -> list[str]:
         'at hover power; the variant charging P_V for every airborne second gives '
         f'{e["safadi_pv_throughout"][0]:.2g} and {e["safadi_pv_throughout"][1]:.2g} kWh/trip '
         f'({e["safadi_pv_throughout"][2]:+.1f} %; paper {p_e[0]:g} and {p_e[1]:g}, '
-        f"{p_e[2]:+.1f} %). Closest to the paper's absolute level: `{closest}`. The variant "
+        f'{p_e[2]:+.1f} %); Zeng et al.: {e["zeng2019"][0]:.2g} and {e["zeng2019"][1]:.2g} '
+        f'({e["zeng2019"][2]:+.1f} %). Closest to the paper\'s absolute levels (both '
+        f'strategies): `{closest}`. The variant '
         "is a reading of how the paper computed its figure, not Safadi's code, so it is never "
         'the default.')
     steps = m['steps_per_wall_s']

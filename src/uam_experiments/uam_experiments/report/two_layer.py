@@ -2,6 +2,7 @@
 
 import math
 
+from uam_experiments import derived
 from uam_experiments import experiments as ex
 from uam_experiments.report.common import (
     agreement,
@@ -103,16 +104,38 @@ def section(out, fig_dir, profile) -> Section:
         m = level_means[0]
         scn = single[0].scenario()
         rate = sum(stream.profile[0][1] for stream in scn.demand.inflow)
+        double_scn = double[0].scenario()
+        lower = sum(st.profile[0][1] for st in double_scn.demand.inflow
+                    if st.origin.z_m is not None and st.origin.z_m
+                    <= double_scn.airspace.layers[0].z_max_m)
+        total = sum(st.profile[0][1] for st in double_scn.demand.inflow)
+        planner = double_scn.guidance.planner_kwargs()
+        critical = ((derived.stored(out) or {}).get('near_critical') or {}).get(
+            'critical_outflow_per_s')
+        against = (f' against our fitted critical outflow of {critical:.3g}/s (Table 3)'
+                   if critical else '')
         discussion.append(
-            f'**Two-layer network** (demand {rate:.3g} aircraft/s in all between R10 and R16): '
-            f'the single layer flies at {m["average_travel_speed_mps"][0]:.1f} m/s and the '
-            f'second layer changes the speed by {m["average_travel_speed_mps"][2]:+.1f} %, the '
-            'completion in the window by '
-            f'{m["window_trip_completion_rate_per_s"][2]:+.1f} % and the nearest-neighbour '
-            f'distance by {m["average_nearest_neighbour_distance_m"][2]:+.1f} % (paper '
+            f'**Two-layer network** (demand {rate:.3g} aircraft/s in all between R10 and R16, '
+            f'{100 * lower / total:.0f} % of it in the lower layer of the two-layer network: '
+            'the paper\'s ODs are "randomly generated between regions R10 and R16, with '
+            f'altitudes concentrated in the lower layer", sec. 3.2.2){against}: the single layer '
+            f'flies at {m["average_travel_speed_mps"][0]:.1f} m/s, over capacity as the paper\'s '
+            '(guidance "unable to alleviate traffic accumulation within regions R10 and R16, '
+            'where oversaturated demand is directly imposed"); the second layer changes the '
+            f'speed by {m["average_travel_speed_mps"][2]:+.1f} %, the completion in the '
+            f'window by {m["window_trip_completion_rate_per_s"][2]:+.1f} % and the '
+            'nearest-neighbour distance by '
+            f'{m["average_nearest_neighbour_distance_m"][2]:+.1f} % (paper '
             f'{paper["average_travel_speed_mps"]:+.1f}, {paper["trip_completion_rate_per_s"]:+.1f}'
-            f' and {paper["average_min_separation_m"]:+.1f} %); {m["upper_share_pct"]:.1f} % of '
-            "the aircraft-time is in the upper layer. The paper's single layer is over "
-            'capacity: guidance is "unable to alleviate traffic accumulation within regions '
-            'R10 and R16, where oversaturated demand is directly imposed" (sec. 3.2.2).')
+            f' and {paper["average_min_separation_m"]:+.1f} %), with {m["upper_share_pct"]:.1f} '
+            '% of the aircraft-time in the upper layer. Two guidance readings matter here. '
+            'Waypoints are eq. 2\'s, the centroids of the intermediate regions only ("the '
+            'centroid of region R_{i,j}, for all j = 1, ..., m_i", Alg. 1), so a flight climbing '
+            "at its origin region flies to the tube's head, not first to the foot's centroid "
+            f'where every tube user would converge (tube_foot_waypoints: '
+            f'{bool(planner.get("tube_foot_waypoints", False))}). And an aircraft that has left '
+            "its destination's layer keeps its path at replans (keep_tube_commitments: "
+            f'{double_scn.guidance.keep_tube_commitments}): the paper does not replan aircraft '
+            'inside the tubes it calls "dedicated corridors for cross-layer transitions", and '
+            'replanning them sent climbing aircraft back down.')
     return Section(TITLE, tables, figures, discussion=discussion)
