@@ -65,8 +65,8 @@ SPINDLE_SUBCELLS = ((4, (0,)), (0, (0, 3)), (1, (3,)))
 # Wall time of one run at time_scale 0.5 on this 2-core machine [s] (the quick profile, two jobs,
 # other jobs beside it): the basis of the estimate printed up front. The near-critical and
 # two-layer entries were scaled from a run under heavy load by its ratio to the '2d' entry.
-# The cost grows faster than the duration (longer ramps build up more congestion in the baseline): measured x2.5..x5.7 from
-# time_scale 0.5 to 1, hence the exponent.
+# The cost grows faster than the duration (longer ramps build up more congestion in the
+# baseline): measured x2.5..x5.7 from time_scale 0.5 to 1, hence the exponent.
 _EST_RUN_S = {'2d': 1.45, '3d_100': 3.1, '3d_200': 4.2, 'plus_2d_near_critical': 1.05,
               'plus_2d_near_critical_x0.5': 0.7, 'two_layer': 2.1, 'two_layer_x0.5': 1.2,
               'single_layer_r10_r16': 2.2, 'single_layer_r10_r16_x0.5': 0.82,
