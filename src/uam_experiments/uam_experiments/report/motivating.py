@@ -43,8 +43,7 @@ def section(out, fig_dir, profile) -> Section:
                    'change (ours, paired by seed)', 'change (paper)', 'agreement'])
     changes = {}
     for key, label, paper_key in ROWS:
-        ch = paired_changes(uni, dirn, key)
-        changes[key] = mean_std(ch)
+        changes[key] = mean_std(paired_changes(uni, dirn, key))
         table.add(label, fmt_ms(mean_std(r.metrics.get(key) for r in uni)),
                   fmt_ms(mean_std(r.metrics.get(key) for r in dirn)),
                   fmt_ms(changes[key], 3, pct=True), f'{paper[paper_key]:+.1f} %',

@@ -4,7 +4,9 @@ These are the only typed-in numbers of the report; everything of ours is recompu
 stored runs every time the report is built.
 """
 
-PAPER = {
+from typing import Any
+
+PAPER: dict[str, Any] = {
     'motivating': {
         'cite': 'sec. 1 (motivating example, Fig. 1)',
         'average_min_separation_m': -74.1,      # % directional vs uniform OD

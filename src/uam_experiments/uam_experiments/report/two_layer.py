@@ -1,6 +1,7 @@
 """Section 5: the two-layer network against the single layer (paper sec. 3.2.2, Fig. 13)."""
 
 import math
+from typing import Any
 
 from uam_experiments import derived
 from uam_experiments import experiments as ex
@@ -56,7 +57,7 @@ def section(out, fig_dir, profile) -> Section:
         table = Table('table_two_layer' + suffix, f'{what} (paper {paper["cite"]})',
                       ['metric', 'single layer (ours)', 'two layers (ours)',
                        'change (ours, paired)', 'change (paper)', 'agreement'])
-        m = {}
+        m: dict[str, Any] = {}
         for key, label, paper_key in ROWS:
             ch = mean_std(paired_changes(single, double, key))
             ss = mean_std(r.metrics.get(key) for r in single)
