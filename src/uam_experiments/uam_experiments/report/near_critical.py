@@ -150,10 +150,10 @@ def section(out, fig_dir, profile) -> Section:
         means.append(m)
     level = groups[0][0] + groups[0][1]
     tables.insert(1, _demand_table(out, level))
-    return Section(TITLE, tables, discussion=_discussion(groups, means))
+    return Section(TITLE, tables, discussion=_discussion(groups, means, out))
 
 
-def _discussion(groups, means) -> list[str]:
+def _discussion(groups, means, out_dir) -> list[str]:
     """The Table 3 points of "where we disagree", every figure taken from the tables, the runs'
     scenario or the paper's constants.
     """
@@ -170,6 +170,15 @@ def _discussion(groups, means) -> list[str]:
     v_b, v_g, v_ch = m['average_travel_speed_mps']
     rate = sum(stream.profile[0][1] for stream in scn.demand.inflow)
     window = scn.completion_window_s
+    near = (derived.stored(out_dir) or {}).get('near_critical') or {}
+    if near.get('inside_data'):
+        source = 'the fitted critical outflow of this profile\'s "+" 2D baseline MFD'
+    else:
+        source = ("the scenario file's rate (the critical outflow of the quick profile's fit, "
+                  "documented in the file), because this profile's fit places the critical "
+                  f'point at N = {fmt(near.get("critical_accumulation"))}, beyond the largest '
+                  f'observed accumulation, {fmt(near.get("max_observed_accumulation"))}: an '
+                  'extrapolated critical point is not a measured one')
     out = [
         f'**Separation: which reading is the headline.** The paper does not define "average '
         f'minimum separation". Read as each flight\'s closest approach (ours: {mn_b:.0f} m '
@@ -184,10 +193,10 @@ def _discussion(groups, means) -> list[str]:
         "paper's magnitudes and responds to how the traffic is spread, which is what the "
         'paper credits guidance with; it is the headline row, the per-flight minimum stays '
         'beside it.',
-        f"**Table 3's demand** is {rate:.3g} aircraft/s in total, the fitted critical outflow "
-        'of our own "+" 2D baseline MFD (table `table3_demand`): the paper says "a fixed level '
-        'close to the critical flow" (sec. 3.2.1), and the critical point of the fitted MFD is '
-        f'the critical flow in its own sense. There our baseline flies at {v_b:.1f} m/s '
+        f"**Table 3's demand** is {rate:.3g} aircraft/s in total, {source} (table "
+        '`table3_demand`): the paper says "a fixed level close to the critical flow" (sec. '
+        '3.2.1), and the critical point of the fitted MFD is the critical flow in its own '
+        f'sense. There our baseline flies at {v_b:.1f} m/s '
         f'(paper {paper["average_travel_speed_mps"][0]:g} m/s) and guidance changes the speed '
         f'by {v_ch:+.1f} % (paper {paper["average_travel_speed_mps"][2]:+.1f} %).']
     if window is not None:

@@ -111,8 +111,8 @@ def section(out, fig_dir, profile) -> Section:
                     <= double_scn.airspace.layers[0].z_max_m)
         total = sum(st.profile[0][1] for st in double_scn.demand.inflow)
         planner = double_scn.guidance.planner_kwargs()
-        critical = ((derived.stored(out) or {}).get('near_critical') or {}).get(
-            'critical_outflow_per_s')
+        near = (derived.stored(out) or {}).get('near_critical') or {}
+        critical = near.get('critical_outflow_per_s') if near.get('inside_data') else None
         against = (f' against our fitted critical outflow of {critical:.3g}/s (Table 3)'
                    if critical else '')
         discussion.append(
