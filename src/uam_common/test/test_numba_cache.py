@@ -78,3 +78,12 @@ def test_dependencies_are_found_transitively():
     assert len(source_fingerprint('uam_guidance.search')) == 64
     assert source_fingerprint('uam_guidance.search') != source_fingerprint(
         'uam_guidance.speed_rule')
+
+
+def test_no_package_module_uses_numbas_own_file_keyed_cache():
+    """Every cached kernel goes through njit_cached: numba's ``cache=True`` keys by one file."""
+    import pathlib
+    src = pathlib.Path(__file__).resolve().parents[2]
+    offenders = [str(path.relative_to(src)) for path in src.glob('*/*/*.py')
+                 if path.name != 'numba_cache.py' and 'cache=True' in path.read_text()]
+    assert not offenders, f'use uam_common.numba_cache.njit_cached in {offenders}'

@@ -30,8 +30,10 @@ Every kernel releases the GIL (``nogil``), so a planner can run several chunks o
 threads, or beside the simulation.
 """
 
-import numba
+
 import numpy as np
+
+from uam_common.numba_cache import njit_cached
 
 # Tight edges: within this of the shortest distance [m] (floating-point noise is ~1e-11 m, the
 # smallest real difference between two path lengths of these graphs is millimetres).
@@ -40,7 +42,7 @@ _TIGHT_M = 1e-6
 _IMPROVE_M = 1e-9
 
 
-@numba.njit(cache=True, nogil=True, inline='always')
+@njit_cached(nogil=True, inline='always')
 def _push(heap_f, heap_u, size, f, u):
     i = size
     while i > 0:
@@ -55,7 +57,7 @@ def _push(heap_f, heap_u, size, f, u):
     return size + 1
 
 
-@numba.njit(cache=True, nogil=True, inline='always')
+@njit_cached(nogil=True, inline='always')
 def _pop(heap_f, heap_u, size):
     """Remove the least entry (the caller read it at index 0); returns the new size."""
     size -= 1
@@ -80,7 +82,7 @@ def _pop(heap_f, heap_u, size):
     return size
 
 
-@numba.njit(cache=True, nogil=True, inline='always')
+@njit_cached(nogil=True, inline='always')
 def _heuristic(pos, lattice, u, target):
     """Lower bound of the distance from u to the target [m], consistent with the weights.
 
@@ -102,7 +104,7 @@ def _heuristic(pos, lattice, u, target):
     return np.sqrt(dx * dx + dy * dy + dz * dz) * (1.0 - 1e-9)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def shortest_path(indptr, indices, weights, pos, lattice, source, target, removed, work,
                   out):
     """The reference Dijkstra's path from source to target avoiding ``removed`` nodes.
@@ -212,7 +214,7 @@ def shortest_path(indptr, indices, weights, pos, lattice, source, target, remove
     return n
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def make_workspace(n_nodes, n_edges):
     """Work arrays of ``shortest_path`` for a graph of this size (one per thread)."""
     return (np.zeros(1, dtype=np.int64), np.zeros(n_nodes), np.zeros(n_nodes, dtype=np.int64),
@@ -222,7 +224,7 @@ def make_workspace(n_nodes, n_edges):
             np.zeros(n_nodes), np.zeros(n_nodes, dtype=np.int64))
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _is_tube(indptr, indices, edge_tube, u, v):
     for e in range(indptr[u], indptr[u + 1]):
         if indices[e] == v:
@@ -230,7 +232,7 @@ def _is_tube(indptr, indices, edge_tube, u, v):
     return False
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _grow_int(arr, needed):
     if needed <= arr.size:
         return arr
@@ -239,7 +241,7 @@ def _grow_int(arr, needed):
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _grow_float(arr, needed):
     if needed <= arr.size:
         return arr
@@ -248,7 +250,7 @@ def _grow_float(arr, needed):
     return out
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_region, blocked,
                     partial, n_regions, origins, destinations, max_candidates,
                     allow_blocked_origin, tube_foot_waypoints):
@@ -412,7 +414,7 @@ def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_regi
             cost_flat[:n_cost].copy(), dist_flat[:n_cost].copy())
 
 
-@numba.njit(cache=True, nogil=True)
+@njit_cached(nogil=True)
 def _grow_bool(arr, needed):
     if needed <= arr.size:
         return arr

@@ -53,10 +53,10 @@ from dataclasses import dataclass
 import math
 import threading
 
-import numba
 import numpy as np
 
 from uam_common.airspace import Airspace
+from uam_common.numba_cache import njit_cached
 from uam_guidance.cost import cell_state
 from uam_guidance.planner import PlannedPath, Planner, PlanResult
 
@@ -179,7 +179,7 @@ class _PassByTable:
         return _cell_state(self.regions, self.dist_m, self.progress, ids, n_regions)
 
 
-@numba.njit(cache=True)
+@njit_cached
 def _advance(regions, progress, ids, current):
     """Progress of each aircraft past the first of its next 4 pass-by regions it is in."""
     width = regions.shape[1]
@@ -196,7 +196,7 @@ def _advance(regions, progress, ids, current):
                 break
 
 
-@numba.njit(cache=True)
+@njit_cached
 def _cell_state(regions, dist, progress, ids, n_regions):
     width = regions.shape[1]
     counts = np.zeros((width, n_regions), dtype=np.int64)

@@ -74,7 +74,7 @@ def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
     return greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts, sums)
 
 
-@numba.njit(cache=True)
+@njit_cached
 def greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts, sums):
     """Alg. 4 continued from a state: ``counts`` (M, R) and ``sums`` (M, R) of the aircraft
     already placed (fixed), updated in place as the aircraft of ``order`` are added.
