@@ -85,5 +85,6 @@ def test_no_package_module_uses_numbas_own_file_keyed_cache():
     import pathlib
     src = pathlib.Path(__file__).resolve().parents[2]
     offenders = [str(path.relative_to(src)) for path in src.glob('*/*/*.py')
-                 if path.name != 'numba_cache.py' and 'cache=True' in path.read_text()]
+                 if path.parent.name == path.parent.parent.name      # package modules
+                 and path.name != 'numba_cache.py' and 'cache=True' in path.read_text()]
     assert not offenders, f'use uam_common.numba_cache.njit_cached in {offenders}'
