@@ -45,12 +45,26 @@ Schema (units in the key names; defaults in brackets):
     closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
     measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
     metrics: {window_s: [60]}       # Edie window for the MFD samples
+    limits:                         # what a run may cost before it is refused up front
+      max_aircraft_steps: [2e7]     # estimated aircraft-steps (see RunCost)
+      max_steps: [1e6]              # steps (duration_s / dt_s)
+      max_flights: [2e5]            # expected flights of the demand
+
+Beyond types, every value is checked for plausibility: numbers finite, and within bounds that
+no real scenario reaches (``PLAUSIBLE``, chosen by the unit the key names: lengths ``_m`` within
+1000 km, speeds ``_mps`` below the speed of sound, times ``_s`` within 10^7 s, rates ``_per_s``
+at most 1000 per second; ``dt_s`` in [1 ms, 60 s]; at most ``MAX_RINGS`` rings and
+``MAX_REGIONS`` regions). A duplicate key in the YAML is an error (YAML would keep the last one
+silently). A scenario whose estimated cost exceeds its ``limits`` is refused with the estimate;
+raise the limit in the scenario (or ``uam run --max-aircraft-steps``) to run it anyway.
 """
 
 import copy
 from dataclasses import dataclass, field
+import inspect
 import math
 import pathlib
+import re
 from typing import Any, NoReturn
 
 import numpy as np
@@ -62,6 +76,29 @@ from uam_guidance.manager import Closure
 
 STRATEGIES = ('baseline', 'guidance', 'exhaustive')
 ENERGY_MODELS = ('safadi', 'zeng2019')
+
+# Plausibility bounds of a float by the unit its key names (suffix, first match wins): a value
+# beyond them is a typo or a unit mix-up, never a scenario.
+PLAUSIBLE = (('_per_s', 1.0e3),         # rates and gains [1/s]
+             ('_mps', 343.0),           # speeds [m/s]: below the speed of sound
+             ('_m', 1.0e6),             # lengths and coordinates [m]: 1000 km
+             ('_s', 1.0e7))             # times [s]: about 115 days
+MIN_DT_S = 1.0e-3
+MAX_DT_S = 60.0
+MAX_RINGS = 60
+MAX_LAYERS = 10
+MAX_REGIONS = 20000
+MAX_NEIGHBORS = 1000
+MAX_CRITICAL_ACCUMULATION = 1.0e6
+MAX_SEED = 2 ** 63 - 1
+# demand.py samples a rate profile every 10 ms from its first knot to its last.
+MAX_PROFILE_SPAN_S = 1.0e5
+# Planner parameters accepted by scenario files, per key: (kind, minimum, maximum). Which keys a
+# method takes comes from its constructor (uam_guidance.planner).
+PLANNER_PARAMS = {'max_candidates': ('int', 1, 100), 'allow_closed_origin': ('bool', None, None),
+                  'improvement_passes': ('int', 0, 1000), 'max_nodes': ('int', 1, 10 ** 12),
+                  'prune': ('bool', None, None), 'time_step_s': ('float', MIN_DT_S, MAX_DT_S),
+                  'horizon_s': ('float', 1.0, 1.0e5)}
 
 
 class ScenarioError(ValueError):
@@ -140,6 +177,35 @@ class MeasurementCircle:
 
 
 @dataclass(frozen=True)
+class Limits:
+    """What a run may cost; beyond it the scenario is refused up front (with the estimate)."""
+
+    max_aircraft_steps: float = 2.0e7
+    max_steps: float = 1.0e6
+    max_flights: float = 2.0e5
+
+
+@dataclass(frozen=True)
+class RunCost:
+    """Up-front estimate of what a scenario costs to run.
+
+    Attributes:
+        steps: simulation steps (duration_s / dt_s).
+        flights: expected flights of the demand (the mean of the Poisson streams).
+        trip_steps: estimated steps of one mean trip (twice the straight line at max speed,
+            for detours and slow-downs), at most ``steps``.
+        aircraft_steps: flights x trip_steps: the number of agent computations, which sets
+            the run time (the batch runner does roughly 10^4 to 10^5 per wall second on one
+            core; docs/reliability.md).
+    """
+
+    steps: int
+    flights: float
+    trip_steps: float
+    aircraft_steps: float
+
+
+@dataclass(frozen=True)
 class Scenario:
     name: str
     source: str                 # file path or '<name>' it came from, for messages
@@ -159,6 +225,7 @@ class Scenario:
     stop_when_all_arrived: bool = True
     record_trajectories: bool = True
     description: str = ''
+    limits: Limits = Limits()
     raw: dict = field(default_factory=dict, compare=False, repr=False)
 
     @property
@@ -182,6 +249,24 @@ class Scenario:
 
 # ---------------------------------------------------------------------------------------------
 # Reading with paths
+
+def plausible_bound(key: str) -> float | None:
+    """The plausibility bound of a float by the unit its key names (PLAUSIBLE), or None."""
+    for suffix, bound in PLAUSIBLE:
+        if key.endswith(suffix):
+            return bound
+    return None
+
+
+def _finite_number(value: Any, bound: float = math.inf) -> bool:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return False
+    try:
+        number = float(value)
+    except OverflowError:
+        return False
+    return math.isfinite(number) and abs(number) <= bound
+
 
 class _Node:
     """A dict being read, with its dotted path, so errors can name the key."""
@@ -218,15 +303,29 @@ class _Node:
         return self.check(key, self.value[key], kind, **limits)
 
     def check(self, key, value, kind: str, minimum=None, exclusive_minimum=None,
-              choices=None) -> Any:
+              choices=None, maximum=None) -> Any:
         if kind == 'float':
-            if isinstance(value, bool) or not isinstance(value, (int, float)) \
-                    or not math.isfinite(value):
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
                 self.fail(key, 'a finite number', value)
-            value = float(value)
+            try:
+                value = float(value)
+            except OverflowError:
+                self.fail(key, 'a finite number', value)
+            if not math.isfinite(value):
+                self.fail(key, 'a finite number', value)
+            if maximum is None:
+                maximum = plausible_bound(str(key))
+                if maximum is not None and not -maximum <= value:
+                    self.fail(key, f'a value >= {-maximum:g} (plausibility bound of the unit)',
+                              value)
+            if maximum is not None and not value <= maximum:
+                self.fail(key, f'a value <= {maximum:g} (plausibility bound of the unit)',
+                          value)
         elif kind == 'int':
             if isinstance(value, bool) or not isinstance(value, int):
                 self.fail(key, 'an integer', value)
+            if maximum is not None and value > maximum:
+                self.fail(key, f'an integer <= {maximum}', value)
         elif kind == 'bool':
             if not isinstance(value, bool):
                 self.fail(key, 'true or false', value)
@@ -272,9 +371,10 @@ class _Node:
         value = self.get(key, 'list', default)
         if value is default and default is not ...:
             return default
-        if len(value) != length or any(isinstance(v, bool) or not isinstance(v, (int, float))
-                                       or not math.isfinite(v) for v in value):
-            self.fail(key, f'a list of {length} finite numbers', value)
+        bound = plausible_bound(key) or math.inf
+        if len(value) != length or not all(_finite_number(v, bound) for v in value):
+            self.fail(key, f'a list of {length} finite numbers'
+                      + (f' within +-{bound:g}' if math.isfinite(bound) else ''), value)
         return tuple(float(v) for v in value)
 
     def finish(self) -> None:
@@ -288,13 +388,15 @@ class _Node:
 # ---------------------------------------------------------------------------------------------
 # Building the tree
 
+_NAME = re.compile(r'[A-Za-z0-9_][A-Za-z0-9_.\-]{0,99}')
+
 def _airspace(node: _Node) -> AirspaceConfig:
     preset = node.get('preset', 'str', None, choices=('two_layer', 'single_layer'))
     base = AirspaceConfig.two_layer() if preset == 'two_layer' else AirspaceConfig()
     kwargs = {}
     for key in ('rings',):
         if node.has(key):
-            kwargs[key] = node.get(key, 'int', minimum=0)
+            kwargs[key] = node.get(key, 'int', minimum=0, maximum=MAX_RINGS)
     for key in ('region_radius_m', 'max_speed_mps'):
         if node.has(key):
             kwargs[key] = node.get(key, 'float', exclusive_minimum=0.0)
@@ -302,7 +404,8 @@ def _airspace(node: _Node) -> AirspaceConfig:
         value = node.value['critical_accumulation']
         node.used.add('critical_accumulation')
         kwargs['critical_accumulation'] = (None if value is None else node.check(
-            'critical_accumulation', value, 'float', exclusive_minimum=0.0))
+            'critical_accumulation', value, 'float', exclusive_minimum=0.0,
+            maximum=MAX_CRITICAL_ACCUMULATION))
     if node.has('layers'):
         layers = []
         for layer in node.items('layers'):
@@ -316,6 +419,8 @@ def _airspace(node: _Node) -> AirspaceConfig:
             layers.append(LayerConfig(z_m, z_min, z_max))
         if not layers:
             node.fail('layers', 'at least one layer', [])
+        if len(layers) > MAX_LAYERS:
+            node.fail('layers', f'at most {MAX_LAYERS} layers', f'{len(layers)} layers')
         kwargs['layers'] = tuple(layers)
     if node.has('tubes'):
         tubes_node = node.child('tubes', node.get('tubes', 'list'))
@@ -329,6 +434,11 @@ def _airspace(node: _Node) -> AirspaceConfig:
     node.finish()
     fields = {k: getattr(base, k) for k in base.__dataclass_fields__}
     fields.update(kwargs)
+    rings, n_layers = int(fields['rings']), len(fields['layers'])
+    n_regions = (1 + 3 * rings * (rings + 1)) * n_layers
+    if n_regions > MAX_REGIONS:
+        node.fail(None, f'at most {MAX_REGIONS} regions (rings {rings} x {n_layers} layers '
+                  f'make {n_regions})', show_got=False)
     try:
         return AirspaceConfig(**fields)
     except (ValueError, TypeError) as error:
@@ -341,7 +451,7 @@ def _aircraft(node: _Node, dt_s: float) -> AircraftParams:
     for key in ('safety_radius_m', 'detection_radius_m', 'max_speed_mps', 'time_horizon_s'):
         orca_kwargs[key] = node.get(key, 'float', getattr(defaults, key), exclusive_minimum=0.0)
     orca_kwargs['max_neighbors'] = node.get('max_neighbors', 'int', defaults.max_neighbors,
-                                            minimum=1)
+                                            minimum=1, maximum=MAX_NEIGHBORS)
     if hasattr(defaults, 'keep_right_mps'):
         orca_kwargs['keep_right_mps'] = node.get('keep_right_mps', 'float',
                                                  defaults.keep_right_mps, minimum=0.0)
@@ -410,8 +520,30 @@ def _endpoint(node: _Node, airspace: Airspace, dim: int) -> Endpoint:
     return Endpoint(regions=tuple(int(r) for r in regions), spread_m=spread, z_m=z_m)
 
 
-def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: float
-            ) -> InflowSpec:
+def _endpoint_points(endpoint: Endpoint, airspace: Airspace) -> np.ndarray:
+    """Centres an endpoint draws around (K, 3) [m]."""
+    if endpoint.point_m is not None:
+        return np.asarray(endpoint.point_m, dtype=float).reshape(1, 3)
+    return airspace.centres[list(endpoint.regions)].astype(float)
+
+
+def _trip_extent_m(origin: Endpoint, destination: Endpoint, airspace: Airspace
+                   ) -> tuple[float, float] | None:
+    """(mean, longest) origin-destination distance a stream can draw [m], or None when the
+    endpoint sets are too large to compare pair by pair (their trips are then long anyway).
+    """
+    a = _endpoint_points(origin, airspace)
+    b = _endpoint_points(destination, airspace)
+    if len(a) * len(b) > 250_000:
+        return None
+    horizontal = np.linalg.norm(a[:, None, :2] - b[None, :, :2], axis=2)
+    vertical = float(np.max(airspace.layer_z_max_m) - np.min(airspace.layer_z_min_m))
+    longest = float(horizontal.max()) + origin.spread_m + destination.spread_m + vertical
+    return float(horizontal.mean()), longest
+
+
+def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: float,
+            arrival_m: float) -> InflowSpec:
     name = node.get('name', 'str', f'inflow{index}')
     origin = _endpoint(node.sub('origin', required=True), airspace, dim)
     destination = _endpoint(node.sub('destination', required=True), airspace, dim)
@@ -434,8 +566,11 @@ def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: f
         knots: list[tuple[float, float]] = []
         for k, knot in enumerate(knots_node.value):
             if (not isinstance(knot, list) or len(knot) != 2
-                    or any(isinstance(v, bool) or not isinstance(v, (int, float)) for v in knot)):
-                knots_node.fail(k, 'a pair [t_s, rate_per_s]', knot)
+                    or not _finite_number(knot[0], plausible_bound('_s') or math.inf)
+                    or not _finite_number(knot[1], plausible_bound('_per_s') or math.inf)):
+                knots_node.fail(k, 'a pair [t_s, rate_per_s] of finite numbers (t_s <= '
+                                f'{plausible_bound("_s"):g} s, rate_per_s <= '
+                                f'{plausible_bound("_per_s"):g} /s)', knot)
             if knot[0] < 0 or knot[1] < 0:
                 knots_node.fail(k, 'a time >= 0 and a rate_per_s >= 0', knot)
             if knots and not knot[0] > knots[-1][0]:
@@ -445,7 +580,7 @@ def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: f
             node.fail('profile', 'at least two [t_s, rate_per_s] knots', knots_node.value)
         profile = tuple(knots)
     else:
-        count = node.get('count', 'int', minimum=0)
+        count = node.get('count', 'int', minimum=0, maximum=10 ** 12)
         departure = node.get('departure_s', 'list' if isinstance(
             node.value.get('departure_s'), list) else 'float', 0.0)
         if isinstance(departure, list):
@@ -456,17 +591,32 @@ def _inflow(node: _Node, index: int, airspace: Airspace, dim: int, duration_s: f
             if departure < 0:
                 node.fail('departure_s', 'a time >= 0', departure)
             window = (departure, departure)
+    if profile and profile[-1][0] - profile[0][0] > MAX_PROFILE_SPAN_S:
+        node.fail(modes[0] if modes[0] == 'profile' else 'end_s',
+                  f'a demand profile spanning at most {MAX_PROFILE_SPAN_S:g} s (it is sampled '
+                  f'every 10 ms); it spans {profile[-1][0] - profile[0][0]:g} s', show_got=False)
     node.finish()
     if origin.regions == destination.regions and origin.regions and len(origin.regions) == 1 \
             and origin.spread_m == 0 and destination.spread_m == 0:
         node.fail('destination', 'a destination different from the origin', show_got=False)
+    extent = _trip_extent_m(origin, destination, airspace)
+    if extent is not None:
+        longest = extent[1]
+        if longest <= arrival_m:
+            node.fail('destination', f'a destination farther than arrival_radius_m = '
+                      f'{arrival_m:g} m from the origin (every trip here is at most '
+                      f'{longest:.1f} m: each flight would arrive where it departs)',
+                      show_got=False)
+        if min_trip > longest:
+            node.fail('min_trip_m', f'at most the longest trip the endpoints allow '
+                      f'({longest:.1f} m)', min_trip)
     return InflowSpec(name=name, origin=origin, destination=destination, profile=profile,
                       count=count, departure_window_s=window, min_trip_m=min_trip)
 
 
-def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: float
-            ) -> DemandSpec:
-    inflow = tuple(_inflow(item, i, airspace, dim, duration_s)
+def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: float,
+            arrival_m: float) -> DemandSpec:
+    inflow = tuple(_inflow(item, i, airspace, dim, duration_s, arrival_m)
                    for i, item in enumerate(node.items('inflow')))
     flights = []
     for item in node.items('flights'):
@@ -475,6 +625,11 @@ def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: f
         _check_point(item, 'origin_m', origin, airspace, dim)
         _check_point(item, 'destination_m', destination, airspace, dim)
         departure = item.get('departure_s', 'float', 0.0, minimum=0.0)
+        trip_m = float(np.linalg.norm(np.subtract(destination, origin)))
+        if trip_m <= arrival_m:
+            item.fail('destination_m', f'a destination farther than arrival_radius_m = '
+                      f'{arrival_m:g} m from origin_m (it is {trip_m:.1f} m away)',
+                      list(destination))
         item.finish()
         flights.append(FlightSpec(origin, destination, departure))
     separation = node.get('min_spawn_separation_m', 'float', 2.0 * r_s, minimum=0.0)
@@ -486,11 +641,33 @@ def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: f
                       departure_clearance_m=clearance)
 
 
-def _guidance(node: _Node) -> GuidanceParams:
+def planner_parameter_names(method: str) -> tuple[str, ...]:
+    """The keyword parameters ``make_planner(method, airspace, **params)`` accepts."""
+    from uam_guidance import planner as planners
+    classes: dict[str, type] = {'fast': planners.FastPlanner,
+                                'exhaustive': planners.ExhaustivePlanner}
+    if method not in classes:
+        return ()               # 'direct' takes none
+    parameters = inspect.signature(classes[method]).parameters
+    return tuple(name for name in parameters if name != 'airspace')
+
+
+def _guidance(node: _Node, strategy: str) -> GuidanceParams:
     planner = node.get('planner', 'str', 'fast', choices=('direct', 'fast', 'exhaustive'))
     period = node.get('replan_period_s', 'float', 60.0, exclusive_minimum=0.0)
     on_new = node.get('replan_on_new_flights', 'bool', True)
-    params = node.get('planner_params', 'dict', {})
+    params_node = node.sub('planner_params')
+    # The exhaustive strategy runs the exhaustive planner whatever planner says.
+    method = 'exhaustive' if strategy == 'exhaustive' else planner
+    accepted = planner_parameter_names(method)
+    params = {}
+    for key in list(params_node.value):
+        if not isinstance(key, str) or key not in accepted or key not in PLANNER_PARAMS:
+            params_node.fail(str(key), f'a parameter of the {method!r} planner (one of: '
+                             f'{", ".join(accepted) or "none"})', show_got=False)
+        kind, low, high = PLANNER_PARAMS[key]
+        params[key] = params_node.get(key, kind, minimum=low, maximum=high)
+    params_node.finish()
     node.finish()
     return GuidanceParams(planner=planner, replan_period_s=period, replan_on_new_flights=on_new,
                           planner_params=tuple(sorted(params.items())))
@@ -500,6 +677,8 @@ def _closures(nodes: list[_Node], airspace: Airspace) -> tuple[Closure, ...]:
     out = []
     for node in nodes:
         regions = node.get('regions', 'list')
+        if not regions:
+            node.fail('regions', 'at least one region id to close', regions)
         for region in regions:
             if isinstance(region, bool) or not isinstance(region, int) \
                     or not 0 <= region < airspace.n_regions:
@@ -535,9 +714,12 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     top = _Node(data, '', source)
     default_name = pathlib.Path(source.strip('<>')).stem or 'scenario'
     name = top.get('name', 'str', default_name)
+    if not _NAME.fullmatch(name):
+        top.fail('name', 'a name of letters, digits, _ . - (at most 100, not starting with . '
+                 'or -): it names the run directory', name)
     description = top.get('description', 'str', '')
-    seed = top.get('seed', 'int', minimum=0)
-    dt_s = top.get('dt_s', 'float', 1.0, exclusive_minimum=0.0)
+    seed = top.get('seed', 'int', minimum=0, maximum=MAX_SEED)
+    dt_s = top.get('dt_s', 'float', 1.0, minimum=MIN_DT_S, maximum=MAX_DT_S)
     duration_s = top.get('duration_s', 'float', exclusive_minimum=0.0)
     dim = top.get('dim', 'int', choices=(2, 3))
     strategy = top.get('strategy', 'str', 'guidance', choices=STRATEGIES)
@@ -551,9 +733,13 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
         top.fail('dim', '3 for an airspace with several layers or a band of altitudes '
                  '(dim 2 flies one flat layer)', dim)
     aircraft = _aircraft(top.sub('aircraft'), dt_s)
+    if airspace_config.region_radius_m < aircraft.orca.safety_radius_m:
+        top.fail('airspace.region_radius_m', f'a region radius >= the safety radius '
+                 f'aircraft.safety_radius_m = {aircraft.orca.safety_radius_m:g} m (a region '
+                 'smaller than one aircraft)', airspace_config.region_radius_m)
     demand = _demand(top.sub('demand', required=True), airspace, dim, duration_s,
-                     aircraft.orca.safety_radius_m)
-    guidance = _guidance(top.sub('guidance'))
+                     aircraft.orca.safety_radius_m, aircraft.arrival_radius_m)
+    guidance = _guidance(top.sub('guidance'), strategy)
     closures = _closures(top.items('closures'), airspace)
     measure = top.sub('measurement')
     centre = measure.vector('centre_m', 2, (0.0, 0.0))
@@ -562,13 +748,93 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     metrics = top.sub('metrics')
     window = metrics.get('window_s', 'float', 60.0, exclusive_minimum=0.0)
     metrics.finish()
+    limits_node = top.sub('limits')
+    defaults = Limits()
+    limits = Limits(**{key: limits_node.get(key, 'float', getattr(defaults, key),
+                                            exclusive_minimum=0.0, maximum=1e15)
+                       for key in defaults.__dataclass_fields__})
+    limits_node.finish()
     top.finish()
-    return Scenario(name=name, source=source, seed=seed, dt_s=dt_s, duration_s=duration_s,
-                    dim=dim, strategy=strategy, airspace=airspace_config, aircraft=aircraft,
-                    demand=demand, guidance=guidance, closures=closures,
-                    energy_model=energy_model, measurement=MeasurementCircle(centre, radius),
-                    metrics_window_s=window, stop_when_all_arrived=stop,
-                    record_trajectories=record, description=description, raw=raw)
+    scenario = Scenario(name=name, source=source, seed=seed, dt_s=dt_s, duration_s=duration_s,
+                        dim=dim, strategy=strategy, airspace=airspace_config, aircraft=aircraft,
+                        demand=demand, guidance=guidance, closures=closures,
+                        energy_model=energy_model, measurement=MeasurementCircle(centre, radius),
+                        metrics_window_s=window, stop_when_all_arrived=stop,
+                        record_trajectories=record, description=description, limits=limits,
+                        raw=raw)
+    check_run_cost(scenario, airspace)
+    return scenario
+
+
+def _expected_departures(spec: InflowSpec, duration_s: float) -> float:
+    """Mean number of flights a stream departs within [0, duration_s]."""
+    if spec.count is not None:
+        t0, t1 = spec.departure_window_s
+        if t1 <= t0:
+            return float(spec.count) if t0 <= duration_s else 0.0
+        return float(spec.count) * min(1.0, max(0.0, (duration_s - t0) / (t1 - t0)))
+    times = np.array([k[0] for k in spec.profile], dtype=float)
+    rates = np.array([k[1] for k in spec.profile], dtype=float)
+    if duration_s <= times[0]:
+        return 0.0
+    if duration_s < times[-1]:
+        keep = times < duration_s
+        rates = np.append(rates[keep], np.interp(duration_s, times, rates))
+        times = np.append(times[keep], duration_s)
+    return float(np.sum(np.diff(times) * 0.5 * (rates[1:] + rates[:-1])))
+
+
+def estimate_run_cost(scenario: Scenario, airspace: Airspace | None = None) -> RunCost:
+    """What running the scenario costs, estimated from its parameters alone (no demand drawn).
+
+    A mean trip is taken as twice the mean straight origin-destination distance at the
+    maximum speed (for detours and slow-downs); for endpoint sets too large to compare pair by
+    pair, the diameter of the airspace.
+    """
+    airspace = airspace if airspace is not None else Airspace(scenario.airspace)
+    steps = scenario.n_steps
+    speed = scenario.aircraft.orca.max_speed_mps
+    diameter = float(np.ptp(airspace.centres[:, 0]) + 2 * airspace.region_radius_m)
+    flights = 0.0
+    aircraft_steps = 0.0
+    for spec in scenario.demand.inflow:
+        extent = _trip_extent_m(spec.origin, spec.destination, airspace)
+        distance = max(spec.min_trip_m, diameter if extent is None else extent[0])
+        trip_steps = min(float(steps), 2.0 * distance / speed / scenario.dt_s + 1.0)
+        expected = _expected_departures(spec, scenario.duration_s)
+        flights += expected
+        aircraft_steps += expected * trip_steps
+    for flight in scenario.demand.flights:
+        if flight.departure_s <= scenario.duration_s:
+            distance = float(np.linalg.norm(np.subtract(flight.destination_m, flight.origin_m)))
+            flights += 1.0
+            aircraft_steps += min(float(steps), 2.0 * distance / speed / scenario.dt_s + 1.0)
+    trip = aircraft_steps / flights if flights else 0.0
+    return RunCost(steps=steps, flights=flights, trip_steps=trip, aircraft_steps=aircraft_steps)
+
+
+def check_run_cost(scenario: Scenario, airspace: Airspace | None = None) -> RunCost:
+    """The run's cost estimate; ScenarioError when it exceeds the scenario's ``limits``."""
+    cost = estimate_run_cost(scenario, airspace)
+    limits = scenario.limits
+    advice = ('; raise limits.{key} in the scenario (or pass uam run --max-aircraft-steps) to '
+              'run it anyway')
+    if cost.steps > limits.max_steps:
+        raise ScenarioError(
+            f'{scenario.source}: duration_s / dt_s: {cost.steps:.3g} steps '
+            f'({scenario.duration_s:g} s / {scenario.dt_s:g} s) exceed limits.max_steps = '
+            f'{limits.max_steps:.3g}' + advice.format(key='max_steps'))
+    if cost.flights > limits.max_flights:
+        raise ScenarioError(
+            f'{scenario.source}: demand: about {cost.flights:.3g} flights exceed '
+            f'limits.max_flights = {limits.max_flights:.3g}' + advice.format(key='max_flights'))
+    if cost.aircraft_steps > limits.max_aircraft_steps:
+        raise ScenarioError(
+            f'{scenario.source}: demand: about {cost.aircraft_steps:.3g} aircraft-steps '
+            f'({cost.flights:.3g} flights x {cost.trip_steps:.3g} steps each) exceed '
+            f'limits.max_aircraft_steps = {limits.max_aircraft_steps:.3g} (hours of computing)'
+            + advice.format(key='max_aircraft_steps'))
+    return cost
 
 
 def load_scenario(path) -> Scenario:
@@ -584,10 +850,42 @@ def load_scenario(path) -> Scenario:
     except OSError as error:
         raise ScenarioError(f'{path}: cannot read the scenario file ({error.strerror})') from None
     try:
-        data = yaml.safe_load(text)
+        data = yaml.load(text, Loader=_UniqueKeyLoader)       # noqa: S506 (a SafeLoader)
+    except _DuplicateKey as duplicate:
+        raise ScenarioError(f'{path}: line {duplicate.line}: duplicate key {duplicate.key!r} '
+                            '(YAML would keep only the last value)') from None
     except yaml.YAMLError as error:
-        raise ScenarioError(f'{path}: not valid YAML: {error}') from None
+        message = ' '.join(str(error).split())
+        raise ScenarioError(f'{path}: not valid YAML: {message}') from None
+    except RecursionError:
+        raise ScenarioError(f'{path}: not valid YAML: nested too deeply') from None
     return scenario_from_dict(data, source=str(path))
+
+
+class _DuplicateKey(Exception):
+    def __init__(self, key: Any, line: int):
+        super().__init__(key, line)
+        self.key = key
+        self.line = line
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """yaml.SafeLoader that refuses a mapping with the same key twice."""
+
+    def construct_mapping(self, node, deep=False):
+        seen: set = set()
+        for key_node, _value in node.value:
+            if key_node.tag == 'tag:yaml.org,2002:merge':
+                continue
+            key = self.construct_object(key_node, deep=True)
+            try:
+                duplicate = key in seen
+            except TypeError:
+                continue            # an unhashable key: construct_mapping reports it
+            if duplicate:
+                raise _DuplicateKey(key, key_node.start_mark.line + 1)
+            seen.add(key)
+        return super().construct_mapping(node, deep=deep)
 
 
 def _set_dotted(data: dict, dotted: str, value: Any, source: str) -> None:

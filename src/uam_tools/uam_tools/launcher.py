@@ -2,9 +2,17 @@
 
 Starts separate OS processes - the recorder, guidance (ours, none for the baseline, or the
 user's own command), K avoidance hosts and the simulator - with their parameters in a YAML
-file written into the run directory; streams their logs with ``[name]`` prefixes; when the
-simulator finishes (or on Ctrl-C) stops every process cleanly, so the MCAP file is complete;
-then computes the report from the recording alone. Exits non-zero if any process failed.
+file written into the run directory; streams their logs with ``[name]`` prefixes (and into
+``logs/<name>.log``); supervises them (``uam_tools.processes``): a crashed or killed avoidance
+host, guidance or recorder is restarted (``--restart``), a stopped one reported; when the
+simulator finishes, or on SIGINT, SIGTERM or SIGHUP, stops every process cleanly (the recorder
+last, so the MCAP file is complete); then computes the report from the recording alone, with
+the process faults the run survived. Exits 0 for a finished run, 1 if it was interrupted or a
+process failed for good, 2 for bad input.
+
+Isolation: every run gets its own DDS domain, reserved with ``uam_tools.domains`` for the whole
+run (an explicit ``ROS_DOMAIN_ID`` or ``--domain`` wins), and its own run directory, created
+exclusively (a suffix ``-2``, ``-3``, ... when two runs start in the same second).
 """
 
 import argparse
@@ -13,13 +21,15 @@ import json
 import os
 import pathlib
 import shlex
+import signal
 import sys
 import time
 
 import yaml
 
+from uam_tools.domains import DomainReservation, NoFreeDomain
 from uam_tools.executables import executable_path, ExecutableNotFound
-from uam_tools.processes import ProcessGroup, ProcessSpec
+from uam_tools.processes import describe_exit, ProcessGroup, ProcessSpec
 
 DEFAULT_SCENARIO = 'config/scenarios/default.yaml'
 
@@ -85,6 +95,13 @@ class _NoAliasDumper(yaml.SafeDumper):
         return True
 
 
+RESTART_POLICIES = ('never', 'on-failure')
+# Roles the launcher may restart; the simulator holds the run's state and never is.
+RESTARTABLE = ('recorder', 'guidance', 'hosts')
+RECORDER_GRACE_S = 30.0         # the recorder finishes its file: give it time
+ROS_DOMAIN_MAX = 232            # the largest id with valid default RTPS ports
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog='uam run', description=__doc__.splitlines()[0])
     parser.add_argument('scenario', nargs='?', help=f'scenario YAML (default {DEFAULT_SCENARIO})')
@@ -112,24 +129,157 @@ def build_parser():
     parser.add_argument('--no-report', action='store_true', help='skip the report at the end')
     parser.add_argument('--timeout', type=float, default=None,
                         help='stop everything after this many wall seconds (exit 1)')
+    parser.add_argument('--restart', action='append', default=[], metavar='[ROLE=]POLICY',
+                        help='never | on-failure (default): restart a recorder, guidance or '
+                             'avoidance host that crashes or is killed; ROLE=POLICY for one '
+                             'role (recorder, guidance, hosts, avoid<i>); repeatable')
+    parser.add_argument('--max-restarts', type=int, default=5,
+                        help='restarts per process before its failure stops the run (5)')
+    parser.add_argument('--domain', type=int, default=None,
+                        help='DDS domain id (default: ROS_DOMAIN_ID if set, else a free one '
+                             'reserved for the run)')
+    parser.add_argument('--prefix', action='append', default=[], metavar='NAME=CMD',
+                        help="start process NAME (recorder, guidance, avoid<i>, sim) behind "
+                             "CMD, like launch's prefix, e.g. avoid1='ip netns exec ns1'; "
+                             'repeatable')
+    parser.add_argument('--max-aircraft-steps', type=float, default=None, metavar='N',
+                        help='accept a scenario whose estimated aircraft-steps exceed the '
+                             'default cap (see docs/reliability.md)')
     return parser
+
+
+def restart_policies(values, hosts):
+    """{process name: policy} from the --restart values.
+
+    Raises:
+        ValueError: a bad role or policy (the message says which).
+    """
+    names = ['recorder', 'guidance'] + [f'avoid{i}' for i in range(hosts)]
+    policies = dict.fromkeys(names, 'on-failure')
+    for value in values:
+        role, _, policy = value.rpartition('=')
+        if policy not in RESTART_POLICIES:
+            raise ValueError(f'--restart {value}: the policy must be one of '
+                             f'{", ".join(RESTART_POLICIES)}')
+        if not role:
+            targets = names
+        elif role == 'hosts':
+            targets = [n for n in names if n.startswith('avoid')]
+        elif role in names:
+            targets = [role]
+        elif role == 'sim':
+            raise ValueError("--restart sim=...: the simulator holds the run's state and is "
+                             'never restarted (its failure ends the run)')
+        else:
+            raise ValueError(f'--restart {value}: unknown role {role!r}; known: recorder, '
+                             f'guidance, hosts, avoid0..avoid{hosts - 1}')
+        for name in targets:
+            policies[name] = policy
+    return policies
+
+
+def parse_prefixes(values, names):
+    """{process name: prefix argv} from the --prefix values."""
+    out = {}
+    for value in values:
+        name, sep, command = value.partition('=')
+        if not sep or name not in names or not command.strip():
+            raise ValueError(f'--prefix {value!r}: expected NAME=CMD with NAME one of '
+                             f'{", ".join(names)}')
+        out[name] = shlex.split(command)
+    return out
+
+
+def create_run_dir(parent, name):
+    """Create ``parent/name`` exclusively; ``name-2``, ``name-3``, ... when it exists."""
+    parent = pathlib.Path(parent)
+    parent.mkdir(parents=True, exist_ok=True)
+    for number in range(1, 10000):
+        candidate = parent / (name if number == 1 else f'{name}-{number}')
+        try:
+            candidate.mkdir()
+        except FileExistsError:
+            continue
+        return candidate
+    raise FileExistsError(f'{parent}: no free run directory name for {name}')
+
+
+def choose_domain(args, environ):
+    """(domain id, how it was chosen, reservation or None).
+
+    Raises:
+        ValueError: an explicit id out of range or not a number.
+        NoFreeDomain: no free id to reserve.
+    """
+    if args.domain is not None:
+        value, source = args.domain, '--domain'
+    elif environ.get('ROS_DOMAIN_ID', '').strip():
+        value, source = environ['ROS_DOMAIN_ID'].strip(), 'ROS_DOMAIN_ID'
+    else:
+        reservation = DomainReservation()
+        return reservation.domain_id, 'reserved', reservation
+    try:
+        domain_id = int(value)
+    except ValueError:
+        raise ValueError(f'{source}={value!r}: expected an integer domain id') from None
+    if not 0 <= domain_id <= ROS_DOMAIN_MAX:
+        raise ValueError(f'{source}={domain_id}: expected a domain id in 0..{ROS_DOMAIN_MAX}')
+    return domain_id, source, None
+
+
+def recorder_restart_argv(argv, run_dir):
+    """Argv of the recorder's restart number n: it continues the run's bag in a new file."""
+    def make(number):
+        return argv + ['-p', f'output:={pathlib.Path(run_dir) / f"run.r{number}.mcap"}',
+                       '-p', f'restart_index:={number}']
+    return make
+
+
+def _install_stop_handlers(group):
+    """SIGINT, SIGTERM and SIGHUP end the run cleanly; returns the previous handlers."""
+    def on_signal(signum, _frame):
+        group.request_stop(signal.Signals(signum).name)     # only sets counters: async-safe
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        previous[sig] = signal.signal(sig, on_signal)
+    return previous
+
+
+def write_launcher_json(run_dir, info):
+    path = pathlib.Path(run_dir) / 'launcher.json'
+    tmp = path.with_suffix('.json.tmp')
+    tmp.write_text(json.dumps(info, indent=2, default=str) + '\n')
+    os.replace(tmp, path)
 
 
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    from uam_sim.scenario import load_scenario, ScenarioError, with_overrides
+    from uam_sim.scenario import check_run_cost, load_scenario, ScenarioError, with_overrides
     scenario_file = args.scenario or find_default_scenario()
     try:
         scenario = load_scenario(scenario_file)
         overrides = {k: v for k, v in (('strategy', args.strategy), ('seed', args.seed),
                                        ('duration_s', args.duration)) if v is not None}
+        if args.max_aircraft_steps is not None:
+            overrides['limits.max_aircraft_steps'] = float(args.max_aircraft_steps)
         if overrides:
             scenario = with_overrides(scenario, overrides)
+        estimate = check_run_cost(scenario)
     except (ScenarioError, OSError) as exc:
         print(f'uam run: {exc}', file=sys.stderr)
         return 2
     if args.hosts < 1:
         print('uam run: --hosts must be at least 1', file=sys.stderr)
+        return 2
+    process_names = ['recorder', 'guidance'] + [f'avoid{i}' for i in range(args.hosts)] + ['sim']
+    try:
+        policies = restart_policies(args.restart, args.hosts)
+        prefixes = parse_prefixes(args.prefix, process_names)
+        if args.max_restarts < 0:
+            raise ValueError('--max-restarts must be >= 0')
+    except ValueError as exc:
+        print(f'uam run: {exc}', file=sys.stderr)
         return 2
     external = bool(args.guidance_cmd)
     use_guidance = scenario.uses_guidance or external
@@ -137,11 +287,29 @@ def main(argv=None):
         # Lock-step waits for guidance at every step (determinism); in real time the agents
         # never block on the planner: they fly their current path until a new one arrives.
         args.guidance_sync = use_guidance and not external and args.mode == 'lockstep'
+    try:
+        domain_id, domain_source, reservation = choose_domain(args, os.environ)
+    except (ValueError, NoFreeDomain) as exc:
+        print(f'uam run: {exc}', file=sys.stderr)
+        return 2
+    try:
+        return _run(args, scenario, scenario_file, estimate, policies, prefixes, external,
+                    domain_id, domain_source)
+    finally:
+        if reservation is not None:
+            reservation.release()
+
+
+def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, domain_id,
+         domain_source):
     stamp = datetime.datetime.now(datetime.UTC).strftime('%Y%m%dT%H%M%SZ')
     root = pathlib.Path(os.environ.get('UAM_ROOT', '.'))
-    run_dir = pathlib.Path(args.out or root / 'runs' /
-                           f'{scenario.name}-{scenario.strategy}-s{scenario.seed}-{stamp}')
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if args.out:
+        run_dir = pathlib.Path(args.out)
+        run_dir.mkdir(parents=True, exist_ok=True)
+    else:
+        run_dir = create_run_dir(root / 'runs',
+                                 f'{scenario.name}-{scenario.strategy}-s{scenario.seed}-{stamp}')
     scenario_path = run_dir / 'scenario.yaml'
     scenario_path.write_text(yaml.safe_dump(scenario.to_dict(), sort_keys=False))
     params_path = run_dir / 'params.yaml'
@@ -149,53 +317,119 @@ def main(argv=None):
                                                      str(scenario_path.resolve())),
                                      Dumper=_NoAliasDumper, sort_keys=False))
     mcap_path = run_dir / 'run.mcap'
+    env = {'ROS_DOMAIN_ID': str(domain_id)}
+    if domain_source == 'reserved' and not os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
+        # A domain found free on this machine says nothing about the rest of the subnet.
+        env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+
+    def spec(name, argv, **kwargs):
+        argv = prefixes.get(name, []) + argv
+        restart_argv = kwargs.pop('restart_argv', None)
+        if restart_argv is not None and name in prefixes:
+            inner = restart_argv
+            restart_argv = lambda n: prefixes[name] + inner(n)      # noqa: E731
+        return ProcessSpec(name, argv, env=env, restart=policies.get(name, 'never'),
+                           max_restarts=args.max_restarts, restart_argv=restart_argv, **kwargs)
     try:
         specs = []
         ros = ['--ros-args', '--params-file', str(params_path)]
         if not args.no_record:
-            specs.append(ProcessSpec('recorder', [executable_path('uam_tools', 'recorder')] + ros
-                                     + ['-p', f'output:={mcap_path}']))
+            recorder = [executable_path('uam_tools', 'recorder')] + ros
+            specs.append(spec('recorder', recorder + ['-p', f'output:={mcap_path}'],
+                              restart_argv=recorder_restart_argv(recorder, run_dir),
+                              stop_tier=1, grace_s=RECORDER_GRACE_S))
         if external:
-            specs.append(ProcessSpec('guidance', shlex.split(args.guidance_cmd)))
+            specs.append(spec('guidance', shlex.split(args.guidance_cmd)))
         elif scenario.uses_guidance:
-            specs.append(ProcessSpec('guidance', [executable_path('uam_guidance',
-                                                                  'guidance_node')] + ros))
+            specs.append(spec('guidance', [executable_path('uam_guidance', 'guidance_node')]
+                              + ros))
         for index in range(args.hosts):
-            specs.append(ProcessSpec(f'avoid{index}', [
+            specs.append(spec(f'avoid{index}', [
                 executable_path('uam_avoidance', 'avoidance_host')] + ros + [
                 '-r', f'avoidance_host:__node:=avoidance_host_{index}']))
-        specs.append(ProcessSpec('sim', [executable_path('uam_sim', 'sim_node')] + ros,
-                                 until_exit=True))
+        specs.append(spec('sim', [executable_path('uam_sim', 'sim_node')] + ros,
+                          until_exit=True))
     except ExecutableNotFound as exc:
         print(f'uam run: {exc}', file=sys.stderr)
         return 2
 
+    restarting = sorted(s.name for s in specs if s.restart == 'on-failure')
     print(f'uam run: scenario {scenario.name!r} ({scenario_file}), strategy '
           f'{scenario.strategy}{" with external guidance" if external else ""}, seed '
-          f'{scenario.seed}, {args.hosts} avoidance host(s), {args.mode}; run directory '
-          f'{run_dir}', flush=True)
-    group = ProcessGroup(specs)
+          f'{scenario.seed}, {args.hosts} avoidance host(s), {args.mode}; about '
+          f'{estimate.aircraft_steps:.3g} aircraft-steps; run directory {run_dir}', flush=True)
+    print(f'uam run: ROS_DOMAIN_ID={domain_id} ({domain_source}); restart on failure: '
+          f'{", ".join(restarting) or "none"}', flush=True)
+    group = ProcessGroup(specs, log_dir=run_dir / 'logs')
+    info = {'outcome': 'starting', 'run_dir': str(run_dir), 'domain_id': domain_id,
+            'domain_source': domain_source, 'hosts': args.hosts, 'mode': args.mode,
+            'external_guidance': args.guidance_cmd, 'restart': {s.name: s.restart for s in specs},
+            'estimated_aircraft_steps': estimate.aircraft_steps,
+            'started_utc': datetime.datetime.now(datetime.UTC).isoformat()}
+    write_launcher_json(run_dir, info)
     started = time.monotonic()
     outcome = 'interrupted'
+    previous = _install_stop_handlers(group)
     try:
         group.start()
         outcome = group.wait(timeout_s=args.timeout)
-    except KeyboardInterrupt:
-        print('uam run: interrupted, stopping every process', file=sys.stderr)
+        if outcome == 'interrupted':
+            group.say(f'{group.stop_signal}: stopping every process')
+        elif outcome == 'timeout':
+            group.say(f'--timeout {args.timeout:g} s passed: stopping every process')
     finally:
         group.stop()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     codes = group.returncodes()
     wall_s = time.monotonic() - started
     failed = [name for name, code in codes.items()
               if code not in (0, -2, 130) or (name == 'sim' and code != 0)]
-    print(f'uam run: {outcome} after {wall_s:.1f} s; exit codes {codes}', flush=True)
+    if outcome == 'failed':
+        dead = [o for o in group.outages if o.get('restarted_s') is None]
+        for o in dead[-1:]:
+            print(f'uam run: stopped the run: {o["process"]} {describe_exit(o["returncode"])} '
+                  f'and was not restarted (--restart '
+                  f'{info["restart"].get(o["process"], "never")})', file=sys.stderr, flush=True)
+        if codes.get('sim') not in (0, None) and not dead:
+            print(f'uam run: stopped the run: the simulator {describe_exit(codes["sim"])}',
+                  file=sys.stderr, flush=True)
+    how = f' by {group.stop_signal}' if outcome == 'interrupted' and group.stop_signal else ''
+    print(f'uam run: {outcome}{how} after {wall_s:.1f} s; exit codes {codes}'
+          + (f'; restarts {group.restarts()}' if group.restarts() else ''), flush=True)
+    info.update({'outcome': outcome, 'stop_signal': group.stop_signal, 'exit_codes': codes,
+                 'wall_s': wall_s, 'restarts': group.restarts(), 'outages': group.outages,
+                 'stalls': group.stalls, 'escalations': group.escalations})
+    recorded = not args.no_record and mcap_path.is_file()
+    if recorded and (group.outages or group.stalls):
+        try:
+            from uam_tools import outages
+            outages.annotate(info, mcap_path, args.hosts, bool(args.guidance_sync))
+        except Exception as error:      # the faults' steps are extra: never lose the run
+            info['fault_analysis_error'] = f'{type(error).__name__}: {error}'
+    write_launcher_json(run_dir, info)
     status = 0 if outcome == 'done' and not failed else 1
     if status == 0 and not args.no_record and not args.no_report:
         from uam_tools import report
         status = report.main([str(mcap_path), '--out', str(run_dir)]) or 0
-    (run_dir / 'launcher.json').write_text(json.dumps(
-        {'outcome': outcome, 'exit_codes': codes, 'wall_s': wall_s, 'hosts': args.hosts,
-         'mode': args.mode, 'external_guidance': args.guidance_cmd}, indent=2))
+        report_md = run_dir / 'report.md'
+        if report_md.is_file():
+            from uam_tools import outages
+            with report_md.open('a', encoding='utf-8') as out:
+                out.write('\n' + outages.markdown(info))
+    for outage in info['outages']:
+        print(f'uam run: outage: {outage["process"]} {describe_exit(outage["returncode"])} at '
+              f'{outage["died_s"]:.1f} s'
+              + (f', back after {outage["down_s"]:.1f} s' if outage.get('down_s') is not None
+                 else ', not restarted')
+              + (f', {outage["missed_steps"]} steps missed' if 'missed_steps' in outage
+                 else ''), flush=True)
+    for stall in info['stalls']:
+        print(f'uam run: stall: {stall["process"]} stopped at {stall["since_s"]:.1f} s'
+              + (f' for {stall["stopped_s"]:.1f} s' if stall.get('stopped_s') is not None
+                 else '')
+              + (f', {stall["missed_steps"]} steps missed' if 'missed_steps' in stall else ''),
+              flush=True)
     return status
 
 
