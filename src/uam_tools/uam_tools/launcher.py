@@ -126,6 +126,14 @@ def build_parser():
     parser.add_argument('--no-guidance-sync', dest='guidance_sync', action='store_false')
     parser.add_argument('--out', metavar='DIR', help='run directory (default runs/<name>-<time>)')
     parser.add_argument('--no-record', action='store_true', help='do not record to MCAP')
+    parser.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
+                        help='split the bag into a new file at this size (0 = never)')
+    parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
+                        help='split the bag into a new file after S seconds (0 = never)')
+    parser.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
+                        help='split the bag into a new file at this size (0 = never)')
+    parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
+                        help='split the bag into a new file after S seconds (0 = never)')
     parser.add_argument('--no-report', action='store_true', help='skip the report at the end')
     parser.add_argument('--timeout', type=float, default=None,
                         help='stop everything after this many wall seconds (exit 1)')
@@ -227,14 +235,6 @@ def choose_domain(args, environ):
     return domain_id, source, None
 
 
-def recorder_restart_argv(argv, run_dir):
-    """Argv of the recorder's restart number n: it continues the run's bag in a new file."""
-    def make(number):
-        return argv + ['-p', f'output:={pathlib.Path(run_dir) / f"run.r{number}.mcap"}',
-                       '-p', f'restart_index:={number}']
-    return make
-
-
 def _install_stop_handlers(group):
     """SIGINT, SIGTERM and SIGHUP end the run cleanly; returns the previous handlers."""
     def on_signal(signum, _frame):
@@ -316,7 +316,6 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     params_path.write_text(yaml.dump(node_parameters(scenario, args, run_dir.resolve(),
                                                      str(scenario_path.resolve())),
                                      Dumper=_NoAliasDumper, sort_keys=False))
-    mcap_path = run_dir / 'run.mcap'
     env = {'ROS_DOMAIN_ID': str(domain_id)}
     if domain_source == 'reserved' and not os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
         # A domain found free on this machine says nothing about the rest of the subnet.
@@ -334,9 +333,14 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
         specs = []
         ros = ['--ros-args', '--params-file', str(params_path)]
         if not args.no_record:
-            recorder = [executable_path('uam_tools', 'recorder')] + ros
-            specs.append(spec('recorder', recorder + ['-p', f'output:={mcap_path}'],
-                              restart_argv=recorder_restart_argv(recorder, run_dir),
+            # The run directory is the bag; a restarted recorder continues it in a new file
+            # (resume), so a restart runs the same command.
+            guidance = 'external' if external else 'ours' if scenario.uses_guidance else 'none'
+            bag = [f'output:={run_dir}', 'resume:=true', f'max_bag_size:={args.max_bag_size}',
+                   f'max_bag_duration_s:={float(args.max_bag_duration)}',
+                   f'custom_data:={json.dumps([f"uam.guidance={guidance}"])}']
+            specs.append(spec('recorder', [executable_path('uam_tools', 'recorder')] + ros
+                              + [a for p in bag for a in ('-p', p)],
                               stop_tier=1, grace_s=RECORDER_GRACE_S))
         if external:
             specs.append(spec('guidance', shlex.split(args.guidance_cmd)))
@@ -400,18 +404,18 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     info.update({'outcome': outcome, 'stop_signal': group.stop_signal, 'exit_codes': codes,
                  'wall_s': wall_s, 'restarts': group.restarts(), 'outages': group.outages,
                  'stalls': group.stalls, 'escalations': group.escalations})
-    recorded = not args.no_record and mcap_path.is_file()
+    recorded = not args.no_record and any(run_dir.glob('*.mcap'))
     if recorded and (group.outages or group.stalls):
         try:
             from uam_tools import outages
-            outages.annotate(info, mcap_path, args.hosts, bool(args.guidance_sync))
+            outages.annotate(info, run_dir, args.hosts, bool(args.guidance_sync))
         except Exception as error:      # the faults' steps are extra: never lose the run
             info['fault_analysis_error'] = f'{type(error).__name__}: {error}'
     write_launcher_json(run_dir, info)
     status = 0 if outcome == 'done' and not failed else 1
     if status == 0 and not args.no_record and not args.no_report:
         from uam_tools import report
-        status = report.main([str(mcap_path), '--out', str(run_dir)]) or 0
+        status = report.main([str(run_dir), '--out', str(run_dir)]) or 0
         report_md = run_dir / 'report.md'
         if report_md.is_file():
             from uam_tools import outages
