@@ -130,10 +130,6 @@ def build_parser():
                         help='split the bag into a new file at this size (0 = never)')
     parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
                         help='split the bag into a new file after S seconds (0 = never)')
-    parser.add_argument('--max-bag-size', type=int, default=0, metavar='BYTES',
-                        help='split the bag into a new file at this size (0 = never)')
-    parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
-                        help='split the bag into a new file after S seconds (0 = never)')
     parser.add_argument('--no-report', action='store_true', help='skip the report at the end')
     parser.add_argument('--timeout', type=float, default=None,
                         help='stop everything after this many wall seconds (exit 1)')
