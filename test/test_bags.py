@@ -317,7 +317,8 @@ def run_uam(env, out_dir, scenario, *args, timeout=240):
 def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ros_env,
                                                                                tmp_path):
     """plus_2d in lock-step (about a minute of stepping): the recorder killed after 4 s of it."""
-    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml')
+    # Without a restart: the bag stays unfinished (test_faults_process restarts it).
+    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml', '--restart', 'recorder=never')
     lines = []
     try:
         for line in launcher.stdout:               # wait until the simulation steps
