@@ -7,6 +7,7 @@
     planner: fast
     replan_period_s: 60.0
     replan_on_new_flights: true
+    aircraft_max_speed_mps: 20.0
     airspace.rings: 2
     airspace.region_radius_m: 250.0
     airspace.layer_z_m:
@@ -26,7 +27,9 @@
     mode: lockstep
     rate: 1.0
     command_deadline_s: 10.0
-    wait_for_subscribers: 3
+    host_count: 1
+    expect_guidance: true
+    expect_recorder: false
     plan_lookahead_s: 30.0
     closures_via_service: false
     output_dir: runs/ros2-run

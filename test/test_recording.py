@@ -255,9 +255,9 @@ def record_smoke_traffic(env, path, min_messages, stop_signal=signal.SIGINT):
         stderr=subprocess.STDOUT, text=True)
     lines = LineReader(recorder)
     try:
-        progress = lines.wait_for(r'/uam/traffic: (\d+)\)', timeout_s=30)
+        progress = lines.wait_for(r'/uam/traffic: (\d+)[,)]', timeout_s=30)
         while progress and int(progress.group(1)) < min_messages:
-            progress = lines.wait_for(r'/uam/traffic: (\d+)\)', timeout_s=30)
+            progress = lines.wait_for(r'/uam/traffic: (\d+)[,)]', timeout_s=30)
         assert progress, 'recorder never reported traffic:\n' + '\n'.join(lines.lines)
         recorder.send_signal(stop_signal)
         status = recorder.wait(timeout=30)
@@ -283,8 +283,11 @@ def test_recorder_writes_a_rosbag2_mcap_that_independent_readers_decode(ros_env,
     assert final.group(2) == str(path)
     printed = int(final.group(1))
     assert printed >= 30
-    assert recording.topic_counts(path)['/uam/traffic'] == printed
-    assert sum(recording.topic_counts(path).values()) == printed
+    counts = {t: n for t, n in recording.topic_counts(path).items() if n}
+    assert sum(counts.values()) == printed
+    # the traffic, and the recorder's own announcement (it records /uam/participants too)
+    assert counts == {'/uam/traffic': printed - 1, '/uam/participants': 1}
+    printed -= 1
 
     with open(path, 'rb') as stream:
         reader = make_reader(stream)
@@ -308,7 +311,7 @@ def test_recorder_writes_a_rosbag2_mcap_that_independent_readers_decode(ros_env,
     # Nothing lost between the first and the last message the recorder received.
     assert steps == list(range(steps[0], steps[0] + printed))
 
-    decoded = list(read_ros2_messages(str(path)))
+    decoded = [m for m in read_ros2_messages(str(path)) if m.channel.topic == '/uam/traffic']
     assert len(decoded) == printed
     for message in decoded:
         assert message.channel.topic == '/uam/traffic'

@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/GuidanceStatus.msg"
   "msg/Layer.msg"
   "msg/Metrics.msg"
+  "msg/Participant.msg"
   "msg/Region.msg"
   "msg/Traffic.msg"
   "msg/Tube.msg"

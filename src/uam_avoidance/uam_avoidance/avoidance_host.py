@@ -16,25 +16,21 @@ acknowledged step k (``/uam/guidance_status``) and its paths of that revision ha
 reproduces the batch runner's order (replan at step k applies to step k's commands).
 """
 
-import collections
 import sys
+import time
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock, ClockType
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 
 from uam_avoidance.agents import AvoidanceAgents
 from uam_avoidance.orca import OrcaParams
-from uam_common import contract
+from uam_common import contract, validation
 from uam_common.airspace import Airspace, AirspaceConfig
-from uam_common.conversions import (
-    apply_airspace_status,
-    commands_to_msg,
-    flight_plans_from_msg,
-    paths_from_msg,
-    traffic_from_msg,
-)
+from uam_common.conversions import apply_airspace_status, commands_to_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
     AIRSPACE_DESCRIPTIONS,
@@ -43,6 +39,8 @@ from uam_common.parameters import (
     dataclass_parameters,
     declare_parameters,
 )
+from uam_common.participants import Announcer, ROLE_AVOIDANCE
+from uam_common.rejections import RejectionReporter
 from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic, VelocityCommands
 
@@ -62,17 +60,30 @@ _WARMED = set()     # ORCA dimensions whose kernels this process has run once
 
 
 class AgentGroup(Node):
-    """One rclpy Node serving the agents of the aircraft ``select(id)`` picks."""
+    """One rclpy Node serving the agents of the aircraft ``select(id)`` picks.
 
-    def __init__(self, name, namespace, select, settings, guidance_sync, sender, context=None):
+    Every message is checked (``uam_common.validation``) before it touches an agent; rejected
+    ones are counted by the host's ``reporter``. Lock-step protocol (docs/distributed.md): a
+    repeated traffic step is answered with the commands computed for it before (recomputing
+    would advance the agents' targets twice); a newer step replaces a pending older one (the
+    simulator has moved on); with ``guidance_sync`` a step waits for guidance's acknowledgement
+    unless guidance's liveliness is lost, then the agents fly their last paths.
+    """
+
+    def __init__(self, name, namespace, select, settings, guidance_sync, reporter, context=None,
+                 on_change=None):
         super().__init__(name, namespace=namespace, context=context)
         self.select = select
-        self.sender = sender
+        self.sender = self.get_fully_qualified_name()
         self.guidance_sync = guidance_sync
+        self.reporter = reporter
+        self.on_change = on_change or (lambda: None)
         # The agents' own copy of the airspace: closed regions and sub-cells are hard limits
         # for them, kept in line with guidance's through /uam/airspace.
         self.airspace = Airspace(settings['airspace'])
         self.airspace_version = 0
+        self.limits = validation.Limits.from_airspace(self.airspace,
+                                                      settings['orca'].max_speed_mps)
         self.agents = AvoidanceAgents(
             settings['orca'], settings['dim'], airspace=self.airspace,
             waypoint_capture_radius_m=settings['waypoint_capture_radius_m'],
@@ -83,27 +94,34 @@ class AgentGroup(Node):
         self.flying = set()             # hosted ids in the last traffic
         self.done = set()               # hosted ids that arrived (never hosted again)
         self.paths_revision = -1
-        self.acks = {}                  # step -> paths revision guidance had published
-        self.pending = collections.deque()
+        self.acks = {}                  # step -> (paths revision, airspace status version)
+        self.sequence = validation.TrafficSequence()
+        self.pending = None             # the traffic waiting to be computed (the latest only)
+        self.answered = None            # (step, VelocityCommands) computed last
         self.steps_done = 0
+        self.guidance_alive = False     # guidance's status publisher alive (liveliness)
+        self.guidance_seen = False
         self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
                                                contract.COMMANDS.qos)
-        self.create_subscription(Traffic, contract.TRAFFIC.name, self.on_traffic,
-                                 contract.TRAFFIC.qos)
-        self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-                                 contract.FLIGHT_PLANS.qos)
+        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
+                                                    self.on_traffic, contract.TRAFFIC.qos)
+        self.plans_sub = self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name,
+                                                  self.on_plans, contract.FLIGHT_PLANS.qos)
         self.create_subscription(FlightPaths, contract.PATHS.name, self.on_paths,
                                  contract.PATHS.qos)
         self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
                                  contract.AIRSPACE.qos)
+        self.status_sub = None
         if guidance_sync:
-            self.create_subscription(GuidanceStatus, contract.GUIDANCE_STATUS.name,
-                                     self.on_status, contract.GUIDANCE_STATUS.qos)
+            self.status_sub = self.create_subscription(
+                GuidanceStatus, contract.GUIDANCE_STATUS.name, self.on_status,
+                contract.GUIDANCE_WATCH,
+                event_callbacks=SubscriptionEventCallbacks(liveliness=self.on_liveliness))
 
     @staticmethod
     def warm_up(settings):
         """Compile (or load from numba's cache) the ORCA kernels before subscribing, so the
-        first traffic step is not answered late: the simulator waits for our subscription.
+        first traffic step is not answered late.
         """
         if settings['dim'] in _WARMED:
             return
@@ -119,35 +137,103 @@ class AgentGroup(Node):
         probe.commands(np.arange(2), np.arange(2), positions,
                        np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0]]))
 
+    def matched(self):
+        """Our subscriptions and publisher see the simulator (and guidance when we wait)."""
+        return (self.traffic_sub.get_publisher_count() >= 1
+                and self.plans_sub.get_publisher_count() >= 1
+                and self.publisher.get_subscription_count() >= 1
+                and (self.status_sub is None or self.status_sub.get_publisher_count() >= 1))
+
     def on_plans(self, msg):
-        plans = flight_plans_from_msg(msg)
+        try:
+            plans = validation.check_flight_plans(msg, self.limits)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.FLIGHT_PLANS.name, rejection)
+            return
         for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
             if self.select(int(i)) and int(i) not in self.done:
                 self.plans[int(i)] = (origin, destination)
         self.try_process()
 
     def on_paths(self, msg):
-        for aircraft_id, (waypoints, _regions) in paths_from_msg(msg).items():
+        try:
+            paths = validation.check_paths(msg, self.limits)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.PATHS.name, rejection)
+            return
+        for aircraft_id, (waypoints, _regions) in paths.paths.items():
             if self.select(aircraft_id) and aircraft_id not in self.done:
-                self.agents.set_path(aircraft_id, np.array(waypoints), int(msg.revision))
-        self.paths_revision = max(self.paths_revision, int(msg.revision))
+                # A fresh target index (waypoint 1): the agent advances it past every waypoint
+                # already behind it at its next command, so a restarted host fast-forwards.
+                self.agents.set_path(aircraft_id, np.array(waypoints), paths.revision)
+        if paths.revision > self.paths_revision:
+            self.paths_revision = paths.revision
+            self.on_change()
         self.try_process()
 
     def on_status(self, msg):
-        self.acks[int(msg.step)] = (int(msg.revision), int(msg.status_version))
+        try:
+            validation.check_guidance_status(msg)
+            step, ack = int(msg.step), (int(msg.revision), int(msg.status_version))
+            known = max([self.paths_revision] + [a[0] for a in self.acks.values()])
+            if not validation.check_status_step(step, ack[0], self.sequence.step, known,
+                                                time.monotonic() - self.sequence.wall_s):
+                return
+            if step in self.acks and self.acks[step] != ack:
+                raise validation.Rejected(validation.CONFLICT, f'a second acknowledgement of '
+                                          f'step {step}: {ack}, first {self.acks[step]}')
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.GUIDANCE_STATUS.name, rejection)
+            return
+        self.acks[step] = ack
+        self.try_process()
+
+    def on_liveliness(self, info):
+        alive = info.alive_count > 0
+        if alive == self.guidance_alive:
+            return
+        self.guidance_alive = alive
+        if alive:
+            if self.guidance_seen:
+                self.get_logger().warning('guidance is back: waiting for its acknowledgements '
+                                          'again')
+            self.guidance_seen = True
+        else:
+            self.get_logger().warning('guidance is gone (liveliness lost): the agents fly '
+                                      'their last paths until it is back')
         self.try_process()
 
     def on_airspace(self, msg):
+        try:
+            validation.check_airspace(msg, self.airspace)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.AIRSPACE.name, rejection)
+            return
         apply_airspace_status(self.airspace, msg)
-        self.airspace_version = max(self.airspace_version, int(msg.status_version))
+        # The latest version, not the highest: a restarted guidance counts from 0 again.
+        self.airspace_version = int(msg.status_version)
         self.try_process()
 
     def on_traffic(self, msg):
-        self.pending.append(traffic_from_msg(msg))
+        try:
+            traffic = validation.check_traffic(msg, self.limits)
+            kind = self.sequence.admit(traffic, time.monotonic())
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.TRAFFIC.name, rejection)
+            return
+        if kind == validation.REPEAT:
+            # The simulator sent the step again: its commands (or ours) were late or lost.
+            if self.answered is not None and self.answered[0] == traffic.step:
+                self._publish(self.answered[1])
+            return
+        self.pending = traffic          # a newer step makes an older pending one moot
         self.try_process()
 
+    def _guidance_gone(self):
+        return self.guidance_seen and not self.guidance_alive
+
     def _ready(self, traffic, own_ids):
-        if self.guidance_sync:
+        if self.guidance_sync and not self._guidance_gone():
             ack = self.acks.get(traffic.step)
             if ack is None or self.paths_revision < ack[0] or self.airspace_version < ack[1]:
                 return False
@@ -157,14 +243,15 @@ class AgentGroup(Node):
         return True
 
     def try_process(self):
-        while self.pending:
-            traffic = self.pending[0]
-            own = np.array([self.select(int(i)) for i in traffic.ids], dtype=bool)
-            own_ids = traffic.ids[own]
-            if not self._ready(traffic, own_ids):
-                return
-            self.pending.popleft()
-            self.compute(traffic, own_ids)
+        traffic = self.pending
+        if traffic is None:
+            return
+        own = np.array([self.select(int(i)) for i in traffic.ids], dtype=bool)
+        own_ids = traffic.ids[own]
+        if not self._ready(traffic, own_ids):
+            return
+        self.pending = None
+        self.compute(traffic, own_ids)
 
     def compute(self, traffic, own_ids):
         present = {int(i) for i in own_ids}
@@ -187,11 +274,17 @@ class AgentGroup(Node):
         else:
             velocities, excluded = np.zeros((0, 3)), {}
         # Every row, excluded ones included, exactly as the in-process runner passes them on.
-        self.publisher.publish(commands_to_msg(traffic.step, traffic.time_s, self.sender,
-                                               own_ids, velocities, excluded))
+        msg = commands_to_msg(traffic.step, traffic.time_s, self.sender, own_ids, velocities,
+                              excluded)
+        self.answered = (traffic.step, msg)
+        self._publish(msg)
         for step in [s for s in self.acks if s <= traffic.step]:
             del self.acks[step]
         self.steps_done += 1
+
+    def _publish(self, msg):
+        if len(msg.aircraft_ids):       # a step without own aircraft needs no answer
+            self.publisher.publish(msg)
 
 
 PARAMETERS = {
@@ -211,10 +304,13 @@ PARAMETERS = {
 
 
 class AvoidanceHost(Node):
-    """The host process's own node: parameters, and the per-aircraft Nodes when asked."""
+    """The host process's own node: parameters, the per-aircraft Nodes when asked, the host's
+    announcement on /uam/participants and its rejected-message counts on /diagnostics.
+    """
 
-    def __init__(self, executor, context=None):
-        super().__init__('avoidance_host', context=context)
+    def __init__(self, executor, context=None, parameter_overrides=None):
+        super().__init__('avoidance_host', context=context,
+                         parameter_overrides=parameter_overrides)
         values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
                                     {k: v[1] for k, v in PARAMETERS.items()})
         values.update(declare_parameters(self, dataclass_parameters(OrcaParams(), 'orca'),
@@ -240,7 +336,14 @@ class AvoidanceHost(Node):
         self.context_ = context
         self.sync = bool(get('guidance_sync'))
         self.per_aircraft = int(get('agents_per_node')) == 1
+        self.reporter = RejectionReporter(self)
+        self.announcer = Announcer(self, ROLE_AVOIDANCE)
         self.groups = {}
+        self.plans_seen = False
+        self.ready = False
+        limits_airspace = Airspace(self.settings['airspace'])
+        self.limits = validation.Limits.from_airspace(limits_airspace,
+                                                      self.settings['orca'].max_speed_mps)
         if self.per_aircraft:
             # One Node per aircraft, created when its flight plan appears, removed on arrival.
             self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
@@ -248,34 +351,63 @@ class AvoidanceHost(Node):
         else:
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
                                lambda i: i % self.count == self.index, self.settings,
-                               self.sync, f'/uam/avoidance/avoidance_host_{self.index}',
-                               context=context)
+                               self.sync, self.reporter, context=context,
+                               on_change=self.announce)
             self.groups['all'] = group
             executor.add_node(group)
+        self.ready_timer = self.create_timer(
+            0.05, self.check_ready, clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(
             f'host {self.index}/{self.count}: '
             f'{"one Node per aircraft" if self.per_aircraft else "one Node"}'
             f', guidance_sync={self.sync}, dim={self.settings["dim"]}')
 
+    def check_ready(self):
+        """Ready once every agent Node is matched with the simulator (and guidance); with one
+        Node per aircraft, once the flight plans are in and their Nodes exist.
+        """
+        if self.per_aircraft and not self.plans_seen:
+            return
+        if all(group.matched() for group in self.groups.values()):
+            self.ready = True
+            self.ready_timer.cancel()
+            self.announce()
+
+    def announce(self):
+        groups = list(self.groups.values())
+        self.announcer.announce(
+            ready=self.ready, host_index=self.index, host_count=self.count,
+            command_senders=[g.sender for g in groups], traffic_subscriptions=len(groups),
+            paths_revision=max([0] + [max(g.paths_revision, 0) for g in groups]))
+
     def on_plans(self, msg):
-        plans = flight_plans_from_msg(msg)
+        try:
+            plans = validation.check_flight_plans(msg, self.limits)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.FLIGHT_PLANS.name, rejection)
+            return
+        self.plans_seen = True
         live = {int(i) for i in plans.ids if i % self.count == self.index}
         for aircraft_id in sorted(live - set(self.groups)):
-            name = contract.agent_name(aircraft_id)
-            group = AgentGroup('avoidance', name, lambda i, a=aircraft_id: i == a,
-                               self.settings, self.sync, name, context=self.context_)
+            group = AgentGroup('avoidance', contract.agent_name(aircraft_id),
+                               lambda i, a=aircraft_id: i == a, self.settings, self.sync,
+                               self.reporter, context=self.context_, on_change=self.announce)
             self.groups[aircraft_id] = group
             self.spin_executor.add_node(group)
         for aircraft_id in [a for a in self.groups if a not in live]:
             group = self.groups.pop(aircraft_id)
             self.spin_executor.remove_node(group)
             group.destroy_node()
+        if self.ready:
+            self.announce()
 
 
 def main(args=None):
+    """Run the host until SIGINT/SIGTERM (exit 0); 2 on bad parameters."""
     rclpy.init(args=args)
     executor = SingleThreadedExecutor()
     host = None
+    status = 0
     try:
         host = AvoidanceHost(executor)
         executor.add_node(host)
@@ -284,16 +416,16 @@ def main(args=None):
         pass
     except SystemExit as exc:
         print(exc, file=sys.stderr)
-        return 2
+        status = 2
     finally:
         if host is not None:
             for group in host.groups.values():
                 executor.remove_node(group)
                 group.destroy_node()
             host.destroy_node()
-        executor.shutdown()
+        executor.shutdown(timeout_sec=1.0)
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 if __name__ == '__main__':

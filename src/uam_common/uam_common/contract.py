@@ -5,14 +5,26 @@ own node (any language) honours the same table, which the README reproduces. Top
 absolute (``/uam/...``) because they are one shared world; per-aircraft agents are named
 ``/uam/aircraft/a<id>`` (see ``agent_name``).
 
-QoS: data published once and valid until replaced (airspace, flight plans, paths, scenario) is
-RELIABLE + TRANSIENT_LOCAL + KEEP_LAST 1 on both ends, so a late joiner gets the current
-snapshot; per-step streams are RELIABLE + VOLATILE with a queue deep enough for bursts.
+QoS: data published once and valid until replaced (airspace, flight plans, paths, scenario,
+participants) is RELIABLE + TRANSIENT_LOCAL + KEEP_LAST 1 on both ends, so a late joiner gets
+the current snapshot; per-step streams are RELIABLE + VOLATILE. The commands topic keeps every
+sample (KEEP_ALL: with one Node per aircraft a step brings one message per aircraft, more than
+any fixed queue); the others keep 100, far more than lock-step ever has in flight (one traffic
+and one status per step, which a receiver that lost one gets again: docs/distributed.md).
+Guidance's status stream offers a liveliness lease of ``GUIDANCE_LEASE_S``: an avoidance host
+sees within that time that guidance is gone and stops waiting for it.
 """
 
 import dataclasses
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.duration import Duration
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
 FRAME_ID = 'airspace'
 
@@ -28,6 +40,31 @@ CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
 BEST_EFFORT_VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
                               reliability=ReliabilityPolicy.RELIABLE,
                               durability=DurabilityPolicy.VOLATILE)
+ALL_SAMPLES = QoSProfile(history=HistoryPolicy.KEEP_ALL,
+                         reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.VOLATILE)
+# Guidance asserts its liveliness this often at least [s]; a subscriber that asks for a lease of
+# GUIDANCE_LEASE_S (hosts do) is told within about that time when guidance is gone. A publisher
+# offering no lease (infinite) does not match such a subscriber.
+GUIDANCE_LEASE_S = 1.0
+GUIDANCE_STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE,
+                             liveliness=LivelinessPolicy.AUTOMATIC,
+                             liveliness_lease_duration=Duration(seconds=GUIDANCE_LEASE_S))
+GUIDANCE_WATCH = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.VOLATILE,
+                            liveliness=LivelinessPolicy.AUTOMATIC,
+                            liveliness_lease_duration=Duration(seconds=2 * GUIDANCE_LEASE_S))
+# Subscribers of topics with many publishers, latched (participants) or not (diagnostics): one
+# sample per publisher must not push out another's before the callback takes it.
+WATCH_LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                           reliability=ReliabilityPolicy.RELIABLE,
+                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                             reliability=ReliabilityPolicy.RELIABLE,
+                             durability=DurabilityPolicy.VOLATILE)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,17 +94,22 @@ TRAFFIC = Topic('/uam/traffic', 'uam_interfaces/msg/Traffic', STREAM, 'sim',
                 'per step: every active aircraft id, position, velocity, region')
 PATHS = Topic('/uam/paths', 'uam_interfaces/msg/FlightPaths', LATCHED, 'guidance',
               'every current path (snapshot per replan): waypoints, region ids, revision')
-GUIDANCE_STATUS = Topic('/uam/guidance_status', 'uam_interfaces/msg/GuidanceStatus', STREAM,
-                        'guidance', 'per traffic step: handled, latest paths revision '
-                        '(lock-step synchronisation)')
-COMMANDS = Topic('/uam/commands', 'uam_interfaces/msg/VelocityCommands', STREAM, 'avoidance',
-                 'per step and agent host: velocity commands of its aircraft')
+GUIDANCE_STATUS = Topic('/uam/guidance_status', 'uam_interfaces/msg/GuidanceStatus',
+                        GUIDANCE_STREAM, 'guidance', 'per traffic step: handled, latest paths '
+                        'revision (lock-step synchronisation)')
+COMMANDS = Topic('/uam/commands', 'uam_interfaces/msg/VelocityCommands', ALL_SAMPLES,
+                 'avoidance', 'per step and agent host: velocity commands of its aircraft')
+PARTICIPANTS = Topic('/uam/participants', 'uam_interfaces/msg/Participant', LATCHED, 'any',
+                     'each node of a run: role, ready for lock-step, aircraft it commands')
+DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGNOSTICS_QOS,
+                    'every node', 'per node: rejected messages per topic and reason (standard '
+                    'ROS diagnostics)')
 METRICS = Topic('/uam/metrics', 'uam_interfaces/msg/Metrics', STREAM, 'sim', 'live KPIs')
 MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', BEST_EFFORT_VIEW, 'sim',
                 'aircraft, regions coloured by accumulation, closed regions (RViz/Foxglove)')
 
 TOPICS = (CLOCK_TOPIC, SCENARIO, AIRSPACE, FLIGHT_PLANS, TRAFFIC, PATHS, GUIDANCE_STATUS,
-          COMMANDS, METRICS, MARKERS)
+          COMMANDS, METRICS, MARKERS, PARTICIPANTS, DIAGNOSTICS)
 
 # Services: name -> (type, server)
 SERVICES = {

@@ -228,3 +228,58 @@ def apply_airspace_status(airspace, msg):
         if float(airspace.critical_accumulation[r]) != float(region.critical_accumulation):
             airspace.set_critical_accumulation([r], float(region.critical_accumulation))
     return airspace.status_version != before
+
+
+# -- rejected messages on /diagnostics ------------------------------------------------------------
+
+DIAGNOSTICS_SUFFIX = ': message validation'
+REJECTED_TOTAL_KEY = 'rejected_total'
+REJECTED_KEY_PREFIX = 'rejected '
+
+
+def rejections_to_diagnostics(node_name, counts, stamp_s=None):
+    """diagnostic_msgs/DiagnosticArray of one node's rejected messages.
+
+    One DiagnosticStatus named ``'<node>: message validation'`` (hardware_id = the node), level
+    OK when nothing was rejected and WARN otherwise, values ``rejected_total`` and one
+    ``'rejected <topic> <reason>'`` per kind with its count.
+
+    Args:
+        node_name: the node's fully qualified name.
+        counts: [(topic, reason, count)] (``validation.RejectionCounts.items()``).
+        stamp_s: header stamp [s] (None = zero).
+    """
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    total = sum(int(n) for _t, _r, n in counts)
+    status = DiagnosticStatus(
+        level=DiagnosticStatus.OK if total == 0 else DiagnosticStatus.WARN,
+        name=f'{node_name}{DIAGNOSTICS_SUFFIX}', hardware_id=node_name,
+        message='no message rejected' if total == 0 else f'{total} messages rejected')
+    status.values = [KeyValue(key=REJECTED_TOTAL_KEY, value=str(total))] + [
+        KeyValue(key=f'{REJECTED_KEY_PREFIX}{topic} {reason}', value=str(int(count)))
+        for topic, reason, count in counts]
+    msg = DiagnosticArray(status=[status])
+    if stamp_s is not None:
+        msg.header.stamp = time_msg(stamp_s)
+    return msg
+
+
+def rejections_from_diagnostics(msg):
+    """{node: [(topic, reason, count)]} from the message-validation statuses of a
+    DiagnosticArray; other statuses and malformed entries are left out.
+    """
+    out = {}
+    for status in msg.status:
+        if not status.name.endswith(DIAGNOSTICS_SUFFIX):
+            continue
+        node = status.name[:-len(DIAGNOSTICS_SUFFIX)]
+        rows = []
+        for value in status.values:
+            if not value.key.startswith(REJECTED_KEY_PREFIX):
+                continue
+            parts = value.key[len(REJECTED_KEY_PREFIX):].split(' ')
+            if len(parts) != 2 or not value.value.isdigit():
+                continue
+            rows.append((parts[0], parts[1], int(value.value)))
+        out[node] = rows
+    return out

@@ -6,6 +6,15 @@ every current path on ``/uam/paths`` (latched snapshot) and one ``/uam/guidance_
 traffic step (lock-step synchronisation). Publishes the airspace and its status on
 ``/uam/airspace`` (latched). Services under ``/uam/guidance/``: ``set_region_closed`` (whole
 regions or triangular sub-cells: dynamic no-fly zones), ``set_region_capacity``, ``replan``.
+
+Trust no message: traffic, flight plans, announcements and service requests are checked
+(``uam_common.validation``) and rejected ones counted on /diagnostics. Lock-step protocol: a
+repeated traffic step is answered with the acknowledgement published for it (never handled
+twice: the manager's state would advance). Announced on /uam/participants as ready once the
+planner's kernels are compiled and the simulator's topics are matched. A guidance that starts
+in the middle of a run (a restart) continues the paths revision from the highest one the
+avoidance hosts announce, takes the flight plans from their latched topic and replans at the
+first step it handles; the simulator gives it the active scheduled closures again.
 """
 
 import collections
@@ -14,30 +23,31 @@ import time
 
 import numpy as np
 import rclpy
+from rclpy.clock import Clock, ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 import yaml
 
-from uam_common import contract
+from uam_common import contract, validation
 from uam_common.airspace import Airspace, AirspaceConfig
-from uam_common.conversions import (
-    airspace_to_msg,
-    flight_plans_from_msg,
-    paths_to_msg,
-    time_msg,
-    traffic_from_msg,
-)
+from uam_common.conversions import airspace_to_msg, paths_to_msg, time_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
     AIRSPACE_DESCRIPTIONS,
     airspace_parameters,
     declare_parameters,
 )
+from uam_common.participants import Announcer, ROLE_AVOIDANCE, ROLE_GUIDANCE
+from uam_common.rejections import RejectionReporter
 from uam_guidance.manager import GuidanceManager
 from uam_guidance.planner import make_planner
 from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
+from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Participant, Traffic
 from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
+
+# A guidance joining a run in the middle waits this long for the hosts' announcements (the
+# paths revision to continue from) before it handles traffic [s, wall].
+RECOVERY_WAIT_S = 1.0
 
 PARAMETERS = {
     'planner': ('fast', "planner method: 'fast' (the paper's Alg. 1-4), 'exhaustive' (exact, "
@@ -46,17 +56,23 @@ PARAMETERS = {
     'replan_on_new_flights': (True, 'replan when new flights become active'),
     'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
                              "'{improvement_passes: 3, allow_closed_origin: true}'"),
+    'aircraft_max_speed_mps': (-1.0, 'v_max of the aircraft, for the plausibility checks of the '
+                                     'traffic [m/s]; -1 = airspace.max_speed_mps'),
 }
 
 
 class GuidanceNode(Node):
-    def __init__(self, context=None):
-        super().__init__('guidance', namespace='/uam', context=context)
+    """The guidance node (module docstring)."""
+
+    def __init__(self, context=None, parameter_overrides=None):
+        super().__init__('guidance', namespace='/uam', context=context,
+                         parameter_overrides=parameter_overrides)
         values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
                                     {k: v[1] for k, v in PARAMETERS.items()})
         values.update(declare_parameters(self, airspace_parameters(AirspaceConfig()),
                                          AIRSPACE_DESCRIPTIONS))
-        self.airspace = Airspace(airspace_config_from_parameters(values))
+        config = airspace_config_from_parameters(values)
+        self.airspace = Airspace(config)
         self.method = values['planner']
         planner_params = yaml.safe_load(values['planner_params']) or {}
         if not isinstance(planner_params, dict):
@@ -66,46 +82,112 @@ class GuidanceNode(Node):
             self.airspace, make_planner(self.method, self.airspace, **planner_params),
             replan_period_s=float(values['replan_period_s']),
             replan_on_new_flights=bool(values['replan_on_new_flights']))
+        self.warm_up(self.method, config, planner_params)
+        v_max = float(values['aircraft_max_speed_mps'])
+        self.limits = validation.Limits.from_airspace(
+            self.airspace, v_max if v_max > 0 else config.max_speed_mps)
+        self.reporter = RejectionReporter(self)
+        self.announcer = Announcer(self, ROLE_GUIDANCE)
         self.plans = {}            # id -> (origin, destination)
         self.known = set()         # ids handed to the manager
         self.pending = collections.deque()
+        self.sequence = validation.TrafficSequence()
+        self.answered = None       # (step, GuidanceStatus) of the latest handled step
+        self.host_revision = 0     # highest paths revision the hosts announced
+        self.hosts_heard = False
+        self.first_traffic_s = None
+        self.handled = 0
         self.last_time_s = 0.0
         self.published_revision = 0
+        self.ready = False
         self.airspace_pub = self.create_publisher(AirspaceMsg, contract.AIRSPACE.name,
                                                   contract.AIRSPACE.qos)
         self.paths_pub = self.create_publisher(FlightPaths, contract.PATHS.name,
                                                contract.PATHS.qos)
         self.status_pub = self.create_publisher(GuidanceStatus, contract.GUIDANCE_STATUS.name,
                                                 contract.GUIDANCE_STATUS.qos)
-        self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-                                 contract.FLIGHT_PLANS.qos)
-        self.create_subscription(Traffic, contract.TRAFFIC.name, self.on_traffic,
-                                 contract.TRAFFIC.qos)
+        self.plans_sub = self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name,
+                                                  self.on_plans, contract.FLIGHT_PLANS.qos)
+        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
+                                                    self.on_traffic, contract.TRAFFIC.qos)
+        self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
+                                 contract.WATCH_LATCHED)
         self.create_service(SetRegionClosed, '/uam/guidance/set_region_closed', self.on_closed)
         self.create_service(SetRegionCapacity, '/uam/guidance/set_region_capacity',
                             self.on_capacity)
         self.create_service(Replan, '/uam/guidance/replan', self.on_replan)
         self.publish_airspace()
+        self.timer = self.create_timer(0.05, self.on_tick,
+                                       clock=Clock(clock_type=ClockType.STEADY_TIME))
         self.get_logger().info(f'guidance: planner {self.method!r}, {self.airspace.n_regions} '
                                f'regions in {self.airspace.n_layers} layer(s)')
+
+    @staticmethod
+    def warm_up(method, config, planner_params):
+        """Plan two aircraft once on a copy of the airspace, so a cold numba cache compiles
+        before the run starts instead of making the first steps late.
+        """
+        airspace = Airspace(config)
+        planner = make_planner(method, airspace, **planner_params)
+        centres = airspace.centres
+        far = int(np.argmax(np.linalg.norm(centres - centres[0], axis=1)))
+        planner.plan(np.arange(2), centres[[0, far]], centres[[far, 0]], time_s=0.0)
 
     def publish_airspace(self):
         self.airspace_pub.publish(airspace_to_msg(self.airspace, self.last_time_s))
 
+    def on_tick(self):
+        if not self.ready and self.plans_sub.get_publisher_count() >= 1 and \
+                self.traffic_sub.get_publisher_count() >= 1:
+            self.ready = True
+            self.announcer.announce(ready=True, traffic_subscriptions=1)
+        if self.pending:
+            self.try_process()
+
     # -- inputs ------------------------------------------------------------------------------
+    def on_participant(self, msg):
+        try:
+            validation.check_participant(msg)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.PARTICIPANTS.name, rejection)
+            return
+        if int(msg.role) == ROLE_AVOIDANCE:
+            self.hosts_heard = True
+            self.host_revision = max(self.host_revision, int(msg.paths_revision))
+
     def on_plans(self, msg):
-        plans = flight_plans_from_msg(msg)
+        try:
+            plans = validation.check_flight_plans(msg, self.limits)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.FLIGHT_PLANS.name, rejection)
+            return
         for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
             self.plans[int(i)] = (origin, destination)
         self.try_process()
 
     def on_traffic(self, msg):
-        self.pending.append(traffic_from_msg(msg))
+        try:
+            traffic = validation.check_traffic(msg, self.limits)
+            kind = self.sequence.admit(traffic, time.monotonic())
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.TRAFFIC.name, rejection)
+            return
+        if kind == validation.REPEAT:
+            # The simulator sent the step again: an acknowledgement may have been lost.
+            if self.answered is not None and self.answered[0] == traffic.step:
+                self.status_pub.publish(self.answered[1])
+            return
+        if self.first_traffic_s is None:
+            self.first_traffic_s = time.monotonic()
+        self.pending.append(traffic)
         self.try_process()
 
     def try_process(self):
         while self.pending:
             traffic = self.pending[0]
+            if self.handled == 0 and traffic.step > 0 and not self.hosts_heard and \
+                    time.monotonic() - self.first_traffic_s < RECOVERY_WAIT_S:
+                return          # joined mid-run: first learn the revision to continue from
             new = [int(i) for i in traffic.ids if int(i) not in self.known]
             if any(i not in self.plans for i in new):
                 return          # a flight plan is still on its way
@@ -113,6 +195,12 @@ class GuidanceNode(Node):
             self.handle_step(traffic, new)
 
     def handle_step(self, traffic, new):
+        if self.handled == 0 and self.host_revision > self.manager.revision:
+            self.get_logger().warning(f'joining at step {traffic.step}: continuing from paths '
+                                      f'revision {self.host_revision}')
+            self.manager.revision = self.host_revision
+            self.published_revision = self.host_revision
+        self.handled += 1
         active = {int(i) for i in traffic.ids}
         gone = sorted(i for i in self.known if i not in active)
         if gone:
@@ -143,43 +231,52 @@ class GuidanceNode(Node):
                                 replanned=result is not None)
         status.header.stamp = time_msg(traffic.time_s)
         status.header.frame_id = contract.FRAME_ID
+        self.answered = (traffic.step, status)
         self.status_pub.publish(status)
 
     # -- services ----------------------------------------------------------------------------
     def on_closed(self, request, response):
         try:
-            regions = [int(r) for r in request.region_ids]
-            if not regions:
-                raise ValueError('no region_ids given')
-            if len(request.subcells):
+            regions, subcells = validation.check_set_region_closed(request,
+                                                                   self.airspace.n_regions)
+        except validation.Rejected as rejection:
+            self.reporter.reject('/uam/guidance/set_region_closed', rejection)
+            response.success, response.message = False, rejection.detail
+            response.status_version = int(self.airspace.status_version)
+            return response
+        try:
+            if subcells:
                 for region in regions:
-                    self.airspace.set_subcells_closed(region, list(request.subcells),
-                                                      bool(request.closed))
+                    self.airspace.set_subcells_closed(region, subcells, bool(request.closed))
             else:
                 self.airspace.set_region_closed(regions, bool(request.closed))
         except (ValueError, IndexError) as exc:
             response.success, response.message = False, str(exc)
-        else:
-            what = (f'sub-cells {list(request.subcells)} of ' if len(request.subcells) else '')
-            response.success = True
-            response.message = (f'{"closed" if request.closed else "opened"} {what}regions '
-                                f'{regions}; replanning at the next step')
-            self.get_logger().info(response.message)
-            self.publish_airspace()
+            response.status_version = int(self.airspace.status_version)
+            return response
+        what = f'sub-cells {subcells} of ' if subcells else ''
+        response.success = True
+        response.message = (f'{"closed" if request.closed else "opened"} {what}regions '
+                            f'{regions}; replanning at the next step')
+        self.get_logger().info(response.message)
+        self.publish_airspace()
         response.status_version = int(self.airspace.status_version)
         return response
 
     def on_capacity(self, request, response):
         try:
-            self.airspace.set_critical_accumulation([int(r) for r in request.region_ids],
-                                                    float(request.critical_accumulation))
-        except (ValueError, IndexError) as exc:
-            response.success, response.message = False, str(exc)
-        else:
-            response.success = True
-            response.message = (f'N_cr of regions {list(request.region_ids)} set to '
-                                f'{request.critical_accumulation}; replanning at the next step')
-            self.publish_airspace()
+            regions, value = validation.check_set_region_capacity(request,
+                                                                  self.airspace.n_regions)
+        except validation.Rejected as rejection:
+            self.reporter.reject('/uam/guidance/set_region_capacity', rejection)
+            response.success, response.message = False, rejection.detail
+            response.status_version = int(self.airspace.status_version)
+            return response
+        self.airspace.set_critical_accumulation(regions, value)
+        response.success = True
+        response.message = (f'N_cr of regions {regions} set to {value}; replanning at the next '
+                            'step')
+        self.publish_airspace()
         response.status_version = int(self.airspace.status_version)
         return response
 
@@ -194,8 +291,10 @@ class GuidanceNode(Node):
 
 
 def main(args=None):
+    """Run guidance until SIGINT/SIGTERM (exit 0); 2 on bad parameters."""
     rclpy.init(args=args)
     node = None
+    status = 0
     try:
         node = GuidanceNode()
         rclpy.spin(node)
@@ -203,12 +302,17 @@ def main(args=None):
         pass
     except ValueError as exc:
         print(f'guidance_node: {exc}', file=sys.stderr)
-        return 2
+        status = 2
+    except Exception:
+        # A signal that shuts the context down while a callback publishes surfaces as RCLError
+        # ('publisher's context is invalid'): that is a shutdown too; anything else is a bug.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return status
 
 
 if __name__ == '__main__':

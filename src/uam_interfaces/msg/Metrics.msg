@@ -13,3 +13,11 @@ float64 steps_per_wall_s                # computational efficiency [step/s]
 uint32 los_events                       # pair onsets of loss of separation (distance < 2 r_s) [-]
 uint32 deadline_misses                  # aircraft-steps integrated with a stale command [-]
 float64 min_separation_m                # smallest centre distance seen this step [m] (inf if < 2 aircraft)
+uint32 traffic_resends                  # lock-step: traffic messages sent again for a step whose commands were late [-]
+# Rejected messages (uam_common.validation), one entry per (node, topic, reason), of every node
+# that reports on /diagnostics, cumulative since the start:
+string[] rejected_nodes                 # node that rejected the messages
+string[] rejected_topics                # topic or service they came on
+string[] rejected_reasons               # reason code (uam_common.validation.REASONS)
+uint32[] rejected_counts                # how many [-]
+uint32 rejected_total                   # sum of rejected_counts [-]

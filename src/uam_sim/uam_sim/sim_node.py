@@ -1,21 +1,34 @@
-"""ROS 2 simulator node (thin adapter around ``uam_sim.simulation.Simulation``).
+"""ROS 2 simulator node: a thin adapter around ``Simulation`` and ``stepping.StepScheduler``.
 
 Loads a scenario, publishes ``/clock``, the scenario (``/uam/scenario``), flight plans, per-step
 traffic, live metrics and RViz/Foxglove markers, and integrates the aircraft with the velocity
-commands it receives on ``/uam/commands``. Two modes:
+commands it receives on ``/uam/commands``. Two modes (``uam_sim.stepping``):
 
 - ``lockstep``: step k is integrated as soon as commands for step k from every active aircraft
-  have arrived, or when ``command_deadline_s`` of wall time has passed - then the aircraft
-  without a command keeps its last one, and every such aircraft-step is counted as a deadline
-  miss. Results equal the in-process batch runner's for the same scenario and seed.
+  have arrived. While some are missing the traffic of step k is sent again every
+  ``resend_period_s`` (receivers answer a repeated step from what they computed), and after
+  ``command_deadline_s`` of wall time the step is integrated without them: those aircraft keep
+  their last command, each aircraft-step counted as a deadline miss. Results equal the
+  in-process batch runner's for the same scenario and seed.
 - ``realtime``: the wall clock paces the steps (``dt_s / rate`` wall seconds per step); whatever
   commands arrived by the end of a step are used, the rest are deadline misses.
+
+Start: step 0 goes out once every expected participant has announced itself ready on
+``/uam/participants`` (``host_count`` avoidance hosts, guidance with ``expect_guidance``, the
+recorder with ``expect_recorder``) and this node's endpoints are matched with theirs.
+
+Trust no message: commands, airspace, participant announcements, diagnostics and SubmitFlight
+requests are checked (``uam_common.validation``) before use; commands are taken only for
+aircraft of the open step, only from a sender that a host announced and that the ROS graph shows
+publishing commands, and only for the aircraft that host owns. Rejections are counted per topic
+and reason (every node's, gathered from ``/diagnostics``) in ``/uam/metrics`` and summary.json.
 
 Scheduled no-fly zones of the scenario are applied through guidance's
 ``/uam/guidance/set_region_closed`` service at the step they start and end (when
 ``closures_via_service``), before that step's traffic is published, so guidance replans at the
-same step as in the batch runner. At the end the run's summary is printed and, with
-``output_dir``, written as ``summary.json`` (plus ``timeseries.npz``).
+same step as in the batch runner; a guidance that restarts gets the active ones again. At the
+end the run's summary is printed and, with ``output_dir``, written as ``summary.json`` (plus
+``timeseries.npz``).
 """
 
 import json
@@ -24,9 +37,12 @@ import sys
 import time
 
 from builtin_interfaces.msg import Duration
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 import numpy as np
 import rclpy
+from rclpy.clock import Clock as RosClock
+from rclpy.clock import ClockType
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.task import Future
@@ -35,21 +51,30 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
-from uam_common import contract
+from uam_common import contract, validation
 from uam_common.conversions import (
-    commands_from_msg,
     flight_plans_to_msg,
+    rejections_from_diagnostics,
     time_msg,
-    time_s_of,
     traffic_to_msg,
-    xyz,
 )
 from uam_common.parameters import declare_parameters
+from uam_common.rejections import RejectionReporter
 from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import Metrics, VelocityCommands
+from uam_interfaces.msg import Metrics, Participant, VelocityCommands
 from uam_interfaces.srv import SetRegionClosed, SubmitFlight
 from uam_sim.scenario import load_scenario
-from uam_sim.simulation import ARRIVED, Simulation
+from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
+from uam_sim.stepping import (
+    Announcement,
+    Integrate,
+    LOCKSTEP,
+    MODES,
+    Readiness,
+    Resend,
+    ROLE_GUIDANCE,
+    StepScheduler,
+)
 
 PARAMETERS = {
     'scenario': ('', 'path of the scenario YAML (required)'),
@@ -60,34 +85,70 @@ PARAMETERS = {
     'rate': (1.0, 'realtime mode: simulated seconds per wall second'),
     'command_deadline_s': (10.0, 'lockstep mode: wall seconds to wait for the commands of a '
                                  'step before integrating without the missing ones'),
-    'wait_for_subscribers': (0, 'before step 0, wait until /uam/traffic has this many '
-                                'subscribers (guidance, avoidance hosts, recorder)'),
-    'start_timeout_s': (60.0, 'start anyway after waiting this long for subscribers [s]'),
+    'resend_period_s': (0.5, 'lockstep mode: send the traffic of a step again this often while '
+                             'commands are missing [s]; 0 = never'),
+    'host_count': (0, 'avoidance hosts to wait for before step 0 (host_index 0..host_count-1); '
+                      'their announced host_count must match; 0 = none awaited'),
+    'expect_guidance': (False, 'wait for guidance before step 0: its announcement as ready, or '
+                               '(a guidance that does not announce itself) its first paths'),
+    'expect_recorder': (False, 'wait for a ready recorder before step 0'),
+    'start_timeout_s': (300.0, 'start anyway (with an error) after waiting this long for the '
+                               'participants [s]'),
+    'command_relays': ('', 'comma-separated node names trusted to forward the commands of '
+                           'hosts (e.g. a bridge); empty = none'),
     'closures_via_service': (False, "apply the scenario's scheduled no-fly zones through "
                                     "guidance's set_region_closed service"),
+    'closure_timeout_s': (10.0, 'publish the step anyway when set_region_closed has not '
+                                'answered after this long [s, wall]'),
     'plan_lookahead_s': (30.0, 'publish flight plans this long before departure [s]'),
     'metrics_period_s': (10.0, 'publish /uam/metrics every this many simulated seconds'),
     'markers_period_s': (1.0, 'publish /uam/markers every this many simulated seconds'),
     'output_dir': ('', 'write summary.json and timeseries.npz here at the end (empty = no)'),
     'progress_period_s': (5.0, 'log a progress line every this many wall seconds'),
+    'final_drain_s': (0.5, 'after the last step, wait this long for the last diagnostics and '
+                           'let the final messages leave before writing the summary [s, wall]'),
 }
+
+TICK_S = 0.02                   # wall period of the scheduler's clock [s]
+GRAPH_REFRESH_S = 0.5           # at most one ROS graph query per this long per unknown sender [s]
+WAITING, CLOSURES, RUNNING, FINISHING, DONE = 'waiting', 'closures', 'running', 'finishing', \
+    'done'
 
 
 class SimNode(Node):
-    def __init__(self, context=None):
-        super().__init__('sim', namespace='/uam', context=context)
+    """The simulator node (module docstring)."""
+
+    def __init__(self, context=None, parameter_overrides=None):
+        super().__init__('sim', namespace='/uam', context=context,
+                         parameter_overrides=parameter_overrides)
         self.p = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
                                     {k: v[1] for k, v in PARAMETERS.items()})
         if not self.p['scenario']:
             raise ValueError('parameter "scenario" (a scenario YAML path) is required')
-        if self.p['mode'] not in ('lockstep', 'realtime'):
+        if self.p['mode'] not in MODES:
             raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', got "
                              f"{self.p['mode']!r}")
+        if self.p['host_count'] < 0:
+            raise ValueError(f"parameter host_count: expected >= 0, got {self.p['host_count']}")
+        if not self.p['rate'] > 0:
+            raise ValueError(f"parameter rate: expected > 0, got {self.p['rate']}")
         scenario = load_scenario(self.p['scenario'])
         self.sim = Simulation(scenario, seed=None if self.p['seed'] < 0 else self.p['seed'],
                               strategy=self.p['strategy'] or None)
         self.scenario = self.sim.scenario
-        self.lockstep = self.p['mode'] == 'lockstep'
+        self.lockstep = self.p['mode'] == LOCKSTEP
+        self.scheduler = StepScheduler(
+            self.p['mode'], command_deadline_s=float(self.p['command_deadline_s']),
+            resend_period_s=float(self.p['resend_period_s']),
+            step_period_s=self.sim.dt_s / float(self.p['rate']))
+        self.readiness = Readiness(int(self.p['host_count']), bool(self.p['expect_guidance']),
+                                   bool(self.p['expect_recorder']))
+        relays = [r.strip() for r in self.p['command_relays'].split(',') if r.strip()]
+        self.owners = validation.CommandOwners(relays=relays)
+        self.limits = validation.Limits.from_airspace(
+            self.sim.airspace, self.scenario.aircraft.orca.max_speed_mps, dt_s=self.sim.dt_s)
+        self.reporter = RejectionReporter(self)
+        self.others_rejected = {}       # node -> [(topic, reason, count)] from /diagnostics
 
         self.clock_pub = self.create_publisher(Clock, contract.CLOCK_TOPIC.name,
                                                contract.CLOCK_TOPIC.qos)
@@ -102,58 +163,69 @@ class SimNode(Node):
                                                  contract.METRICS.qos)
         self.markers_pub = self.create_publisher(MarkerArray, contract.MARKERS.name,
                                                  contract.MARKERS.qos)
-        self.create_subscription(VelocityCommands, contract.COMMANDS.name, self.on_commands,
-                                 contract.COMMANDS.qos)
+        self.commands_sub = self.create_subscription(
+            VelocityCommands, contract.COMMANDS.name, self.on_commands, contract.COMMANDS.qos)
         self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
                                  contract.AIRSPACE.qos)
+        self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
+                                 contract.WATCH_LATCHED)
+        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self.on_diagnostics,
+                                 contract.DIAGNOSTICS.qos)
+        self.paths_sub = (self.create_subscription(
+            contract.message_class(contract.PATHS.type_name), contract.PATHS.name,
+            self.on_paths, contract.PATHS.qos) if self.p['expect_guidance'] else None)
         self.closure_client = (self.create_client(SetRegionClosed,
                                                   '/uam/guidance/set_region_closed')
                                if self.p['closures_via_service'] else None)
         self.create_service(SubmitFlight, '/uam/sim/submit_flight', self.on_submit)
         self.closed_regions = np.zeros(self.sim.airspace.n_regions, dtype=bool)
         self.closure_applied = [False] * len(self.scenario.closures)
+        self.reapply_closures = False
+        self.closure_queue = []         # requests of this step not yet answered
+        self.closure_generation = 0
+        self.closure_started = 0.0
 
         self.scenario_pub.publish(String(data=yaml.safe_dump(self.scenario.to_dict(),
                                                              sort_keys=False)))
         self.plans_published = 0
         self.publish_plans()
-        self.traffic = None
-        self.collected = {}
-        self.excluded_now = 0
+        self.state = WAITING
+        self.traffic = None             # simulation.Traffic of the open step
+        self.traffic_msg = None         # its message, sent again as it was
         self.step_latencies_ms = []     # traffic published -> last command of the step in
-        self.step_published = 0.0
-        self.latency_open = False
         self.last_arrived = np.zeros(0, dtype=np.int64)
-        self.awaiting_closures = 0
-        self.step_started = None
+        self.command_publishers = set()
+        self.graph_refreshed = -1e9
+        self.waiting_since = time.monotonic()
+        self.waiting_logged = self.waiting_since
         self.wall_started = None
         self.last_progress = time.monotonic()
+        self.finish_at = None
+        self.summary = None
         self.finished = Future()
-        self.waiting_since = time.monotonic()
-        self.deadline_timer = None
-        self.step_timer = None
-        self.start_timer = self.create_timer(0.05, self.try_start)
+        self.steady = RosClock(clock_type=ClockType.STEADY_TIME)
+        self.tick_timer = self.create_timer(TICK_S, self.on_tick, clock=self.steady)
         self.get_logger().info(
             f'scenario {self.scenario.name!r} seed {self.sim.seed} strategy '
             f'{self.sim.strategy!r}: {len(self.sim.flights)} flights, {self.scenario.n_steps} '
             f'steps of {self.sim.dt_s} s, mode {self.p["mode"]}')
 
+    # -- inputs ----------------------------------------------------------------------------------
     def on_submit(self, request, response):
         """A new flight during the run; it departs at the next step (or at its time)."""
-        plan = request.plan
-        if plan.aircraft_id != 0:
-            response.accepted = False
-            response.message = (f'aircraft_id {plan.aircraft_id}: ids are assigned by the '
-                                'simulator; submit with aircraft_id 0')
-            return response
-        departure_s = time_s_of(plan.departure_time)
+        name = '/uam/sim/submit_flight'
         try:
-            new_id = self.sim.submit_flight(xyz(plan.origin), xyz(plan.destination),
+            origin, destination, departure_s = validation.check_submit_flight(request,
+                                                                              self.limits)
+            new_id = self.sim.submit_flight(origin, destination,
                                             departure_s if departure_s > 0 else None)
+        except validation.Rejected as rejection:
+            self.reporter.reject(name, rejection)
+            response.accepted, response.message = False, f'flight refused: {rejection.detail}'
+            return response
         except ValueError as exc:
-            response.accepted = False
-            response.message = f'flight refused: {exc}'
-            self.get_logger().warning(response.message)
+            self.reporter.reject(name, validation.Rejected(validation.OUTSIDE_AIRSPACE, str(exc)))
+            response.accepted, response.message = False, f'flight refused: {exc}'
             return response
         response.accepted = True
         response.aircraft_id = int(new_id)
@@ -162,135 +234,247 @@ class SimNode(Node):
         self.get_logger().info(f'submitted flight: {response.message}')
         return response
 
-    # -- start-up ------------------------------------------------------------------------------
-    def try_start(self):
-        want = int(self.p['wait_for_subscribers'])
-        have = self.traffic_pub.get_subscription_count()
-        waited = time.monotonic() - self.waiting_since
-        if have < want and waited < self.p['start_timeout_s']:
+    def on_participant(self, msg):
+        try:
+            validation.check_participant(msg)
+            if msg.role == Participant.ROLE_AVOIDANCE and self.readiness.host_count and \
+                    int(msg.host_count) != self.readiness.host_count:
+                raise validation.Rejected(validation.BAD_VALUE, f'{msg.node}: host_count '
+                                          f'{msg.host_count}, this run has '
+                                          f'{self.readiness.host_count} hosts')
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.PARTICIPANTS.name, rejection)
             return
-        if have < want:
-            self.get_logger().warning(f'starting with {have} of {want} traffic subscribers '
-                                      f'after {waited:.0f} s')
-        self.destroy_timer(self.start_timer)
-        # Discovery of a subscriber precedes the end of its own matching: leave it a moment.
-        time.sleep(0.5)
-        self.wall_started = time.monotonic()
-        if not self.lockstep:
-            period = self.sim.dt_s / float(self.p['rate'])
-            self.step_timer = self.create_timer(period, self.on_realtime_tick)
+        announcement = Announcement(
+            node=str(msg.node), role=int(msg.role), incarnation=int(msg.incarnation),
+            ready=bool(msg.ready), host_index=int(msg.host_index),
+            host_count=int(msg.host_count), traffic_subscriptions=int(msg.traffic_subscriptions),
+            command_senders=tuple(str(s) for s in msg.command_senders))
+        restarted = self.readiness.announce(announcement)
+        self.owners.announce(msg)
+        self.graph_refreshed = -1e9         # new senders: look at the graph again
+        if restarted:
+            self.get_logger().warning(f'{msg.node} restarted (new incarnation); it rejoins at '
+                                      f'step {self.sim.step_index}')
+            if msg.role == ROLE_GUIDANCE and any(self.closure_applied):
+                self.reapply_closures = True
+
+    def on_paths(self, msg):
+        """Only before step 0: the first valid paths of a guidance that does not announce."""
+        try:
+            validation.check_paths(msg, self.limits)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.PATHS.name, rejection)
+            return
+        self.readiness.paths_seen = True
+
+    def on_diagnostics(self, msg):
+        try:
+            reports = rejections_from_diagnostics(msg)
+        except (AttributeError, TypeError, ValueError) as exc:
+            self.reporter.reject(contract.DIAGNOSTICS.name,
+                                 validation.Rejected(validation.BAD_VALUE, str(exc)))
+            return
+        for node, rows in reports.items():
+            if node != self.reporter.name:
+                self.others_rejected[node] = rows
+
+    def on_airspace(self, msg):
+        try:
+            validation.check_airspace(msg, self.sim.airspace)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.AIRSPACE.name, rejection)
+            return
+        self.closed_regions = np.array([bool(r.closed) or any(r.closed_subcells)
+                                        for r in msg.regions], dtype=bool)
+
+    def _publisher_node(self, info):
+        """The node that published a message, where the middleware says (newer rclpy)."""
+        gid = info.get('publisher_gid') if isinstance(info, dict) else None
+        if gid is None:
+            return None
+        wanted = bytes(gid.get('data', b'') if isinstance(gid, dict) else gid)
+        for endpoint in self.get_publishers_info_by_topic(contract.COMMANDS.name):
+            if bytes(endpoint.endpoint_gid)[:len(wanted)] == wanted:
+                return _fqn(endpoint.node_namespace, endpoint.node_name)
+        return ''
+
+    def _refresh_command_publishers(self, sender):
+        now = time.monotonic()
+        if sender in self.command_publishers or now - self.graph_refreshed < GRAPH_REFRESH_S:
+            return
+        self.graph_refreshed = now
+        self.command_publishers = {
+            _fqn(e.node_namespace, e.node_name)
+            for e in self.get_publishers_info_by_topic(contract.COMMANDS.name)}
+
+    def on_commands(self, msg, info=None):
+        if not len(msg.aircraft_ids) and not len(msg.excluded_ids) and not len(msg.velocities):
+            return          # nothing commanded (a host without aircraft in a step): no effect
+        try:
+            commands = validation.check_commands(msg, self.limits)
+            self._refresh_command_publishers(commands.sender)
+            self.owners.check(commands.sender, commands.ids, self.command_publishers,
+                              self._publisher_node(info))
+            actions = self.scheduler.commands(commands.step, commands.ids, commands.velocities,
+                                              commands.excluded, time.monotonic())
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.COMMANDS.name, rejection)
+            return
+        self.carry_out(actions)
+
+    # -- the clock -------------------------------------------------------------------------------
+    def on_tick(self):
+        now = time.monotonic()
+        if self.state == WAITING:
+            self.try_start(now)
+        elif self.state == CLOSURES:
+            self.advance_closures(now)
+        elif self.state == RUNNING:
+            self.carry_out(self.scheduler.tick(now))
+        elif self.state == FINISHING and now >= self.finish_at:
+            self.write_summary()
+
+    def try_start(self, now):
+        have_traffic = self.traffic_pub.get_subscription_count()
+        have_commands = self.commands_sub.get_publisher_count()
+        waited = now - self.waiting_since
+        if not self.readiness.complete(have_traffic, have_commands):
+            if waited < self.p['start_timeout_s']:
+                if now - self.waiting_logged >= 10.0:
+                    self.waiting_logged = now
+                    self.get_logger().info(f'waiting {waited:.0f} s for: '
+                                           f'{self._waiting_for(have_traffic, have_commands)}')
+                return
+            self.get_logger().error(
+                f'starting after {waited:.0f} s without: '
+                f'{self._waiting_for(have_traffic, have_commands)}; expect deadline misses')
+        self.wall_started = now
+        if self.paths_sub is not None:      # it served the start only
+            self.destroy_subscription(self.paths_sub)
+            self.paths_sub = None
         self.begin()
 
-    # -- one step ------------------------------------------------------------------------------
+    def _waiting_for(self, have_traffic, have_commands):
+        missing = self.readiness.missing()
+        if have_traffic < self.readiness.traffic_subscriptions:
+            missing.append(f'traffic subscriptions ({have_traffic} of '
+                           f'{self.readiness.traffic_subscriptions} matched)')
+        if have_commands < self.readiness.command_senders:
+            missing.append(f'command publishers ({have_commands} of '
+                           f'{self.readiness.command_senders} matched)')
+        return ', '.join(missing) or 'nothing'
+
+    # -- one step --------------------------------------------------------------------------------
     def begin(self):
         if self.sim.done:
             self.complete()
             return
         self.traffic = self.sim.begin_step()
-        self.collected = {}
-        self.step_started = time.monotonic()
-        pending = self.closure_requests(self.traffic.time_s)
-        if pending:
-            self.awaiting_closures = len(pending)
-            for future in pending:
-                future.add_done_callback(self.on_closure_done)
+        self.closure_queue = self.closure_requests(self.traffic.time_s)
+        if self.closure_queue:
+            self.state = CLOSURES
+            self.closure_generation += 1
+            self.closure_started = time.monotonic()
+            self.advance_closures(self.closure_started)
         else:
             self.publish_step()
 
     def closure_requests(self, time_s):
-        """Service calls for scheduled closures that start or end at this step."""
+        """SetRegionClosed requests for the scheduled closures that start or end at this step
+        (and every active one again after guidance restarted).
+        """
         if self.closure_client is None:
             return []
-        futures = []
+        requests = []
         for index, closure in enumerate(self.scenario.closures):
             active = closure.start_s <= time_s < closure.end_s
-            if active == self.closure_applied[index]:
+            changed = active != self.closure_applied[index]
+            if not changed and not (active and self.reapply_closures):
                 continue
             self.closure_applied[index] = active
-            if not self.closure_client.wait_for_service(timeout_sec=2.0):
-                self.get_logger().error('guidance has no set_region_closed service: scheduled '
-                                        f'no-fly zone {closure} not applied')
-                continue
-            request = SetRegionClosed.Request(region_ids=list(closure.region_ids), closed=active,
-                                              subcells=list(closure.subcells or ()))
             self.get_logger().info(f't = {time_s:.0f} s: {"closing" if active else "opening"} '
-                                   f'regions {list(closure.region_ids)}')
-            futures.append(self.closure_client.call_async(request))
-        return futures
+                                   f'regions {list(closure.region_ids)}'
+                                   + ('' if changed else ' (again, for the restarted guidance)'))
+            requests.append(SetRegionClosed.Request(
+                region_ids=list(closure.region_ids), closed=active,
+                subcells=list(closure.subcells or ())))
+        self.reapply_closures = False
+        return requests
 
-    def on_closure_done(self, future):
+    def advance_closures(self, now):
+        """Send this step's closure requests once guidance serves them; publish the step when
+        every one is answered or after closure_timeout_s.
+        """
+        pending = [r for r in self.closure_queue if not isinstance(r, Future)]
+        if pending and self.closure_client.service_is_ready():
+            generation = self.closure_generation
+            for request in pending:
+                future = self.closure_client.call_async(request)
+                future.add_done_callback(
+                    lambda f, g=generation: self.on_closure_done(f, g))
+                self.closure_queue[self.closure_queue.index(request)] = future
+        if all(isinstance(r, Future) and r.done() for r in self.closure_queue):
+            self.closure_queue = []
+            self.publish_step()
+        elif now - self.closure_started >= self.p['closure_timeout_s']:
+            self.get_logger().error(
+                f'step {self.traffic.step}: guidance did not answer set_region_closed within '
+                f'{self.p["closure_timeout_s"]:g} s; publishing the step without it (a restarted '
+                'guidance gets the active closures again)')
+            self.closure_queue = []
+            self.reapply_closures = True
+            self.publish_step()
+
+    def on_closure_done(self, future, generation):
         response = future.result()
         if response is not None and not response.success:
             self.get_logger().error(f'set_region_closed refused: {response.message}')
-        self.awaiting_closures -= 1
-        if self.awaiting_closures == 0:
-            self.publish_step()
+        if generation == self.closure_generation and self.state == CLOSURES:
+            self.advance_closures(time.monotonic())
 
     def publish_step(self):
         traffic = self.traffic
+        self.state = RUNNING
         self.clock_pub.publish(Clock(clock=time_msg(traffic.time_s)))
         self.publish_plans()
-        self.publish_traffic(traffic)
-        self.step_published = time.monotonic()
-        self.latency_open = len(traffic.ids) > 0
-        if self.lockstep:
-            if len(traffic.ids) == 0:
-                self.finish_step()
-                return
-            self.deadline_timer = self.create_timer(float(self.p['command_deadline_s']),
-                                                    self.on_deadline)
-
-    def publish_traffic(self, traffic):
         arrived = self.last_arrived
-        self.traffic_pub.publish(traffic_to_msg(
+        self.traffic_msg = traffic_to_msg(
             traffic.step, traffic.time_s, self.sim.dt_s, traffic.ids, traffic.positions,
-            traffic.velocities, traffic.region_ids, arrived, self.sim.positions[arrived]))
+            traffic.velocities, traffic.region_ids, arrived, self.sim.positions[arrived])
+        self.traffic_pub.publish(self.traffic_msg)
+        self.carry_out(self.scheduler.open(traffic.step, traffic.ids, time.monotonic()))
 
-    def on_commands(self, msg):
-        if self.traffic is None or msg.step != self.traffic.step:
-            return                      # late answer to an integrated step, or early
-        _step, ids, velocities, excluded = commands_from_msg(msg)
-        for aircraft_id, velocity in zip(ids.tolist(), velocities):
-            self.collected[aircraft_id] = velocity
-        self.excluded_now += len(excluded)
-        if len(self.collected) >= len(self.traffic.ids) and all(
-                int(i) in self.collected for i in self.traffic.ids):
-            if self.latency_open:      # every command of this step is here
-                self.latency_open = False
-                self.step_latencies_ms.append((time.monotonic() - self.step_published) * 1e3)
-            if self.lockstep:
-                self.finish_step()
+    def carry_out(self, actions):
+        for action in actions:
+            if isinstance(action, Resend):
+                self.resend(action)
+            elif isinstance(action, Integrate):
+                self.integrate(action)
 
-    def on_deadline(self):
-        missing = [int(i) for i in self.traffic.ids if int(i) not in self.collected]
-        self.get_logger().warning(f'step {self.traffic.step}: deadline passed without commands '
-                                  f'for {len(missing)} aircraft (e.g. {missing[:5]}); they keep '
-                                  'their last command')
-        self.finish_step()
+    def resend(self, action):
+        if action.attempt == 1 or action.attempt % 10 == 0:
+            self.get_logger().info(
+                f'step {action.step}: commands of {len(action.missing)} aircraft late (e.g. '
+                f'{action.missing[:5].tolist()}); traffic sent again (attempt {action.attempt})')
+        self.traffic_pub.publish(self.traffic_msg)
 
-    def on_realtime_tick(self):
-        if self.traffic is not None:
-            self.finish_step(begin_next=False)
-        self.begin()
-
-    def finish_step(self, begin_next=True):
-        if self.deadline_timer is not None:
-            self.destroy_timer(self.deadline_timer)
-            self.deadline_timer = None
+    def integrate(self, action):
         traffic = self.traffic
-        known = [i for i in traffic.ids.tolist() if i in self.collected]
-        ids = np.array(known, dtype=np.int64)
-        commands = (np.array([self.collected[i] for i in known]) if known
-                    else np.zeros((0, 3)))
-        excluded = self.excluded_now
-        self.excluded_now = 0
-        self.last_arrived = self.sim.end_step(ids, commands, excluded_count=excluded)
+        if len(action.missing):
+            self.get_logger().warning(
+                f'step {action.step}: deadline passed without commands for '
+                f'{len(action.missing)} aircraft (e.g. {action.missing[:5].tolist()}); they keep '
+                'their last command')
+        if action.latency_s is not None and len(traffic.ids):
+            self.step_latencies_ms.append(action.latency_s * 1e3)
+        self.last_arrived = self.sim.end_step(action.ids, action.velocities,
+                                              excluded_count=action.excluded_count)
         self.traffic = None
         self.after_step(traffic)
-        if begin_next and self.lockstep:
-            self.begin()
+        self.begin()
 
-    # -- outputs -------------------------------------------------------------------------------
+    # -- outputs ---------------------------------------------------------------------------------
     def publish_plans(self):
         """Flight plans of the flights departing within the look-ahead, when new ones enter it."""
         flights = self.sim.flights
@@ -309,9 +493,9 @@ class SimNode(Node):
     def after_step(self, traffic):
         step_time = traffic.time_s
         dt = self.sim.dt_s
-        if self._due(step_time, self.p['metrics_period_s']):
+        if self._due(self.p['metrics_period_s']):
             self.metrics_pub.publish(self.metrics_msg(traffic))
-        if self._due(step_time, self.p['markers_period_s']) and len(traffic.ids):
+        if self._due(self.p['markers_period_s']) and len(traffic.ids):
             self.markers_pub.publish(self.markers_msg(traffic))
         now = time.monotonic()
         if now - self.last_progress >= self.p['progress_period_s']:
@@ -323,9 +507,16 @@ class SimNode(Node):
                 f'{self.sim.step_index / max(elapsed, 1e-9):.1f} steps/s, '
                 f'{self.sim.command_misses} deadline misses')
 
-    def _due(self, time_s, period_s):
+    def _due(self, period_s):
         steps = max(1, int(round(float(period_s) / self.sim.dt_s)))
         return self.sim.step_index % steps == 0
+
+    def rejections(self):
+        """[(node, topic, reason, count)] of this node and every node reporting on /diagnostics."""
+        rows = [(self.reporter.name, t, r, n) for t, r, n in self.reporter.counts.items()]
+        for node in sorted(self.others_rejected):
+            rows += [(node, t, r, n) for t, r, n in self.others_rejected[node]]
+        return rows
 
     def metrics_msg(self, traffic):
         summary = self.sim.summary(wall_s=time.monotonic() - self.wall_started)
@@ -334,9 +525,9 @@ class SimNode(Node):
         msg.header.frame_id = contract.FRAME_ID
         msg.step = self.sim.step_index
         status = self.sim.status
-        msg.n_scheduled = int(np.count_nonzero(status == 0))
-        msg.n_active = int(np.count_nonzero(status == 1))
-        msg.n_arrived = int(np.count_nonzero(status == 2))
+        msg.n_scheduled = int(np.count_nonzero(status == SCHEDULED))
+        msg.n_active = int(np.count_nonzero(status == ACTIVE))
+        msg.n_arrived = int(np.count_nonzero(status == ARRIVED))
 
         def num(key):
             value = summary.get(key, float('nan'))
@@ -354,14 +545,14 @@ class SimNode(Node):
             msg.min_separation_m = float(distance[:, 1].min())
         else:
             msg.min_separation_m = float('inf')
+        msg.traffic_resends = int(self.scheduler.resends)
+        rows = self.rejections()
+        msg.rejected_nodes = [r[0] for r in rows]
+        msg.rejected_topics = [r[1] for r in rows]
+        msg.rejected_reasons = [r[2] for r in rows]
+        msg.rejected_counts = [int(r[3]) for r in rows]
+        msg.rejected_total = int(sum(r[3] for r in rows))
         return msg
-
-    def on_airspace(self, msg):
-        closed = np.zeros(self.sim.airspace.n_regions, dtype=bool)
-        for region in msg.regions:
-            if 0 <= region.id < len(closed):
-                closed[region.id] = region.closed or any(region.closed_subcells)
-        self.closed_regions = closed
 
     def markers_msg(self, traffic):
         """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red."""
@@ -397,12 +588,27 @@ class SimNode(Node):
         return MarkerArray(markers=[aircraft, regions])
 
     def complete(self):
-        if self.step_timer is not None:
-            self.destroy_timer(self.step_timer)
-            self.step_timer = None
-        wall_s = time.monotonic() - self.wall_started
-        summary = self.sim.summary(wall_s=wall_s)
+        """The last step is integrated: publish the final state, then drain and summarise."""
+        self.state = FINISHING
+        self.tick_timer.cancel()
+        self.tick_timer = self.create_timer(TICK_S, self.on_tick, clock=self.steady)
+        final = self.sim.traffic()      # the state after the last step, for reports
+        self.scheduler.finish(final.step)
+        self.clock_pub.publish(Clock(clock=time_msg(final.time_s)))
+        arrived = self.last_arrived
+        self.traffic_pub.publish(traffic_to_msg(
+            final.step, final.time_s, self.sim.dt_s, final.ids, final.positions,
+            final.velocities, final.region_ids, arrived, self.sim.positions[arrived]))
+        self.wall_s = time.monotonic() - self.wall_started
+        self.metrics_pub.publish(self.metrics_msg(final))
+        self.finish_at = time.monotonic() + float(self.p['final_drain_s'])
+
+    def write_summary(self):
+        self.state = DONE
+        self.tick_timer.cancel()
+        summary = self.sim.summary(wall_s=self.wall_s)
         latencies = np.array(self.step_latencies_ms)
+        rows = self.rejections()
         summary.update({
             'mode': self.p['mode'], 'deadline_misses': int(self.sim.command_misses),
             'source': 'sim_node', 'steps_with_all_commands': int(len(latencies)),
@@ -410,13 +616,17 @@ class SimNode(Node):
             else float('nan'),
             'step_latency_p99_ms': float(np.percentile(latencies, 99)) if len(latencies)
             else float('nan'),
-            'step_latency_max_ms': float(latencies.max()) if len(latencies) else float('nan')})
-        final = self.sim.traffic()      # the state after the last step, for reports
-        self.clock_pub.publish(Clock(clock=time_msg(final.time_s)))
-        self.publish_traffic(final)
-        self.metrics_pub.publish(self.metrics_msg(final))
+            'step_latency_max_ms': float(latencies.max()) if len(latencies) else float('nan'),
+            'traffic_resends': int(self.scheduler.resends),
+            'duplicate_commands': int(self.scheduler.duplicates),
+            'steps_at_deadline': int(self.scheduler.deadline_steps),
+            'participant_restarts': dict(self.readiness.restarts),
+            'rejected_total': int(sum(r[3] for r in rows)),
+            'rejected_messages': [{'node': n, 'topic': t, 'reason': r, 'count': int(c)}
+                                  for n, t, r, c in rows]})
         lines = [f'{k:32s} {v:.6g}' if isinstance(v, float) else f'{k:32s} {v}'
-                 for k, v in summary.items()]
+                 for k, v in summary.items() if k != 'rejected_messages']
+        lines += [f'  rejected by {n}: {t} {r} x{c}' for n, t, r, c in rows]
         self.get_logger().info('run finished:\n' + '\n'.join(lines))
         if self.p['output_dir']:
             os.makedirs(self.p['output_dir'], exist_ok=True)
@@ -428,17 +638,21 @@ class SimNode(Node):
         self.finished.set_result(summary)
 
 
+def _fqn(namespace, name):
+    """Fully qualified node name from a namespace and a name."""
+    return f'{namespace.rstrip("/")}/{name}'
+
+
 def main(args=None):
+    """Run the simulator until its run is complete; 0 also on SIGINT/SIGTERM, 2 on bad input."""
     rclpy.init(args=args)
     node = None
     status = 0
     try:
         node = SimNode()
         rclpy.spin_until_future_complete(node, node.finished)
-        # Let the last messages (final metrics, traffic) leave before the node goes away.
-        time.sleep(0.5)
     except (KeyboardInterrupt, ExternalShutdownException):
-        status = 130
+        pass
     except ValueError as exc:
         print(f'sim_node: {exc}', file=sys.stderr)
         status = 2

@@ -45,6 +45,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
                 'replan_on_new_flights': bool(scenario.guidance.replan_on_new_flights),
                 'planner_params': yaml.safe_dump(scenario.guidance.planner_kwargs(),
                                                  default_flow_style=True).strip(),
+                'aircraft_max_speed_mps': float(scenario.aircraft.orca.max_speed_mps),
                 **airspace}
     host = {'use_sim_time': True, 'dim': int(scenario.dim), 'host_count': int(args.hosts),
             'agents_per_node': int(args.agents_per_node),
@@ -53,20 +54,16 @@ def node_parameters(scenario, args, run_dir, scenario_path):
             'arrival_radius_m': float(aircraft.arrival_radius_m),
             'control_gain_per_s': float(aircraft.control_gain_per_s),
             **dataclass_parameters(aircraft.orca, 'orca'), **airspace}
-    extra = (1 if not args.no_record else 0) + \
-        (1 if scenario.uses_guidance and not args.guidance_cmd else 0)
     lookahead_s = 30.0
     if args.agents_per_node == 1:
-        # One Node per aircraft: each subscribes to the traffic itself. Publish every flight
-        # plan at the start so all agent Nodes exist, and are matched, before step 0.
-        from uam_sim.demand import generate_flights
-        n_subscribers = len(generate_flights(scenario)) + extra
+        # One Node per aircraft: publish every flight plan at the start so that every agent
+        # Node exists, and is announced, before step 0.
         lookahead_s = float(scenario.duration_s) + 1.0
-    else:
-        n_subscribers = args.hosts + extra
     sim = {'scenario': scenario_path, 'mode': args.mode, 'rate': float(args.rate),
            'command_deadline_s': float(args.deadline),
-           'wait_for_subscribers': int(n_subscribers), 'plan_lookahead_s': lookahead_s,
+           'host_count': int(args.hosts), 'expect_recorder': not args.no_record,
+           'expect_guidance': bool(scenario.uses_guidance or args.guidance_cmd),
+           'plan_lookahead_s': lookahead_s,
            'closures_via_service': bool(scenario.uses_guidance and scenario.closures),
            'output_dir': str(run_dir), 'strategy': scenario.strategy}
     recorder = {'use_sim_time': False}

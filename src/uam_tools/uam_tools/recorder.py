@@ -33,6 +33,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile
 
 from uam_common import contract
+from uam_common.participants import Announcer, ROLE_RECORDER
 from uam_tools.recording import RecordingError, Ros2McapWriter
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
@@ -100,6 +101,10 @@ class Recorder(Node):
             self.subscriptions_by_topic[name] = self.create_subscription(
                 contract.message_class(topic.type_name), topic.name, self._callback(topic.name),
                 recording_qos(topic.qos), raw=True)
+        # Announce the recorder so that a lock-step simulator waits for it before step 0.
+        self.announcer = Announcer(self, ROLE_RECORDER)
+        self.announcer.announce(ready=True,
+                                traffic_subscriptions=int(contract.TRAFFIC.name in topic_names))
         self.progress_timer = None
         if progress_period_s > 0:
             self.progress_timer = self.create_timer(progress_period_s, self.print_progress)

@@ -1,6 +1,7 @@
 """``replay PATH``: republish an MCAP recording on its topics, with its timing, at 1x or scaled.
 
-Every recorded message is published on its topic with its type and the contract QoS (topics not
+Every recorded message (but the participant announcements, unless named in ``--topics``) is
+published on its topic with its type and the contract QoS (topics not
 in the contract: the QoS in the channel's ``offered_qos_profiles``, else reliable/volatile/keep
 last 100), as the raw CDR bytes of the file (nothing is decoded). The recorded inter-message
 timing (log times) is kept, scaled by 1/rate; ``/clock`` is republished like any topic, so nodes
@@ -123,7 +124,10 @@ def main(argv=None):
         print(f'replay: WARNING recording {args.path} is incomplete ({info.damage}); replaying '
               f'the {info.message_count} messages before the damage, in file order',
               file=sys.stderr, flush=True)
-    topics = list(info.topics) if args.topics is None else list(dict.fromkeys(args.topics))
+    # Announcements describe the recorded run's processes, not its data: replayed into a live
+    # graph they would announce participants that do not exist (only with --topics).
+    topics = ([t for t in info.topics if t != contract.PARTICIPANTS.name] if args.topics is None
+              else list(dict.fromkeys(args.topics)))
     missing = [t for t in topics if t not in info.topics]
     if missing:
         return _fail(f'{args.path}: topics {missing} are not in the recording; it has '
