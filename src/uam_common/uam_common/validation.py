@@ -500,6 +500,7 @@ class TrafficSequence:
         self.max_steps_per_wall_s = float(max_steps_per_wall_s)
         self.step: int | None = None
         self.ids = np.zeros(0, dtype=np.int64)
+        self.positions = np.zeros((0, 3))
         self.wall_s = 0.0
 
     def admit(self, traffic: TrafficArrays, wall_s: float) -> str:
@@ -510,10 +511,11 @@ class TrafficSequence:
             wall_s: receive time, monotonic wall clock [s].
 
         Returns:
-            NEW (taken as the latest step) or REPEAT (the latest step again).
+            NEW (taken as the latest step) or REPEAT (the latest step again, same content).
 
         Raises:
-            Rejected: STALE_STEP (older than the latest), FUTURE_STEP (implausibly far
+            Rejected: CONFLICT (the latest step again with other aircraft or positions),
+                STALE_STEP (older than the latest), FUTURE_STEP (implausibly far
                 ahead), MISSING_IDS (the next step leaves out aircraft that neither arrived nor
                 stayed), UNKNOWN_ID (the next step reports arrivals of aircraft that were not
                 active).
@@ -521,6 +523,10 @@ class TrafficSequence:
         step = int(traffic.step)
         if self.step is not None:
             if step == self.step:
+                if not (np.array_equal(traffic.ids, self.ids)
+                        and np.array_equal(traffic.positions, self.positions)):
+                    raise Rejected(CONFLICT, f'step {step} again with other aircraft or '
+                                             'positions')
                 return REPEAT
             if step < self.step:
                 raise Rejected(STALE_STEP, f'step {step} after step {self.step}')
@@ -542,6 +548,7 @@ class TrafficSequence:
                                                f'{phantom[:5].tolist()} that were not active')
         self.step = step
         self.ids = np.asarray(traffic.ids, dtype=np.int64).copy()
+        self.positions = np.asarray(traffic.positions, dtype=float).copy()
         self.wall_s = float(wall_s)
         return NEW
 

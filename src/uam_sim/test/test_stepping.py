@@ -1,0 +1,161 @@
+"""The simulator node's stepping without ROS: start handshake, lock-step, re-sends, deadlines,
+real-time pacing, and what commands it refuses.
+"""
+
+import numpy as np
+import pytest
+
+from uam_common.validation import CONFLICT, FUTURE_STEP, Rejected, STALE_STEP, UNKNOWN_ID
+from uam_sim.stepping import (
+    Announcement,
+    Integrate,
+    LOCKSTEP,
+    Readiness,
+    REALTIME,
+    Resend,
+    ROLE_AVOIDANCE,
+    ROLE_GUIDANCE,
+    ROLE_RECORDER,
+    StepScheduler,
+)
+
+
+def host(index, ready=True, incarnation=1, senders=None):
+    return Announcement(node=f'/avoidance_host_{index}', role=ROLE_AVOIDANCE,
+                        incarnation=incarnation, ready=ready, host_index=index, host_count=2,
+                        traffic_subscriptions=1,
+                        command_senders=tuple(senders or [f'/uam/avoidance/h{index}']))
+
+
+def test_readiness_waits_for_every_expected_participant_and_the_matching():
+    readiness = Readiness(host_count=2, expect_guidance=True, expect_recorder=True)
+    assert readiness.missing() == ['guidance (an announcement or its first paths)', 'recorder',
+                                   'avoidance host 0', 'avoidance host 1']
+    readiness.announce(host(0))
+    readiness.announce(host(1, ready=False))
+    readiness.announce(Announcement('/uam/guidance', ROLE_GUIDANCE, 7, True,
+                                    traffic_subscriptions=1))
+    readiness.announce(Announcement('/recorder', ROLE_RECORDER, 8, True,
+                                    traffic_subscriptions=1))
+    assert readiness.missing() == ['avoidance host 1']
+    assert not readiness.complete(10, 10)
+    readiness.announce(host(1))
+    assert readiness.traffic_subscriptions == 4 and readiness.command_senders == 2
+    assert not readiness.complete(3, 2)          # one traffic subscription not matched yet
+    assert not readiness.complete(4, 1)          # one host's publisher not matched yet
+    assert readiness.complete(4, 2)
+
+
+def test_readiness_takes_a_guidance_that_does_not_announce_by_its_paths():
+    readiness = Readiness(expect_guidance=True)
+    assert readiness.missing()
+    readiness.paths_seen = True
+    assert readiness.complete(0, 0)
+
+
+def test_readiness_tells_a_restart_from_a_repeated_announcement():
+    readiness = Readiness(host_count=2)
+    assert not readiness.announce(host(0))
+    assert not readiness.announce(host(0))                       # same incarnation again
+    assert readiness.announce(host(0, incarnation=2))            # a new process
+    assert readiness.announce(Announcement('/other_name', ROLE_AVOIDANCE, 3, True, 0, 2))
+    assert readiness.restarts == {'avoidance host': 2}
+    assert list(readiness.by_node) == ['/other_name']
+
+
+def lockstep(**kwargs):
+    return StepScheduler(LOCKSTEP, command_deadline_s=5.0, resend_period_s=0.5, **kwargs)
+
+
+def velocities(n, value=1.0):
+    return np.full((n, 3), value)
+
+
+def test_lockstep_integrates_when_every_command_is_in():
+    scheduler = lockstep()
+    assert scheduler.open(3, np.array([1, 2, 4]), now_s=10.0) == []
+    assert scheduler.commands(3, np.array([4, 1]), velocities(2), np.array([4]), 10.1) == []
+    [action] = scheduler.commands(3, np.array([2]), velocities(1, 2.0), np.array([]), 10.2)
+    assert isinstance(action, Integrate)
+    np.testing.assert_array_equal(action.ids, [1, 2, 4])          # the traffic's order
+    np.testing.assert_array_equal(action.velocities[:, 0], [1.0, 2.0, 1.0])
+    assert action.excluded_count == 1 and len(action.missing) == 0
+    assert action.latency_s == pytest.approx(0.2)
+    assert not scheduler.is_open
+
+
+def test_lockstep_step_without_aircraft_is_integrated_at_once():
+    [action] = lockstep().open(0, np.array([], dtype=int), 0.0)
+    assert isinstance(action, Integrate) and len(action.ids) == 0
+
+
+def test_lockstep_resends_until_the_deadline_then_integrates_without_the_missing():
+    scheduler = lockstep()
+    scheduler.open(8, np.array([1, 2]), now_s=0.0)
+    scheduler.commands(8, np.array([1]), velocities(1), np.array([]), 0.1)
+    assert scheduler.tick(0.4) == []
+    [resend] = scheduler.tick(0.5)
+    assert isinstance(resend, Resend) and resend.attempt == 1
+    np.testing.assert_array_equal(resend.missing, [2])
+    assert scheduler.tick(0.6) == []
+    assert scheduler.tick(1.0)[0].attempt == 2
+    [action] = scheduler.tick(5.0)
+    assert isinstance(action, Integrate)
+    np.testing.assert_array_equal(action.ids, [1])
+    np.testing.assert_array_equal(action.missing, [2])
+    assert action.latency_s is None
+    assert scheduler.resends == 2 and scheduler.deadline_steps == 1
+
+
+def test_commands_for_another_step_or_aircraft_or_with_other_values_are_refused():
+    scheduler = lockstep()
+    with pytest.raises(Rejected, match=FUTURE_STEP):
+        scheduler.commands(0, np.array([1]), velocities(1), np.array([]), 0.0)  # nothing open
+    scheduler.open(5, np.array([1, 2]), 0.0)
+    with pytest.raises(Rejected, match=FUTURE_STEP):
+        scheduler.commands(6, np.array([1]), velocities(1), np.array([]), 0.0)
+    with pytest.raises(Rejected, match=STALE_STEP):
+        scheduler.commands(4, np.array([1]), velocities(1), np.array([]), 0.0)
+    with pytest.raises(Rejected, match=UNKNOWN_ID):
+        scheduler.commands(5, np.array([1, 3]), velocities(2), np.array([]), 0.0)
+    scheduler.commands(5, np.array([1]), velocities(1), np.array([]), 0.0)
+    scheduler.commands(5, np.array([1]), velocities(1), np.array([]), 0.0)   # the same again
+    with pytest.raises(Rejected, match=CONFLICT):
+        scheduler.commands(5, np.array([1]), velocities(1, 3.0), np.array([]), 0.0)
+    [action] = scheduler.commands(5, np.array([2]), velocities(1), np.array([]), 0.1)
+    np.testing.assert_array_equal(action.velocities, velocities(2))     # the first values
+    # a late answer to a re-send of step 5, identical: part of the protocol, ignored
+    assert scheduler.commands(5, np.array([2]), velocities(1), np.array([]), 0.2) == []
+    assert scheduler.duplicates == 1
+    with pytest.raises(Rejected, match=CONFLICT):
+        scheduler.commands(5, np.array([2]), velocities(1, 9.0), np.array([]), 0.2)
+    with pytest.raises(Rejected, match=UNKNOWN_ID):
+        scheduler.commands(5, np.array([7]), velocities(1), np.array([]), 0.2)
+    scheduler.open(6, np.array([1]), 0.3)
+    scheduler.commands(6, np.array([1]), velocities(1), np.array([]), 0.3)
+    with pytest.raises(Rejected, match=STALE_STEP):
+        scheduler.commands(5, np.array([2]), velocities(1), np.array([]), 0.4)
+    scheduler.finish(7)                           # the final traffic: its answers are ignored
+    assert scheduler.commands(7, np.array([1]), velocities(1), np.array([]), 0.5) == []
+
+
+def test_realtime_paces_the_steps_by_the_wall_clock():
+    scheduler = StepScheduler(REALTIME, step_period_s=0.5)
+    scheduler.open(0, np.array([1, 2]), now_s=100.0)
+    assert scheduler.commands(0, np.array([1, 2]), velocities(2), np.array([]), 100.1) == []
+    assert scheduler.tick(100.4) == []
+    [first] = scheduler.tick(100.5)
+    assert len(first.ids) == 2 and first.latency_s == pytest.approx(0.1)
+    scheduler.open(1, np.array([1, 2]), now_s=100.55)        # published a little late
+    [second] = scheduler.tick(101.0)                           # still due at 100 + 2 x 0.5
+    np.testing.assert_array_equal(second.missing, [1, 2])
+    assert scheduler.resends == 0
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(ValueError, match='mode'):
+        StepScheduler('fast')
+    with pytest.raises(ValueError, match='command_deadline_s'):
+        StepScheduler(LOCKSTEP, command_deadline_s=0.0)
+    with pytest.raises(ValueError, match='step_period_s'):
+        StepScheduler(REALTIME, step_period_s=0.0)
