@@ -9,7 +9,8 @@ import array
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
 
