@@ -105,12 +105,13 @@ class AgentGroup(Node):
                                                contract.COMMANDS.qos)
         self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
                                                     self.on_traffic, contract.TRAFFIC.qos)
-        self.plans_sub = self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name,
-                                                  self.on_plans, contract.FLIGHT_PLANS.qos)
+        self.plans_sub = self.create_subscription(
+            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
+            contract.FLIGHT_PLANS.subscription_qos)
         self.create_subscription(FlightPaths, contract.PATHS.name, self.on_paths,
-                                 contract.PATHS.qos)
+                                 contract.PATHS.subscription_qos)
         self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
-                                 contract.AIRSPACE.qos)
+                                 contract.AIRSPACE.subscription_qos)
         self.status_sub = None
         if guidance_sync:
             self.status_sub = self.create_subscription(
@@ -308,9 +309,9 @@ class AvoidanceHost(Node):
     announcement on /uam/participants and its rejected-message counts on /diagnostics.
     """
 
-    def __init__(self, executor, context=None, parameter_overrides=None):
-        super().__init__('avoidance_host', context=context,
-                         parameter_overrides=parameter_overrides)
+    def __init__(self, executor, context=None, parameter_overrides=None,
+                 name='avoidance_host'):
+        super().__init__(name, context=context, parameter_overrides=parameter_overrides)
         values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
                                     {k: v[1] for k, v in PARAMETERS.items()})
         values.update(declare_parameters(self, dataclass_parameters(OrcaParams(), 'orca'),
@@ -347,7 +348,7 @@ class AvoidanceHost(Node):
         if self.per_aircraft:
             # One Node per aircraft, created when its flight plan appears, removed on arrival.
             self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-                                     contract.FLIGHT_PLANS.qos)
+                                     contract.FLIGHT_PLANS.subscription_qos)
         else:
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
                                lambda i: i % self.count == self.index, self.settings,

@@ -81,6 +81,14 @@ class Topic:
     def latched(self):
         return self.qos.durability == DurabilityPolicy.TRANSIENT_LOCAL
 
+    @property
+    def subscription_qos(self):
+        """The QoS to subscribe with: the publishers' profile, but a latched topic keeps one
+        sample per publisher (``WATCH_LATCHED``), so that another publisher's message - a
+        malformed one, say - never pushes out the good one before the callback takes it.
+        """
+        return WATCH_LATCHED if self.latched else self.qos
+
 
 CLOCK_TOPIC = Topic('/clock', 'rosgraph_msgs/msg/Clock', CLOCK, 'sim',
                     'simulation time; every node runs with use_sim_time')

@@ -106,12 +106,13 @@ class GuidanceNode(Node):
                                                contract.PATHS.qos)
         self.status_pub = self.create_publisher(GuidanceStatus, contract.GUIDANCE_STATUS.name,
                                                 contract.GUIDANCE_STATUS.qos)
-        self.plans_sub = self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name,
-                                                  self.on_plans, contract.FLIGHT_PLANS.qos)
+        self.plans_sub = self.create_subscription(
+            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
+            contract.FLIGHT_PLANS.subscription_qos)
         self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
                                                     self.on_traffic, contract.TRAFFIC.qos)
         self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
-                                 contract.WATCH_LATCHED)
+                                 contract.PARTICIPANTS.subscription_qos)
         self.create_service(SetRegionClosed, '/uam/guidance/set_region_closed', self.on_closed)
         self.create_service(SetRegionCapacity, '/uam/guidance/set_region_capacity',
                             self.on_capacity)

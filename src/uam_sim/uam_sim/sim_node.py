@@ -110,6 +110,7 @@ PARAMETERS = {
 }
 
 TICK_S = 0.02                   # wall period of the scheduler's clock [s]
+PARTICIPANT_GRACE_S = 2.0       # an announcement's node must show in the ROS graph by then [s]
 GRAPH_REFRESH_S = 0.5           # at most one ROS graph query per this long per unknown sender [s]
 WAITING, CLOSURES, RUNNING, FINISHING, DONE = 'waiting', 'closures', 'running', 'finishing', \
     'done'
@@ -149,6 +150,7 @@ class SimNode(Node):
             self.sim.airspace, self.scenario.aircraft.orca.max_speed_mps, dt_s=self.sim.dt_s)
         self.reporter = RejectionReporter(self)
         self.others_rejected = {}       # node -> [(topic, reason, count)] from /diagnostics
+        self.unverified = {}            # node -> (announcement, wall time first seen)
 
         self.clock_pub = self.create_publisher(Clock, contract.CLOCK_TOPIC.name,
                                                contract.CLOCK_TOPIC.qos)
@@ -166,14 +168,15 @@ class SimNode(Node):
         self.commands_sub = self.create_subscription(
             VelocityCommands, contract.COMMANDS.name, self.on_commands, contract.COMMANDS.qos)
         self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
-                                 contract.AIRSPACE.qos)
+                                 contract.AIRSPACE.subscription_qos)
         self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
-                                 contract.WATCH_LATCHED)
+                                 contract.PARTICIPANTS.subscription_qos)
         self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self.on_diagnostics,
                                  contract.DIAGNOSTICS.qos)
         self.paths_sub = (self.create_subscription(
             contract.message_class(contract.PATHS.type_name), contract.PATHS.name,
-            self.on_paths, contract.PATHS.qos) if self.p['expect_guidance'] else None)
+            self.on_paths, contract.PATHS.subscription_qos)
+            if self.p['expect_guidance'] else None)
         self.closure_client = (self.create_client(SetRegionClosed,
                                                   '/uam/guidance/set_region_closed')
                                if self.p['closures_via_service'] else None)
@@ -245,6 +248,29 @@ class SimNode(Node):
         except validation.Rejected as rejection:
             self.reporter.reject(contract.PARTICIPANTS.name, rejection)
             return
+        previous = self.unverified.get(str(msg.node))
+        self.unverified[str(msg.node)] = (msg, previous[1] if previous else time.monotonic())
+        self.verify_participants()
+
+    def verify_participants(self):
+        """Take the announcements whose node the ROS graph shows; refuse those whose node has
+        not appeared within PARTICIPANT_GRACE_S (someone announcing in another node's name).
+        """
+        if not self.unverified:
+            return
+        nodes = {_fqn(ns, name) for name, ns in self.get_node_names_and_namespaces()}
+        now = time.monotonic()
+        for node, (msg, first_seen) in list(self.unverified.items()):
+            if node in nodes:
+                del self.unverified[node]
+                self.take_participant(msg)
+            elif now - first_seen > PARTICIPANT_GRACE_S:
+                del self.unverified[node]
+                self.reporter.reject(contract.PARTICIPANTS.name, validation.Rejected(
+                    validation.UNKNOWN_SENDER, f'{node} announced itself but is no node of the '
+                    f'ROS graph after {PARTICIPANT_GRACE_S:g} s'))
+
+    def take_participant(self, msg):
         announcement = Announcement(
             node=str(msg.node), role=int(msg.role), incarnation=int(msg.incarnation),
             ready=bool(msg.ready), host_index=int(msg.host_index),
@@ -326,6 +352,7 @@ class SimNode(Node):
     # -- the clock -------------------------------------------------------------------------------
     def on_tick(self):
         now = time.monotonic()
+        self.verify_participants()
         if self.state == WAITING:
             self.try_start(now)
         elif self.state == CLOSURES:
