@@ -13,15 +13,13 @@ import sys
 import threading
 import time
 
+import numpy as np
 import pytest
 
 from uam_tools.processes import process_state
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 SCENARIO = ROOT / 'config' / 'scenarios' / 'default.yaml'
-# Needs the lock-step protocol in which the simulator re-sends the current step and the hosts
-# never wait for good on a message that was lost (a restarted guidance, a resumed host).
-NEEDS_RESEND = 'needs the lock-step re-send of the current step (simulator/hosts protocol)'
 
 pytestmark = pytest.mark.system
 
@@ -185,7 +183,17 @@ def test_a_signalled_launcher_leaves_no_process_behind(ros_env, tmp_path, sig):
 # ------------------------------------------------------------------ an avoidance host
 
 
-def test_a_killed_host_is_restarted_and_the_run_completes(ros_env, tmp_path):
+def sorted_trajectories(series):
+    order = np.lexsort((series['traj_id'], series['traj_step']))
+    return (series['traj_step'][order], series['traj_id'][order],
+            np.asarray(series['traj_pos'], dtype=np.float64)[order])
+
+
+def test_a_killed_host_is_restarted_and_the_run_equals_the_batch_runner(ros_env, tmp_path):
+    """Kill -9 of a host in lock-step: restarted at once, the simulator holds the open step
+    until it answers, so nothing is lost: the run is still the batch runner's, bit for bit.
+    """
+    from uam_sim import batch
     domain = int(ros_env['ROS_DOMAIN_ID'])
     with traffic_steps(domain) as steps:
         launcher = start(ros_env, tmp_path, '--timeout', '200')
@@ -199,15 +207,17 @@ def test_a_killed_host_is_restarted_and_the_run_completes(ros_env, tmp_path):
     (outage,) = info['outages']
     assert outage['process'] == 'avoid0' and outage['signal'] == 'SIGKILL'
     assert outage['new_pid'] and outage['down_s'] < 2.0
-    # Bounded: the step in flight waits for its deadline, the restarted host answers the next.
-    assert 1 <= outage['missed_steps'] <= 3, outage
-    assert killed_at - 1 <= outage['first_step'] <= killed_at + 3, (killed_at, outage)
-    assert outage['back_at_step'] == outage['last_step'] + 1
+    assert outage['back_after_s'] is not None and outage['back_after_s'] < 30.0, outage
+    assert outage['steps'] >= 1 and killed_at - 1 <= outage['first_step'] <= killed_at + 3
     summary = json.loads((tmp_path / 'summary.json').read_text())
-    metrics = json.loads((tmp_path / 'metrics.json').read_text())
-    assert summary['deadline_misses'] > 0
-    assert metrics['trips_completed'] == summary['flights_scheduled'] == \
-        summary['trips_completed']
+    assert summary['deadline_misses'] == 0
+    assert summary['trips_completed'] == summary['flights_scheduled']
+    reference = batch.run(str(SCENARIO), out_dir=None, progress=False)
+    d_steps, d_ids, d_pos = sorted_trajectories(np.load(tmp_path / 'timeseries.npz'))
+    r_steps, r_ids, r_pos = sorted_trajectories(reference.timeseries)
+    np.testing.assert_array_equal(d_steps, r_steps)
+    np.testing.assert_array_equal(d_ids, r_ids)
+    np.testing.assert_allclose(d_pos, r_pos, rtol=0, atol=1e-6)
     report = (tmp_path / 'report.md').read_text()
     assert '## Process faults' in report and '| avoid0 |' in report
     assert 'outage: avoid0 killed by SIGKILL' in output.text
@@ -230,7 +240,6 @@ def test_with_restart_never_a_killed_host_stops_the_run(ros_env, tmp_path):
     assert not [p for p in kids if running(p)]
 
 
-@pytest.mark.xfail(reason=NEEDS_RESEND, strict=False)
 def test_a_stopped_host_is_reported_and_the_run_completes(ros_env, tmp_path):
     """SIGSTOP of a host for 20 s: a warning, bounded misses, the run completes."""
     domain = int(ros_env['ROS_DOMAIN_ID'])
@@ -251,29 +260,45 @@ def test_a_stopped_host_is_reported_and_the_run_completes(ros_env, tmp_path):
     (stall,) = info['stalls']
     assert stall['process'] == 'avoid1' and stall['stopped_s'] >= 19.0
     assert code == 0, output.text[-5000:]
-    # 20 s at a 5 s deadline: four or five steps without its commands, then back.
-    assert 1 <= stall['missed_steps'] <= 6, stall
-    assert stall['back_at_step'] is not None
+    assert stall['steps'] >= 1 and stall['back_after_s'] is not None, stall
+    # Bounded: at a 5 s deadline, 20 s stopped cost at most five steps at the deadline.
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['steps_at_deadline'] <= 5, summary
+    assert summary['trips_completed'] == summary['flights_scheduled']
 
 
 # ------------------------------------------------------------------ guidance and the recorder
 
 
-@pytest.mark.xfail(reason=NEEDS_RESEND, strict=False)
-def test_a_killed_guidance_is_restarted_and_the_run_completes(ros_env, tmp_path):
+def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
+    """Kill -9 of guidance: the agents fly their last paths, guidance comes back and plans on
+    from the latched paths (its revisions continue), the run completes.
+    """
+    from uam_tools.recording import read_decoded
     domain = int(ros_env['ROS_DOMAIN_ID'])
     with traffic_steps(domain) as steps:
-        launcher = start(ros_env, tmp_path, '--deadline', '3', '--timeout', '120')
+        # Long enough for guidance to be back well before the end (the run goes on without it).
+        launcher = start(ros_env, tmp_path, '--timeout', '200', '--duration', '600',
+                         scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
         wait_step(steps, 30, output)
         os.kill(child_pid(launcher.pid, 'guidance_node'), signal.SIGKILL)
+        killed_ns = time.time_ns()
         code = finish(launcher, output)
+    assert code == 0, output.text[-5000:]
     info = json.loads((tmp_path / 'launcher.json').read_text())
     (outage,) = info['outages']
     assert outage['process'] == 'guidance' and outage['new_pid']
-    assert code == 0, output.text[-5000:]
-    assert outage['missed_steps'] <= 3, outage
-    assert max(info['steps_without_answer'][f'avoid{i}'] for i in range(2)) <= 3, info
+    assert outage['back_after_s'] is not None and outage['back_after_s'] < 30.0, outage
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['steps'] == 600 and summary['trips_completed'] > 20, summary
+    assert summary['steps_at_deadline'] <= 2, summary
+    paths = [(t, msg.revision) for _topic, t, msg in read_decoded(tmp_path,
+                                                                 topics=['/uam/paths'])]
+    before = [r for t, r in paths if t < killed_ns]
+    after = [r for t, r in paths if t > killed_ns + outage['down_s'] * 1e9]
+    assert before and after, paths
+    assert min(after) > max(before), 'the restarted guidance did not continue the revisions'
 
 
 def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path):
@@ -286,7 +311,7 @@ def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path)
         launcher = start(ros_env, tmp_path, '--timeout', '200',
                          scenario=ROOT / 'config' / 'scenarios' / 'plus_2d_over_capacity.yaml')
         output = Output(launcher)
-        wait_step(steps, 30, output)
+        wait_step(steps, 150, output)        # after the recorder's first flushes
         os.kill(child_pid(launcher.pid, 'uam_tools/recorder'), signal.SIGKILL)
         killed_ns = time.time_ns()
         code = finish(launcher, output)
@@ -302,11 +327,11 @@ def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path)
     assert gap and gap == list(range(gap[0], gap[0] + len(gap))), gap     # one gap
     # What the killed recorder had flushed is in the first file (its loss bound, at most the
     # last flush period, is test_bags' business); the steps before the gap are all there.
-    assert all(step in logged for step in range(gap[0]))
-    assert min(logged.values()) < killed_ns
+    assert gap[0] > 0 and all(step in logged for step in range(gap[0]))
+    assert logged[gap[0] - 1] < killed_ns
     assert max(logged) == summary['steps']          # recorded to the end after the restart
     (outage,) = json.loads((tmp_path / 'launcher.json').read_text())['outages']
     assert outage['process'] == 'recorder' and outage['new_pid']
-    assert (outage['first_step'], outage['missed_steps'], outage['back_at_step']) == \
-        (gap[0], len(gap), gap[-1] + 1)
+    assert (outage['first_step'], outage['missed_steps'], outage['last_step']) == \
+        (gap[0], len(gap), gap[-1])
     assert '| recorder |' in (tmp_path / 'report.md').read_text()

@@ -49,13 +49,13 @@ class Lines:
 def test_a_crashing_process_is_restarted_and_its_outage_kept(tmp_path):
     marker = tmp_path / 'ran-once'
     # Dies with exit 3 the first time, then runs until the end of the group.
-    flaky = ProcessSpec('flaky', [PY, '-c', textwrap.dedent(f'''
+    flaky = ProcessSpec('flaky', [PY, '-c', textwrap.dedent(f"""
         import pathlib, sys, time
         marker = pathlib.Path({str(marker)!r})
         if not marker.exists():
             marker.write_text('x')
             sys.exit(3)
-        time.sleep(60)''')], restart='on-failure')
+        time.sleep(60)""")], restart='on-failure')
     main = ProcessSpec('main', [PY, '-c', 'import time; time.sleep(3)'], until_exit=True)
     log = Lines()
     group = ProcessGroup([flaky, main], log_stream=log, log_dir=tmp_path / 'logs')
@@ -106,11 +106,11 @@ def test_a_stopped_process_is_reported_once_per_stall():
     try:
         group.start()
         pid = group.procs['sleeper'].pid
-        for _ in range(2):
+        for stall in range(1, 3):
             os.kill(pid, signal.SIGSTOP)
-            assert wait_for(lambda: group.supervise_once() is None and 'is stopped' in log.text
-                            and log.text.count('is stopped') == len(group.stalls), 10)
-            time.sleep(1.5)
+            assert wait_for(lambda n=stall: group.supervise_once() is None
+                            and log.text.count('is stopped') == n, 10)
+            time.sleep(0.5)
             group.supervise_once()
             os.kill(pid, signal.SIGCONT)
             assert wait_for(lambda: group.supervise_once() is None
@@ -126,18 +126,18 @@ def test_a_stopped_process_is_reported_once_per_stall():
 def test_stop_goes_tier_by_tier_and_escalates_to_sigkill(tmp_path):
     order = tmp_path / 'order'
     # 'stubborn' ignores SIGINT and SIGTERM: only SIGKILL ends it.
-    stubborn = ProcessSpec('stubborn', [PY, '-c', textwrap.dedent('''
+    stubborn = ProcessSpec('stubborn', [PY, '-c', textwrap.dedent("""
         import signal, time
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         signal.signal(signal.SIGTERM, signal.SIG_IGN)
         print('ready', flush=True)
-        time.sleep(60)''')], grace_s=0.5)
-    last = ProcessSpec('last', [PY, '-c', textwrap.dedent(f'''
+        time.sleep(60)""")], grace_s=0.5)
+    last = ProcessSpec('last', [PY, '-c', textwrap.dedent(f"""
         import time
         try:
             time.sleep(60)
         except KeyboardInterrupt:
-            open({str(order)!r}, 'a').write('last\\n')''')], stop_tier=1)
+            open({str(order)!r}, 'a').write('last\\n')""")], stop_tier=1)
     log = Lines()
     group = ProcessGroup([last, stubborn], log_stream=log)
     group.start()
@@ -168,7 +168,7 @@ def test_a_console_that_stops_reading_blocks_no_child(tmp_path):
     assert (tmp_path / 'chatty.log').read_text().count('\n') == 200000
 
 
-SUPERVISOR = textwrap.dedent('''
+SUPERVISOR = textwrap.dedent("""
     import sys, time
     from uam_tools.processes import ProcessGroup, ProcessSpec
     specs = [ProcessSpec(f'child{i}', [sys.executable, '-c', 'import time; time.sleep(120)'])
@@ -180,7 +180,7 @@ SUPERVISOR = textwrap.dedent('''
     group.start()
     print(' '.join(str(p.pid) for p in group.procs.values()), flush=True)
     time.sleep(120)
-''')
+""")
 
 
 def test_no_child_outlives_a_killed_supervisor():

@@ -401,7 +401,7 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     if recorded and (group.outages or group.stalls):
         try:
             from uam_tools import outages
-            outages.annotate(info, run_dir, args.hosts, bool(args.guidance_sync))
+            outages.annotate(info, run_dir, args.hosts)
         except Exception as error:      # the faults' steps are extra: never lose the run
             info['fault_analysis_error'] = f'{type(error).__name__}: {error}'
     write_launcher_json(run_dir, info)
@@ -412,20 +412,28 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
         report_md = run_dir / 'report.md'
         if report_md.is_file():
             from uam_tools import outages
+            summary_path = run_dir / 'summary.json'
+            sim_summary = (json.loads(summary_path.read_text()) if summary_path.is_file()
+                           else None)
             with report_md.open('a', encoding='utf-8') as out:
-                out.write('\n' + outages.markdown(info))
+                out.write('\n' + outages.markdown(info, sim_summary))
     for outage in info['outages']:
         print(f'uam run: outage: {outage["process"]} {describe_exit(outage["returncode"])} at '
               f'{outage["died_s"]:.1f} s'
               + (f', back after {outage["down_s"]:.1f} s' if outage.get('down_s') is not None
                  else ', not restarted')
-              + (f', {outage["missed_steps"]} steps missed' if 'missed_steps' in outage
+              + (f', heard again after {outage["back_after_s"]:.1f} s'
+                 if outage.get('back_after_s') is not None else '')
+              + (f', {outage["steps"]} steps open meanwhile' if 'steps' in outage else '')
+              + (f', {outage["missed_steps"]} steps not recorded' if 'missed_steps' in outage
                  else ''), flush=True)
     for stall in info['stalls']:
         print(f'uam run: stall: {stall["process"]} stopped at {stall["since_s"]:.1f} s'
               + (f' for {stall["stopped_s"]:.1f} s' if stall.get('stopped_s') is not None
                  else '')
-              + (f', {stall["missed_steps"]} steps missed' if 'missed_steps' in stall else ''),
+              + (f', heard again after {stall["back_after_s"]:.1f} s'
+                 if stall.get('back_after_s') is not None else '')
+              + (f', {stall["steps"]} steps open meanwhile' if 'steps' in stall else ''),
               flush=True)
     return status
 
