@@ -282,7 +282,8 @@ class _Node:
         where = self.child_path(key) if key is not None else (self.path or '<top level>')
         message = f'{self.source}: {where}: expected {expected}'
         if show_got:
-            message += f', got {got!r}'
+            text = repr(got)
+            message += f', got {text if len(text) <= 120 else text[:100] + " ... (shortened)"}'
         raise ScenarioError(message)
 
     def child_path(self, key) -> str:
