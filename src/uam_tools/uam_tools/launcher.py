@@ -396,7 +396,8 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
           + (f'; restarts {group.restarts()}' if group.restarts() else ''), flush=True)
     info.update({'outcome': outcome, 'stop_signal': group.stop_signal, 'exit_codes': codes,
                  'wall_s': wall_s, 'restarts': group.restarts(), 'outages': group.outages,
-                 'stalls': group.stalls, 'escalations': group.escalations})
+                 'stalls': group.stalls, 'escalations': group.escalations,
+                 'stop_s': group.stop_s})
     recorded = not args.no_record and any(run_dir.glob('*.mcap'))
     if recorded and (group.outages or group.stalls):
         try:

@@ -286,6 +286,7 @@ class ProcessGroup:
         self.stalls: list[dict] = []
         self.escalations: list[dict] = []
         self.stop_signal: str | None = None
+        self.stop_s: float | None = None        # how long stop() took to end every process
         self._running = {spec.name: _Running(spec, i) for i, spec in enumerate(self.specs)}
         self._threads: list[threading.Thread] = []
         self._log_lock = threading.Lock()
@@ -512,6 +513,7 @@ class ProcessGroup:
             grace_s: seconds between SIGINT and SIGTERM; default each spec's ``grace_s``.
         """
         hurry_at = self._stop_requests
+        stop_started = time.monotonic()
         for running in self._running.values():
             running.restart_due = None          # no restart during shutdown
         for tier in sorted({r.spec.stop_tier for r in self._running.values()}):
@@ -544,6 +546,7 @@ class ProcessGroup:
                 _signal_group(running.proc.pid, signal.SIGKILL)     # leftover children
                 if self._watchdog is not None:
                     self._watchdog.send(f'forget {running.proc.pid}')
+        self.stop_s = round(time.monotonic() - stop_started, 3)
         for thread in self._threads:
             thread.join(timeout=2.0)
         for running in self._running.values():
