@@ -115,3 +115,163 @@ def test_three_fault_free_lockstep_runs_in_a_row_equal_the_batch_runner(tmp_path
 @pytest.mark.scale
 def test_twenty_fault_free_lockstep_runs_cold_first_equal_the_batch_runner(tmp_path):
     repeated_runs(tmp_path, 20, cold_first=True)
+
+
+def test_malformed_messages_of_every_kind_into_a_real_run(ros_env, tmp_path):
+    """``uam run`` (recorder, guidance, two hosts, simulator: separate processes) while this
+    test's node injects every case of ``malformed.CASES`` three times: the run completes, equal
+    to the batch runner, and every injected kind is counted in summary.json.
+    """
+    import random
+
+    import malformed
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+
+    from uam_common import contract
+    from uam_common.airspace import Airspace
+    from uam_interfaces.msg import Traffic
+    from uam_sim.scenario import load_scenario
+
+    command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(SCENARIO), '--out',
+               str(tmp_path), '--timeout', '250', '--no-report']
+    launcher = subprocess.Popen(command, env=ros_env, stdout=subprocess.PIPE,
+                                stderr=subprocess.STDOUT, text=True)
+    context = Context()
+    rclpy.init(context=context, domain_id=int(ros_env['ROS_DOMAIN_ID']))
+    node = Node('injector', context=context)
+    steps = []
+    node.create_subscription(Traffic, contract.TRAFFIC.name, lambda m: steps.append(m.step),
+                             contract.TRAFFIC.qos)
+    injector = malformed.Injector(node, malformed.Context(
+        Airspace(load_scenario(SCENARIO).airspace)))
+    executor = SingleThreadedExecutor(context=context)
+    executor.add_node(node)
+    rng = random.Random(11)
+    pending = list(malformed.CASES) * 3
+    rng.shuffle(pending)
+    try:
+        deadline = time.monotonic() + 120
+        while (not steps or steps[-1] < 5) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert steps, 'the run did not start'
+        while pending and time.monotonic() < deadline + 60:
+            if injector.inject(pending[0], rng):
+                pending.pop(0)
+            executor.spin_once(timeout_sec=0.02)
+        for _ in range(50):                          # let the service answers come in
+            executor.spin_once(timeout_sec=0.02)
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=context)
+    output, _ = launcher.communicate(timeout=300)
+    assert launcher.returncode == 0, output[-5000:]
+    assert not pending
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    assert summary['deadline_misses'] == 0
+    assert_equals_batch(tmp_path)
+    counted = {(row['topic'], row['reason']) for row in summary['rejected_messages']}
+    for name, topic, reason in injector.sent:
+        assert any(t == topic and (reason is None or r == reason) for t, r in counted), \
+            (name, sorted(counted))
+    nodes = {row['node'] for row in summary['rejected_messages']}
+    assert {'/uam/sim', '/uam/guidance', '/avoidance_host_0', '/avoidance_host_1'} <= nodes
+    assert not [a for _n, a in injector.answers
+                if getattr(a, 'success', getattr(a, 'accepted', False))]
+    assert 'Traceback' not in output
+
+
+def long_scenario(directory, duration_s=900.0, demand_end_s=700.0):
+    """The default scenario, flying for longer (time to kill and restart a process mid-run)."""
+    data = yaml.safe_load(SCENARIO.read_text())
+    data['duration_s'] = duration_s
+    for stream in data['demand']['inflow']:
+        stream['end_s'] = demand_end_s
+    path = pathlib.Path(directory) / 'long.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def wait_for_step(nodes, step, timeout_s=120):
+    """Wait until the simulator's progress lines pass ``step``."""
+    import re
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        found = re.findall(r'step (\d+)/\d+', nodes.log('sim'))
+        if found and int(found[-1]) >= step:
+            return int(found[-1])
+        time.sleep(0.05)
+    raise AssertionError(f'the run did not reach step {step}:\n{nodes.log("sim")[-3000:]}')
+
+
+def test_a_host_killed_mid_run_is_replaced_and_rejoins(ros_env, tmp_path):
+    """kill -9 of avoidance host 1; a new host 1 started in its place gets the current step
+    again (re-sent), rebuilds its agents from the latched flight plans and paths, and the run
+    completes with every aircraft arrived and a bounded number of missed steps.
+    """
+    path = long_scenario(tmp_path)
+    nodes = Nodes(ros_env, tmp_path / 'run', path, hosts=2,
+                  sim={'command_deadline_s': 2.0, 'progress_period_s': 0.05})
+    try:
+        nodes.start_all()
+        killed_at = wait_for_step(nodes, 150)
+        nodes.latest('host1').kill()                      # SIGKILL: no goodbye
+        assert nodes.latest('host1').wait(timeout=10) == -signal.SIGKILL
+        assert nodes.wait_for_log('sim', 'deadline passed', 30)
+        nodes.start('host1')
+        status = nodes.wait_sim(600)
+    finally:
+        codes = nodes.stop()
+    assert status == 0, nodes.log('sim')[-4000:]
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['participant_restarts'] == {'avoidance host': 1}
+    assert summary['trips_completed'] == summary['flights_scheduled'] > 100
+    assert 0 < summary['steps_at_deadline'] <= 10, summary['steps_at_deadline']
+    rejoined = nodes.log('host1')
+    assert 'joining the run at step' in rejoined
+    joined_at = int(rejoined.split('joining the run at step ')[1].split(':')[0])
+    assert joined_at > killed_at
+    assert 'restarted (new incarnation)' in nodes.log('sim')
+    assert codes['host0'] == 0 and codes['guidance'] == 0 and codes['host1#1'] == 0, codes
+
+
+def test_guidance_killed_mid_run_agents_fly_their_paths_then_a_new_one_replans(
+        ros_env, tmp_path):
+    """kill -9 of guidance with guidance_sync: the hosts see its liveliness lost and fly the
+    last paths (no step waits for it); a new guidance joins, continues the paths revision from
+    the hosts' announcements, takes the latched flight plans and replans; the hosts wait for it
+    again. No deadline miss, every aircraft arrives.
+    """
+    from uam_tools.recording import read_decoded
+    path = long_scenario(tmp_path)
+    nodes = Nodes(ros_env, tmp_path / 'run', path, hosts=2, record=True,
+                  sim={'progress_period_s': 0.05})
+    try:
+        nodes.start_all()
+        wait_for_step(nodes, 100)
+        nodes.latest('guidance').kill()
+        assert nodes.latest('guidance').wait(timeout=10) == -signal.SIGKILL
+        assert nodes.wait_for_log('host0', 'guidance is gone', 20)
+        gone_at = wait_for_step(nodes, 0)
+        nodes.start('guidance')
+        assert nodes.wait_for_log('guidance', 'continuing from paths revision', 120), \
+            nodes.log('guidance')[-3000:]
+        status = nodes.wait_sim(600)
+    finally:
+        codes = nodes.stop()
+    assert status == 0, nodes.log('sim')[-4000:]
+    summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
+    assert summary['deadline_misses'] == 0
+    assert summary['trips_completed'] == summary['flights_scheduled'] > 100
+    assert summary['participant_restarts'] == {'guidance': 1}
+    assert 'guidance is back' in nodes.log('host0') and 'guidance is back' in nodes.log('host1')
+    paths = [(msg.revision, msg.valid_from_step) for _t, _l, msg in
+             read_decoded(tmp_path / 'run' / 'run.mcap', topics=['/uam/paths'])]
+    revisions = [r for r, _s in paths]
+    assert revisions == sorted(set(revisions)), revisions      # continued, never reused
+    after = [s for _r, s in paths if s > gone_at]
+    assert after, 'the new guidance never replanned'
+    assert codes['host0'] == 0 and codes['host1'] == 0 and codes['guidance#1'] == 0, codes

@@ -99,6 +99,7 @@ class AgentGroup(Node):
         self.pending = None             # the traffic waiting to be computed (the latest only)
         self.answered = None            # (step, VelocityCommands) computed last
         self.steps_done = 0
+        self.joining = False            # the first step we compute is not the run's first
         self.guidance_alive = False     # guidance's status publisher alive (liveliness)
         self.guidance_seen = False
         self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
@@ -216,6 +217,7 @@ class AgentGroup(Node):
         self.try_process()
 
     def on_traffic(self, msg):
+        first = self.sequence.step is None
         try:
             traffic = validation.check_traffic(msg, self.limits)
             kind = self.sequence.admit(traffic, time.monotonic())
@@ -227,6 +229,8 @@ class AgentGroup(Node):
             if self.answered is not None and self.answered[0] == traffic.step:
                 self._publish(self.answered[1])
             return
+        if first and traffic.step > 0:
+            self.joining = True         # started (or restarted) in the middle of a run
         self.pending = traffic          # a newer step makes an older pending one moot
         self.try_process()
 
@@ -254,7 +258,31 @@ class AgentGroup(Node):
         self.pending = None
         self.compute(traffic, own_ids)
 
+    def fast_forward(self, traffic, own_ids):
+        """Joining a run: each aircraft's path (from the latched /uam/paths, or its direct
+        route) starts where the aircraft is now, at the leg nearest to its position, instead of
+        at the waypoint where it was planned.
+        """
+        moved = 0
+        rows = {int(i): r for r, i in enumerate(traffic.ids.tolist())}
+        for aircraft_id in own_ids.tolist():
+            if not self.agents.has(aircraft_id):
+                continue
+            path = self.agents.path(aircraft_id)
+            leg = _nearest_leg(path, traffic.positions[rows[aircraft_id]])
+            if leg > 1:
+                self.agents.set_path(aircraft_id, path[leg - 1:],
+                                     self.agents.revision(aircraft_id))
+                moved += 1
+        self.get_logger().warning(
+            f'joining the run at step {traffic.step}: {len(own_ids)} aircraft, '
+            f'{sum(self.agents.has(int(i)) for i in own_ids)} with paths of revision '
+            f'{self.paths_revision} ({moved} fast-forwarded), the others on their direct routes')
+
     def compute(self, traffic, own_ids):
+        if self.joining:
+            self.joining = False
+            self.fast_forward(traffic, own_ids)
         present = {int(i) for i in own_ids}
         for aircraft_id in self.flying - present:    # arrived: it left the traffic
             if self.agents.has(aircraft_id):
@@ -286,6 +314,17 @@ class AgentGroup(Node):
     def _publish(self, msg):
         if len(msg.aircraft_ids):       # a step without own aircraft needs no answer
             self.publisher.publish(msg)
+
+
+def _nearest_leg(path, position):
+    """Index i >= 1 of the leg (w_{i-1}, w_i) of a (m, 3) path nearest to a position [m]."""
+    start, end = path[:-1], path[1:]
+    offset = end - start
+    length2 = np.maximum(np.einsum('ij,ij->i', offset, offset), 1e-12)
+    t = np.clip(np.einsum('ij,ij->i', position - start, offset) / length2, 0.0, 1.0)
+    nearest = start + t[:, None] * offset
+    gap = np.einsum('ij,ij->i', nearest - position, nearest - position)
+    return int(np.argmin(gap)) + 1
 
 
 PARAMETERS = {

@@ -252,9 +252,10 @@ class SimNode(Node):
         self.unverified[str(msg.node)] = (msg, previous[1] if previous else time.monotonic())
         self.verify_participants()
 
-    def verify_participants(self):
+    def verify_participants(self, final=False):
         """Take the announcements whose node the ROS graph shows; refuse those whose node has
-        not appeared within PARTICIPANT_GRACE_S (someone announcing in another node's name).
+        not appeared within PARTICIPANT_GRACE_S, or by the end of the run (``final``):
+        someone announcing in another node's name.
         """
         if not self.unverified:
             return
@@ -264,7 +265,7 @@ class SimNode(Node):
             if node in nodes:
                 del self.unverified[node]
                 self.take_participant(msg)
-            elif now - first_seen > PARTICIPANT_GRACE_S:
+            elif final or now - first_seen > PARTICIPANT_GRACE_S:
                 del self.unverified[node]
                 self.reporter.reject(contract.PARTICIPANTS.name, validation.Rejected(
                     validation.UNKNOWN_SENDER, f'{node} announced itself but is no node of the '
@@ -633,6 +634,7 @@ class SimNode(Node):
     def write_summary(self):
         self.state = DONE
         self.tick_timer.cancel()
+        self.verify_participants(final=True)
         summary = self.sim.summary(wall_s=self.wall_s)
         latencies = np.array(self.step_latencies_ms)
         rows = self.rejections()
