@@ -457,6 +457,11 @@ def main(args=None):
     except SystemExit as exc:
         print(exc, file=sys.stderr)
         status = 2
+    except Exception:
+        # A signal that shuts the context down while a callback publishes surfaces as RCLError
+        # ('publisher's context is invalid'): that is a shutdown too; anything else is a bug.
+        if host is None or host.context.ok():
+            raise
     finally:
         if host is not None:
             for group in host.groups.values():

@@ -683,8 +683,16 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
-        print(f'sim_node: {exc}', file=sys.stderr)
-        status = 2
+        if node is not None and not node.context.ok():
+            pass                        # a callback's publish hit the shutdown: see below
+        else:
+            print(f'sim_node: {exc}', file=sys.stderr)
+            status = 2
+    except Exception:
+        # A signal that shuts the context down while a callback publishes surfaces as RCLError
+        # ('publisher's context is invalid'): that is a shutdown too; anything else is a bug.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()
