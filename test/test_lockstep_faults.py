@@ -58,7 +58,7 @@ def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path)
     acknowledgements and commands and delays the others by up to 200 ms: lock-step recovers
     every loss (re-sent steps, answered from the hosts' and guidance's caches).
     """
-    nodes = Nodes(ros_env, tmp_path, SCENARIO, hosts=2,
+    nodes = Nodes(ros_env, tmp_path, SCENARIO, hosts=2, record=True,
                   sim={'command_relays': '/relay', 'resend_period_s': 0.2})
     remap = ['-r', '/uam/traffic:=/relay/traffic', '-r', '/uam/commands:=/relay/commands',
              '-r', '/uam/guidance_status:=/relay/guidance_status']
@@ -78,6 +78,14 @@ def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path)
     assert summary['deadline_misses'] == 0
     assert_equals_batch(tmp_path)
     assert all(code == 0 for code in codes.values()), codes
+    # The recording holds the re-sent steps and the repeated answers; the report takes each
+    # step once and gives the simulator's figures.
+    from uam_tools import report
+    recorded, _series, _scenario = report.metrics_from_recording(tmp_path / 'run.mcap')
+    assert recorded['traffic_messages'] == summary['steps'] + 1
+    for key in ('average_min_separation_m', 'average_travel_speed_mps', 'trips_completed',
+                'energy_per_trip_kwh', 'los_events', 'excluded_agent_steps'):
+        assert recorded[key] == pytest.approx(summary[key], rel=1e-9), key
 
 
 def _launch(env, out_dir, *args, timeout_s=300):

@@ -111,8 +111,9 @@ def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):
         assert counts.get(topic, 0) > 0, topic
     import json
     summary = json.loads((out / 'summary.json').read_text())
-    # one traffic message per step, plus the state after the last step
-    assert counts['/uam/traffic'] == summary['steps'] + 1
+    # one traffic message per step (and per re-send of a late step), plus the state after the
+    # last step
+    assert counts['/uam/traffic'] == summary['steps'] + 1 + summary['traffic_resends']
     assert counts['/clock'] == summary['steps'] + 1
 
 

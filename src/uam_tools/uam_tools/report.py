@@ -48,17 +48,23 @@ def metrics_from_recording(path):
     scenario = None
     traffic = []
     excluded_per_step = {}
+    answered = set()
     first_wall = last_wall = None
     for topic, log_time_ns, msg in read_decoded(path, topics=['/uam/scenario', '/uam/traffic',
                                                               '/uam/commands']):
         if topic == '/uam/scenario' and scenario is None:
             scenario = scenario_from_dict(yaml.safe_load(msg.data), source=f'{path}:/uam/scenario')
         elif topic == '/uam/traffic':
+            if any(t.step == msg.step for t in traffic[-3:]):
+                continue        # lock-step sent this step again (its commands were late)
             traffic.append(traffic_from_msg(msg))
             first_wall = log_time_ns if first_wall is None else first_wall
             last_wall = log_time_ns
         elif topic == '/uam/commands':
             step, _ids, _v, excluded = commands_from_msg(msg)
+            if (step, msg.sender) in answered:
+                continue        # a host answering a re-sent step again, from its cache
+            answered.add((step, msg.sender))
             excluded_per_step[step] = excluded_per_step.get(step, 0) + len(excluded)
     if scenario is None:
         raise ReportError(f'{path}: no /uam/scenario message: was the simulator recorded?')
