@@ -186,6 +186,9 @@ def test_malformed_messages_of_every_kind_into_a_real_run(ros_env, tmp_path):
         assert any(t == topic and (reason is None or r == reason) for t, r in counted), \
             (name, sorted(counted))
     nodes = {row['node'] for row in summary['rejected_messages']}
+    print(f'injected {len(injector.sent)} messages of {len({n for n, _t, _r in injector.sent})} '
+          f'kinds; {summary["rejected_total"]} rejections counted by {len(nodes)} nodes',
+          file=sys.stderr)
     assert {'/uam/sim', '/uam/guidance', '/avoidance_host_0', '/avoidance_host_1'} <= nodes
     assert not [a for _n, a in injector.answers
                 if getattr(a, 'success', getattr(a, 'accepted', False))]

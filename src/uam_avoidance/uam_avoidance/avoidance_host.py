@@ -12,8 +12,17 @@ every aircraft its own Node ``/uam/aircraft/a<id>`` with its own subscriptions a
 
 Lock-step: the commands for traffic step k are computed once step k's traffic is here, every
 hosted aircraft has a path or a flight plan, and - with ``guidance_sync`` - guidance has
-acknowledged step k (``/uam/guidance_status``) and its paths of that revision have arrived. That
-reproduces the batch runner's order (replan at step k applies to step k's commands).
+acknowledged step k (``/uam/guidance_status``) and its paths and airspace status of that
+acknowledgement have arrived. That reproduces the batch runner's order (replan at step k applies
+to step k's commands). When guidance's liveliness is lost the agents fly their last paths until
+it is back. A step that comes again (the simulator re-sends late steps) is answered with the
+commands computed for it; a newer step replaces an older one still waiting.
+
+Every message is checked (``uam_common.validation``) before it touches an agent; rejected ones
+are counted on /diagnostics. The host announces itself on /uam/participants (its index, the
+host count, the node names its commands come from) once its kernels are compiled and its
+subscriptions see the simulator; a host started in the middle of a run (a restart) takes the
+latched flight plans and paths and fast-forwards each path to the leg nearest the aircraft.
 """
 
 import sys
