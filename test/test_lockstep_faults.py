@@ -219,7 +219,7 @@ def wait_for_step(nodes, step, timeout_s=120):
 
 
 def test_a_host_killed_mid_run_is_replaced_and_rejoins(ros_env, tmp_path):
-    """kill -9 of avoidance host 1; a new host 1 started in its place gets the current step
+    """Kill -9 of avoidance host 1; a new host 1 started in its place gets the current step
     again (re-sent), rebuilds its agents from the latched flight plans and paths, and the run
     completes with every aircraft arrived and a bounded number of missed steps.
     """
@@ -251,7 +251,7 @@ def test_a_host_killed_mid_run_is_replaced_and_rejoins(ros_env, tmp_path):
 
 def test_guidance_killed_mid_run_agents_fly_their_paths_then_a_new_one_replans(
         ros_env, tmp_path):
-    """kill -9 of guidance with guidance_sync: the hosts see its liveliness lost and fly the
+    """Kill -9 of guidance with guidance_sync: the hosts see its liveliness lost and fly the
     last paths (no step waits for it); a new guidance joins, continues the paths revision from
     the hosts' announcements, takes the latched flight plans and replans; the hosts wait for it
     again. No deadline miss, every aircraft arrives.

@@ -57,5 +57,5 @@ def test_every_node_exits_0_on_the_signal_in_the_middle_of_a_run(ros_env, tmp_pa
         nodes.stop()
     for name in codes:
         assert 'Traceback' not in nodes.log(name), nodes.log(name)[-3000:]
-    assert codes == {name: 0 for name in codes}, codes
+    assert codes == dict.fromkeys(codes, 0), codes
     assert stop_s < 10.0

@@ -12,7 +12,8 @@ import pathlib
 import random
 import time
 
-from hypothesis import given, HealthCheck, settings, strategies as st
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import malformed
 import numpy as np
 import pytest
