@@ -53,12 +53,26 @@ def assert_equals_batch(run_dir, path=SCENARIO, strategy=None, duration_s=None):
     np.testing.assert_array_equal(d_pos, r_pos)          # bit for bit (float64 in memory)
 
 
+def scenario_variant(directory, duration_s, demand_end_s):
+    """The default scenario with other durations (longer: time to kill and restart a process
+    mid-run; shorter: a quicker test).
+    """
+    data = yaml.safe_load(SCENARIO.read_text())
+    data['duration_s'] = duration_s
+    for stream in data['demand']['inflow']:
+        stream['end_s'] = demand_end_s
+    path = pathlib.Path(directory) / f'default-{duration_s:.0f}s.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
 def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path):
     """Host 0 talks to the rest only through a relay that drops 15 % of the traffic, guidance
     acknowledgements and commands and delays the others by up to 200 ms: lock-step recovers
     every loss (re-sent steps, answered from the hosts' and guidance's caches).
     """
-    nodes = Nodes(ros_env, tmp_path, SCENARIO, hosts=2, record=True,
+    path = scenario_variant(tmp_path, duration_s=150.0, demand_end_s=100.0)
+    nodes = Nodes(ros_env, tmp_path, path, hosts=2, record=True,
                   sim={'command_relays': '/relay', 'resend_period_s': 0.2})
     remap = ['-r', '/uam/traffic:=/relay/traffic', '-r', '/uam/commands:=/relay/commands',
              '-r', '/uam/guidance_status:=/relay/guidance_status']
@@ -74,9 +88,12 @@ def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path)
     dropped = int(relay_log.rsplit('dropped ', 1)[1].split(',')[0])
     assert dropped >= 20, relay_log[-500:]
     summary = json.loads((tmp_path / 'summary.json').read_text())
+    print(f'{relay_log.strip().splitlines()[-1]}; {summary["traffic_resends"]} steps sent again, '
+          f'{summary["duplicate_commands"]} duplicate answers, {summary["rejected_total"]} '
+          f'rejected', file=sys.stderr)
     assert summary['traffic_resends'] >= 10
     assert summary['deadline_misses'] == 0
-    assert_equals_batch(tmp_path)
+    assert_equals_batch(tmp_path, path=path)
     assert all(code == 0 for code in codes.values()), codes
     # The recording holds the re-sent steps and the repeated answers; the report takes each
     # step once and gives the simulator's figures.
@@ -195,17 +212,6 @@ def test_malformed_messages_of_every_kind_into_a_real_run(ros_env, tmp_path):
     assert 'Traceback' not in output
 
 
-def long_scenario(directory, duration_s=900.0, demand_end_s=700.0):
-    """The default scenario, flying for longer (time to kill and restart a process mid-run)."""
-    data = yaml.safe_load(SCENARIO.read_text())
-    data['duration_s'] = duration_s
-    for stream in data['demand']['inflow']:
-        stream['end_s'] = demand_end_s
-    path = pathlib.Path(directory) / 'long.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
-
-
 def wait_for_step(nodes, step, timeout_s=120):
     """Wait until the simulator's progress lines pass ``step``."""
     import re
@@ -223,7 +229,7 @@ def test_a_host_killed_mid_run_is_replaced_and_rejoins(ros_env, tmp_path):
     again (re-sent), rebuilds its agents from the latched flight plans and paths, and the run
     completes with every aircraft arrived and a bounded number of missed steps.
     """
-    path = long_scenario(tmp_path)
+    path = scenario_variant(tmp_path, duration_s=600.0, demand_end_s=300.0)
     nodes = Nodes(ros_env, tmp_path / 'run', path, hosts=2,
                   sim={'command_deadline_s': 2.0, 'progress_period_s': 0.05})
     try:
@@ -239,7 +245,7 @@ def test_a_host_killed_mid_run_is_replaced_and_rejoins(ros_env, tmp_path):
     assert status == 0, nodes.log('sim')[-4000:]
     summary = json.loads((tmp_path / 'run' / 'summary.json').read_text())
     assert summary['participant_restarts'] == {'avoidance host': 1}
-    assert summary['trips_completed'] == summary['flights_scheduled'] > 100
+    assert summary['trips_completed'] == summary['flights_scheduled'] > 50
     assert 0 < summary['steps_at_deadline'] <= 10, summary['steps_at_deadline']
     rejoined = nodes.log('host1')
     assert 'joining the run at step' in rejoined
@@ -257,7 +263,7 @@ def test_guidance_killed_mid_run_agents_fly_their_paths_then_a_new_one_replans(
     again. No deadline miss, every aircraft arrives.
     """
     from uam_tools.recording import read_decoded
-    path = long_scenario(tmp_path)
+    path = scenario_variant(tmp_path, duration_s=900.0, demand_end_s=700.0)
     nodes = Nodes(ros_env, tmp_path / 'run', path, hosts=2, record=True,
                   sim={'progress_period_s': 0.05})
     try:
