@@ -238,9 +238,12 @@ def check_traffic(msg, limits: Limits) -> TrafficArrays:
         raise Rejected(UNKNOWN_ID, f'region id {bad} outside -1..{limits.n_regions - 1}')
     arrived = traffic.arrived_ids if traffic.arrived_ids is not None else np.zeros(0, np.int64)
     _unique(arrived, 'arrived_ids')
-    if len(np.intersect1d(arrived, traffic.ids)):
-        raise Rejected(CONFLICT, f'aircraft {np.intersect1d(arrived, traffic.ids)[:5].tolist()} '
-                                 'both active and arrived')
+    if len(arrived) and len(traffic.ids):
+        # ids are ascending: membership by binary search (cheap for 1000s of aircraft)
+        slot = np.minimum(np.searchsorted(traffic.ids, arrived), len(traffic.ids) - 1)
+        both = arrived[traffic.ids[slot] == arrived]
+        if len(both):
+            raise Rejected(CONFLICT, f'aircraft {both[:5].tolist()} both active and arrived')
     if traffic.arrived_positions is not None:
         limits.check_positions(traffic.arrived_positions, 'arrived_positions')
     return traffic
