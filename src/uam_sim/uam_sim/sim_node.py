@@ -68,7 +68,6 @@ from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
 from uam_sim.stepping import (
     Announcement,
     Integrate,
-    LOCKSTEP,
     MODES,
     Readiness,
     Resend,
@@ -137,7 +136,6 @@ class SimNode(Node):
         self.sim = Simulation(scenario, seed=None if self.p['seed'] < 0 else self.p['seed'],
                               strategy=self.p['strategy'] or None)
         self.scenario = self.sim.scenario
-        self.lockstep = self.p['mode'] == LOCKSTEP
         self.scheduler = StepScheduler(
             self.p['mode'], command_deadline_s=float(self.p['command_deadline_s']),
             resend_period_s=float(self.p['resend_period_s']),
@@ -618,8 +616,6 @@ class SimNode(Node):
     def complete(self):
         """The last step is integrated: publish the final state, then drain and summarise."""
         self.state = FINISHING
-        self.tick_timer.cancel()
-        self.tick_timer = self.create_timer(TICK_S, self.on_tick, clock=self.steady)
         final = self.sim.traffic()      # the state after the last step, for reports
         self.scheduler.finish(final.step)
         self.clock_pub.publish(Clock(clock=time_msg(final.time_s)))
