@@ -12,8 +12,17 @@ every aircraft its own Node ``/uam/aircraft/a<id>`` with its own subscriptions a
 
 Lock-step: the commands for traffic step k are computed once step k's traffic is here, every
 hosted aircraft has a path or a flight plan, and - with ``guidance_sync`` - guidance has
-acknowledged step k (``/uam/guidance_status``) and its paths of that revision have arrived. That
-reproduces the batch runner's order (replan at step k applies to step k's commands).
+acknowledged step k (``/uam/guidance_status``) and its paths and airspace status of that
+acknowledgement have arrived. That reproduces the batch runner's order (replan at step k applies
+to step k's commands). When guidance's liveliness is lost the agents fly their last paths until
+it is back. A step that comes again (the simulator re-sends late steps) is answered with the
+commands computed for it; a newer step replaces an older one still waiting.
+
+Every message is checked (``uam_common.validation``) before it touches an agent; rejected ones
+are counted on /diagnostics. The host announces itself on /uam/participants (its index, the
+host count, the node names its commands come from) once its kernels are compiled and its
+subscriptions see the simulator; a host started in the middle of a run (a restart) takes the
+latched flight plans and paths and fast-forwards each path to the leg nearest the aircraft.
 """
 
 import sys
@@ -99,6 +108,7 @@ class AgentGroup(Node):
         self.pending = None             # the traffic waiting to be computed (the latest only)
         self.answered = None            # (step, VelocityCommands) computed last
         self.steps_done = 0
+        self.joining = False            # the first step we compute is not the run's first
         self.guidance_alive = False     # guidance's status publisher alive (liveliness)
         self.guidance_seen = False
         self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
@@ -216,6 +226,7 @@ class AgentGroup(Node):
         self.try_process()
 
     def on_traffic(self, msg):
+        first = self.sequence.step is None
         try:
             traffic = validation.check_traffic(msg, self.limits)
             kind = self.sequence.admit(traffic, time.monotonic())
@@ -227,6 +238,8 @@ class AgentGroup(Node):
             if self.answered is not None and self.answered[0] == traffic.step:
                 self._publish(self.answered[1])
             return
+        if first and traffic.step > 0:
+            self.joining = True         # started (or restarted) in the middle of a run
         self.pending = traffic          # a newer step makes an older pending one moot
         self.try_process()
 
@@ -254,7 +267,31 @@ class AgentGroup(Node):
         self.pending = None
         self.compute(traffic, own_ids)
 
+    def fast_forward(self, traffic, own_ids):
+        """Joining a run: each aircraft's path (from the latched /uam/paths, or its direct
+        route) starts where the aircraft is now, at the leg nearest to its position, instead of
+        at the waypoint where it was planned.
+        """
+        moved = 0
+        rows = {int(i): r for r, i in enumerate(traffic.ids.tolist())}
+        for aircraft_id in own_ids.tolist():
+            if not self.agents.has(aircraft_id):
+                continue
+            path = self.agents.path(aircraft_id)
+            leg = _nearest_leg(path, traffic.positions[rows[aircraft_id]])
+            if leg > 1:
+                self.agents.set_path(aircraft_id, path[leg - 1:],
+                                     self.agents.revision(aircraft_id))
+                moved += 1
+        self.get_logger().warning(
+            f'joining the run at step {traffic.step}: {len(own_ids)} aircraft, '
+            f'{sum(self.agents.has(int(i)) for i in own_ids)} with paths of revision '
+            f'{self.paths_revision} ({moved} fast-forwarded), the others on their direct routes')
+
     def compute(self, traffic, own_ids):
+        if self.joining:
+            self.joining = False
+            self.fast_forward(traffic, own_ids)
         present = {int(i) for i in own_ids}
         for aircraft_id in self.flying - present:    # arrived: it left the traffic
             if self.agents.has(aircraft_id):
@@ -286,6 +323,17 @@ class AgentGroup(Node):
     def _publish(self, msg):
         if len(msg.aircraft_ids):       # a step without own aircraft needs no answer
             self.publisher.publish(msg)
+
+
+def _nearest_leg(path, position):
+    """Index i >= 1 of the leg (w_{i-1}, w_i) of a (m, 3) path nearest to a position [m]."""
+    start, end = path[:-1], path[1:]
+    offset = end - start
+    length2 = np.maximum(np.einsum('ij,ij->i', offset, offset), 1e-12)
+    t = np.clip(np.einsum('ij,ij->i', position - start, offset) / length2, 0.0, 1.0)
+    nearest = start + t[:, None] * offset
+    gap = np.einsum('ij,ij->i', nearest - position, nearest - position)
+    return int(np.argmin(gap)) + 1
 
 
 PARAMETERS = {
@@ -418,6 +466,11 @@ def main(args=None):
     except SystemExit as exc:
         print(exc, file=sys.stderr)
         status = 2
+    except Exception:
+        # A signal that shuts the context down while a callback publishes surfaces as RCLError
+        # ('publisher's context is invalid'): that is a shutdown too; anything else is a bug.
+        if host is None or host.context.ok():
+            raise
     finally:
         if host is not None:
             for group in host.groups.values():

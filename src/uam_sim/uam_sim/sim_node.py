@@ -68,7 +68,6 @@ from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
 from uam_sim.stepping import (
     Announcement,
     Integrate,
-    LOCKSTEP,
     MODES,
     Readiness,
     Resend,
@@ -137,7 +136,6 @@ class SimNode(Node):
         self.sim = Simulation(scenario, seed=None if self.p['seed'] < 0 else self.p['seed'],
                               strategy=self.p['strategy'] or None)
         self.scenario = self.sim.scenario
-        self.lockstep = self.p['mode'] == LOCKSTEP
         self.scheduler = StepScheduler(
             self.p['mode'], command_deadline_s=float(self.p['command_deadline_s']),
             resend_period_s=float(self.p['resend_period_s']),
@@ -252,9 +250,10 @@ class SimNode(Node):
         self.unverified[str(msg.node)] = (msg, previous[1] if previous else time.monotonic())
         self.verify_participants()
 
-    def verify_participants(self):
+    def verify_participants(self, final=False):
         """Take the announcements whose node the ROS graph shows; refuse those whose node has
-        not appeared within PARTICIPANT_GRACE_S (someone announcing in another node's name).
+        not appeared within PARTICIPANT_GRACE_S, or by the end of the run (``final``):
+        someone announcing in another node's name.
         """
         if not self.unverified:
             return
@@ -264,7 +263,7 @@ class SimNode(Node):
             if node in nodes:
                 del self.unverified[node]
                 self.take_participant(msg)
-            elif now - first_seen > PARTICIPANT_GRACE_S:
+            elif final or now - first_seen > PARTICIPANT_GRACE_S:
                 del self.unverified[node]
                 self.reporter.reject(contract.PARTICIPANTS.name, validation.Rejected(
                     validation.UNKNOWN_SENDER, f'{node} announced itself but is no node of the '
@@ -617,8 +616,6 @@ class SimNode(Node):
     def complete(self):
         """The last step is integrated: publish the final state, then drain and summarise."""
         self.state = FINISHING
-        self.tick_timer.cancel()
-        self.tick_timer = self.create_timer(TICK_S, self.on_tick, clock=self.steady)
         final = self.sim.traffic()      # the state after the last step, for reports
         self.scheduler.finish(final.step)
         self.clock_pub.publish(Clock(clock=time_msg(final.time_s)))
@@ -633,6 +630,7 @@ class SimNode(Node):
     def write_summary(self):
         self.state = DONE
         self.tick_timer.cancel()
+        self.verify_participants(final=True)
         summary = self.sim.summary(wall_s=self.wall_s)
         latencies = np.array(self.step_latencies_ms)
         rows = self.rejections()
@@ -681,8 +679,16 @@ def main(args=None):
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
-        print(f'sim_node: {exc}', file=sys.stderr)
-        status = 2
+        if node is not None and not node.context.ok():
+            pass                        # a callback's publish hit the shutdown: see below
+        else:
+            print(f'sim_node: {exc}', file=sys.stderr)
+            status = 2
+    except Exception:
+        # A signal that shuts the context down while a callback publishes surfaces as RCLError
+        # ('publisher's context is invalid'): that is a shutdown too; anything else is a bug.
+        if node is None or node.context.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

@@ -80,6 +80,7 @@ def metrics_from_recording(path):
     traffic = {}
     excluded_per_step = {}
     path_methods = []
+    answered = set()
     first_wall = last_wall = None
     for topic, log_time_ns, msg in read_decoded(
             path, topics=['/uam/scenario', '/uam/traffic', '/uam/commands', '/uam/paths'],
@@ -95,6 +96,9 @@ def metrics_from_recording(path):
             last_wall = log_time_ns
         elif topic == '/uam/commands':
             step, _ids, _v, excluded = commands_from_msg(msg)
+            if (step, msg.sender) in answered:
+                continue        # a host answering a re-sent step again, from its cache
+            answered.add((step, msg.sender))
             excluded_per_step[step] = excluded_per_step.get(step, 0) + len(excluded)
     if scenario is None:
         raise ReportError(f'{path}: no /uam/scenario message: was the simulator recorded?')
