@@ -277,8 +277,9 @@ def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
     from uam_tools.recording import read_decoded
     domain = int(ros_env['ROS_DOMAIN_ID'])
     with traffic_steps(domain) as steps:
-        # Long enough for guidance to be back well before the end (the run goes on without it).
-        launcher = start(ros_env, tmp_path, '--timeout', '200', '--duration', '600',
+        # Long enough for guidance to be back well before the end (the run goes on without it),
+        # even when this watcher lags behind the simulator.
+        launcher = start(ros_env, tmp_path, '--timeout', '300',
                          scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
         wait_step(steps, 30, output)
@@ -291,7 +292,7 @@ def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
     assert outage['process'] == 'guidance' and outage['new_pid']
     assert outage['back_after_s'] is not None and outage['back_after_s'] < 30.0, outage
     summary = json.loads((tmp_path / 'summary.json').read_text())
-    assert summary['steps'] == 600 and summary['trips_completed'] > 20, summary
+    assert summary['trips_completed'] == summary['flights_scheduled'], summary
     assert summary['steps_at_deadline'] <= 2, summary
     paths = [(t, msg.revision) for _topic, t, msg in read_decoded(tmp_path,
                                                                  topics=['/uam/paths'])]
