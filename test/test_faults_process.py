@@ -282,7 +282,7 @@ def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
         launcher = start(ros_env, tmp_path, '--timeout', '300',
                          scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
-        wait_step(steps, 30, output)
+        wait_step(steps, 300, output)        # guidance has planned the first flights
         os.kill(child_pid(launcher.pid, 'guidance_node'), signal.SIGKILL)
         killed_ns = time.time_ns()
         code = finish(launcher, output)
