@@ -268,7 +268,8 @@ def main(argv=None):
     if args.hosts < 1:
         print('uam run: --hosts must be at least 1', file=sys.stderr)
         return 2
-    process_names = ['recorder', 'guidance'] + [f'avoid{i}' for i in range(args.hosts)] + ['sim']
+    process_names = (['recorder', 'guidance'] + [f'avoid{i}' for i in range(args.hosts)]
+                     + ['sim', 'live_view'])
     try:
         policies = restart_policies(args.restart, args.hosts)
         prefixes = parse_prefixes(args.prefix, process_names)
