@@ -11,6 +11,7 @@
     affected_by_new_flights: false
     keep_tube_commitments: true
     asynchronous_replans: false
+    aircraft_max_speed_mps: 20.0
     airspace.rings: 2
     airspace.region_radius_m: 250.0
     airspace.layer_z_m:
@@ -30,7 +31,9 @@
     mode: lockstep
     rate: 1.0
     command_deadline_s: 10.0
-    wait_for_subscribers: 3
+    host_count: 1
+    expect_guidance: true
+    expect_recorder: false
     plan_lookahead_s: 30.0
     closures_via_service: false
     output_dir: runs/ros2-run

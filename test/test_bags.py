@@ -321,7 +321,9 @@ def test_recorder_killed_in_a_lockstep_run_leaves_a_bag_that_uam_report_reads(ro
 
     The recorder is killed after 4 s of it; every reader reads the split, unfinished bag.
     """
-    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml', '--max-bag-duration', '1')
+    # Without a restart: the bag stays unfinished (test_faults_process restarts it).
+    launcher = run_uam(ros_env, tmp_path, 'plus_2d.yaml', '--max-bag-duration', '1',
+                       '--restart', 'recorder=never')
     # Read its output all along: a full pipe would stall the launcher's log pumps and with them
     # every process it started (the recorder too).
     lines = []

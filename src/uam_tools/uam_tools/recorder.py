@@ -48,6 +48,7 @@ import yaml
 # stall the recorder while a lock-step simulator runs ahead (and its keep-last history drops).
 from uam_common import contract
 from uam_common.airspace import Airspace
+from uam_common.participants import Announcer, ROLE_RECORDER
 from uam_sim.scenario import scenario_from_dict, ScenarioError
 from uam_tools.bag_writer import BagTopic, BagWriter, FLUSH_PERIOD_S
 from uam_tools.recording import RecordingError
@@ -217,6 +218,10 @@ class Recorder(Node):
                 recording_qos(topic.qos), raw=True)
         # Flush an idle open chunk on time even when no message arrives.
         self.flush_timer = self.create_timer(min(flush_period_s / 2, 0.5), self.bag.poll)
+        # Announce the recorder so that a lock-step simulator waits for it before step 0.
+        self.announcer = Announcer(self, ROLE_RECORDER)
+        self.announcer.announce(ready=True,
+                                traffic_subscriptions=int(contract.TRAFFIC.name in topic_names))
         self.progress_timer = None
         if progress_period_s > 0:
             self.progress_timer = self.create_timer(progress_period_s, self.print_progress)
