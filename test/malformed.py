@@ -154,8 +154,7 @@ def status_far_future(rng, ctx):
 
 
 def status_absurd_revision(rng, ctx):
-    return GuidanceStatus(step=rng.randrange(10**9, 2 * 10**9),
-                          revision=rng.randrange(10**8, 10**9))
+    return GuidanceStatus(step=rng.randrange(1, 50), revision=rng.randrange(10**8, 10**9))
 
 
 def airspace_other_geometry(rng, ctx):

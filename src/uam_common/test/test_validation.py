@@ -268,7 +268,7 @@ def test_a_path_of_a_user_guidance_with_a_non_region_waypoint_passes():
 
 
 @SETTINGS
-@given(st.integers(0, 10_000), st.integers(0, 10_000), st.integers(0, 100),
+@given(st.integers(0, 10_000), st.integers(0, 10_000), st.integers(0, 20_000),
        st.floats(0, 100))
 def test_guidance_status_steps_and_revisions(traffic_step, step, revision, gap_s):
     msg = GuidanceStatus(step=step, revision=revision)
@@ -278,7 +278,7 @@ def test_guidance_status_steps_and_revisions(traffic_step, step, revision, gap_s
     except v.Rejected as rejection:
         allowed = v.MAX_STEP_GAP + v.MAX_STEPS_PER_WALL_S * gap_s
         assert (step < traffic_step - v.MAX_STEP_GAP or step - traffic_step > allowed
-                or revision > 50 + v.MAX_REVISION_GAP), rejection
+                or revision > max(50, step + 2) + v.MAX_REVISION_GAP), rejection
         return
     assert useful == (step >= traffic_step)
 
@@ -290,6 +290,7 @@ def test_guidance_status_far_future_stale_and_absurd_revisions_are_rejected():
         v.check_status_step(0, 3, 500, 3)
     with pytest.raises(v.Rejected, match=v.BAD_VALUE):
         v.check_status_step(20, 10**6, 20, 3)
+    assert v.check_status_step(400, 402, 400, 25)      # a guidance that joined at step 400
     assert v.check_status_step(19, 3, 20, 3) is False        # passed: dropped silently
     assert v.check_status_step(21, 4, 20, 3) is True
 

@@ -82,7 +82,7 @@ SPEED_TOLERANCE = 0.01          # relative: speeds up to v_max (1 + this) are pl
 OUTSIDE_MARGIN_M = 1000.0       # positions up to this far outside the airspace box are plausible
 MAX_STEP_GAP = 100              # a stream may skip this many steps (lost messages) ...
 MAX_STEPS_PER_WALL_S = 1000.0   # ... plus this many per wall second since its last message
-MAX_REVISION_GAP = 10           # a guidance ack may name at most this many revisions ahead
+MAX_REVISION_GAP = 10           # an ack's revision may exceed its bounds by at most this
 MAX_CRITICAL_ACCUMULATION = 1e6  # N_cr above this [aircraft] is not a capacity but an error
 ROLES = (0, 1, 2, 3)            # Participant.ROLE_*
 ROLE_AVOIDANCE = 2
@@ -574,10 +574,14 @@ def check_status_step(step: int, revision: int, latest_traffic_step: int | None,
 
     Raises:
         Rejected: STALE_STEP (more than MAX_STEP_GAP steps old), FUTURE_STEP (implausibly
-            far ahead), BAD_VALUE (a revision far ahead of any published).
+            far ahead), BAD_VALUE (a revision above both the highest known and step + 2, by
+            more than MAX_REVISION_GAP).
     """
-    if revision > max(latest_revision, 0) + MAX_REVISION_GAP:
-        raise Rejected(BAD_VALUE, f'revision {revision}, the latest known is {latest_revision}')
+    # Guidance replans at most once per step, and one joining a run continues above step + 1:
+    # a revision beyond both bounds is no revision guidance can have made.
+    if revision > max(latest_revision, step + 2) + MAX_REVISION_GAP:
+        raise Rejected(BAD_VALUE, f'revision {revision} at step {step}, the latest known is '
+                                  f'{latest_revision}')
     if latest_traffic_step is None:
         return True
     if step < latest_traffic_step - MAX_STEP_GAP:

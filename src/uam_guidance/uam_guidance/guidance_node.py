@@ -12,9 +12,10 @@ Trust no message: traffic, flight plans, announcements and service requests are 
 repeated traffic step is answered with the acknowledgement published for it (never handled
 twice: the manager's state would advance). Announced on /uam/participants as ready once the
 planner's kernels are compiled and the simulator's topics are matched. A guidance that starts
-in the middle of a run (a restart) continues the paths revision from the highest one the
-avoidance hosts announce, takes the flight plans from their latched topic and replans at the
-first step it handles; the simulator gives it the active scheduled closures again.
+in the middle of a run (a restart, first step k > 0) continues the paths revision above k + 1 -
+above any revision published before, since a guidance replans at most once per step - so that
+the hosts wait for its paths; it takes the flight plans from their latched topic and replans at
+the first step it handles; the simulator gives it the active scheduled closures again.
 """
 
 import collections
@@ -37,17 +38,13 @@ from uam_common.parameters import (
     airspace_parameters,
     declare_parameters,
 )
-from uam_common.participants import Announcer, ROLE_AVOIDANCE, ROLE_GUIDANCE
+from uam_common.participants import Announcer, ROLE_GUIDANCE
 from uam_common.rejections import RejectionReporter
 from uam_guidance.manager import GuidanceManager
 from uam_guidance.planner import make_planner
 from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Participant, Traffic
+from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
 from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
-
-# A guidance joining a run in the middle waits this long for the hosts' announcements (the
-# paths revision to continue from) before it handles traffic [s, wall].
-RECOVERY_WAIT_S = 1.0
 
 PARAMETERS = {
     'planner': ('fast', "planner method: 'fast' (the paper's Alg. 1-4), 'exhaustive' (exact, "
@@ -89,13 +86,12 @@ class GuidanceNode(Node):
         self.reporter = RejectionReporter(self)
         self.announcer = Announcer(self, ROLE_GUIDANCE)
         self.plans = {}            # id -> (origin, destination)
+        self.arrived = set()       # ids the flight plans report arrived
         self.known = set()         # ids handed to the manager
         self.pending = collections.deque()
         self.sequence = validation.TrafficSequence()
         self.answered = None       # (step, GuidanceStatus) of the latest handled step
-        self.host_revision = 0     # highest paths revision the hosts announced
-        self.hosts_heard = False
-        self.first_traffic_s = None
+        self.blocked_logged = time.monotonic()
         self.handled = 0
         self.last_time_s = 0.0
         self.published_revision = 0
@@ -111,8 +107,6 @@ class GuidanceNode(Node):
             contract.FLIGHT_PLANS.subscription_qos)
         self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
                                                     self.on_traffic, contract.TRAFFIC.qos)
-        self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
-                                 contract.PARTICIPANTS.subscription_qos)
         self.create_service(SetRegionClosed, '/uam/guidance/set_region_closed', self.on_closed)
         self.create_service(SetRegionCapacity, '/uam/guidance/set_region_capacity',
                             self.on_capacity)
@@ -144,18 +138,16 @@ class GuidanceNode(Node):
             self.announcer.announce(ready=True, traffic_subscriptions=1)
         if self.pending:
             self.try_process()
+        if self.pending and time.monotonic() - self.blocked_logged >= 5.0:
+            self.blocked_logged = time.monotonic()
+            traffic = self.pending[0]
+            waiting = [int(i) for i in traffic.ids if int(i) not in self.known
+                       and int(i) not in self.plans]
+            self.get_logger().warning(
+                f'step {traffic.step} waits ({len(self.pending)} pending): flight plans of '
+                f'aircraft {waiting[:5]} ({len(waiting)}) not received')
 
     # -- inputs ------------------------------------------------------------------------------
-    def on_participant(self, msg):
-        try:
-            validation.check_participant(msg)
-        except validation.Rejected as rejection:
-            self.reporter.reject(contract.PARTICIPANTS.name, rejection)
-            return
-        if int(msg.role) == ROLE_AVOIDANCE:
-            self.hosts_heard = True
-            self.host_revision = max(self.host_revision, int(msg.paths_revision))
-
     def on_plans(self, msg):
         try:
             plans = validation.check_flight_plans(msg, self.limits)
@@ -164,6 +156,7 @@ class GuidanceNode(Node):
             return
         for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
             self.plans[int(i)] = (origin, destination)
+        self.arrived.update(int(i) for i in plans.arrived_ids)
         self.try_process()
 
     def on_traffic(self, msg):
@@ -178,29 +171,34 @@ class GuidanceNode(Node):
             if self.answered is not None and self.answered[0] == traffic.step:
                 self.status_pub.publish(self.answered[1])
             return
-        if self.first_traffic_s is None:
-            self.first_traffic_s = time.monotonic()
         self.pending.append(traffic)
         self.try_process()
 
     def try_process(self):
         while self.pending:
+            if self.handled == 0:
+                # Joining (or starting): no history to keep; only the newest step matters.
+                while len(self.pending) > 1:
+                    self.pending.popleft()
             traffic = self.pending[0]
-            if self.handled == 0 and traffic.step > 0 and not self.hosts_heard and \
-                    time.monotonic() - self.first_traffic_s < RECOVERY_WAIT_S:
-                return          # joined mid-run: first learn the revision to continue from
             new = [int(i) for i in traffic.ids if int(i) not in self.known]
-            if any(i not in self.plans for i in new):
+            missing = [i for i in new if i not in self.plans]
+            if missing and len(self.pending) > 1 and all(i in self.arrived for i in missing):
+                self.pending.popleft()  # a step the run has left: its aircraft arrived since
+                continue
+            if missing:
                 return          # a flight plan is still on its way
             self.pending.popleft()
             self.handle_step(traffic, new)
 
     def handle_step(self, traffic, new):
-        if self.handled == 0 and self.host_revision > self.manager.revision:
+        if self.handled == 0 and traffic.step > 0:
+            # Joining a run: every revision published before is at most step + 1.
+            base = int(traffic.step) + 1
             self.get_logger().warning(f'joining at step {traffic.step}: continuing from paths '
-                                      f'revision {self.host_revision}')
-            self.manager.revision = self.host_revision
-            self.published_revision = self.host_revision
+                                      f'revision {base}')
+            self.manager.revision = base
+            self.published_revision = base
         self.handled += 1
         active = {int(i) for i in traffic.ids}
         gone = sorted(i for i in self.known if i not in active)

@@ -14,7 +14,7 @@ uint32 host_index               # avoidance: owns the aircraft with id % host_co
 uint32 host_count               # avoidance: hosts sharing the fleet; 0 for the other roles
 string[] command_senders        # avoidance: fully qualified names of the nodes publishing its commands
 uint32 traffic_subscriptions    # /uam/traffic subscriptions this participant holds [-]
-uint32 paths_revision           # latest /uam/paths revision it holds (a restarted guidance continues from it) [-]
+uint32 paths_revision           # latest /uam/paths revision it holds (informational) [-]
 
 uint8 ROLE_OTHER = 0
 uint8 ROLE_GUIDANCE = 1
