@@ -118,8 +118,8 @@ class AgentGroup(Node):
         self.plans_sub = self.create_subscription(
             FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
             contract.FLIGHT_PLANS.subscription_qos)
-        self.create_subscription(FlightPaths, contract.PATHS.name, self.on_paths,
-                                 contract.PATHS.subscription_qos)
+        self.paths_sub = self.create_subscription(FlightPaths, contract.PATHS.name,
+                                                  self.on_paths, contract.PATHS.subscription_qos)
         self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
                                  contract.AIRSPACE.subscription_qos)
         self.status_sub = None
@@ -148,12 +148,15 @@ class AgentGroup(Node):
         probe.commands(np.arange(2), np.arange(2), positions,
                        np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0]]))
 
-    def matched(self):
-        """Our subscriptions and publisher see the simulator (and guidance when we wait)."""
+    def matched(self, expect_paths=False):
+        """Our subscriptions and publisher see the simulator (and guidance when we wait for its
+        acknowledgements or, ``expect_paths``, for its paths).
+        """
         return (self.traffic_sub.get_publisher_count() >= 1
                 and self.plans_sub.get_publisher_count() >= 1
                 and self.publisher.get_subscription_count() >= 1
-                and (self.status_sub is None or self.status_sub.get_publisher_count() >= 1))
+                and (self.status_sub is None or self.status_sub.get_publisher_count() >= 1)
+                and (not expect_paths or self.paths_sub.get_publisher_count() >= 1))
 
     def on_plans(self, msg):
         try:
@@ -349,6 +352,8 @@ PARAMETERS = {
     'guidance_sync': (True, 'lock-step: wait for guidance to acknowledge each step '
                             '(/uam/guidance_status); false for a guidance node that does not '
                             'publish it, or for the baseline'),
+    'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
+                            'matched (its latched paths then reach the agents before step 0)'),
 }
 
 
@@ -384,6 +389,7 @@ class AvoidanceHost(Node):
         self.spin_executor = executor
         self.context_ = context
         self.sync = bool(get('guidance_sync'))
+        self.expect_paths = bool(get('expect_paths'))
         self.per_aircraft = int(get('agents_per_node')) == 1
         self.reporter = RejectionReporter(self)
         self.announcer = Announcer(self, ROLE_AVOIDANCE)
@@ -417,7 +423,7 @@ class AvoidanceHost(Node):
         """
         if self.per_aircraft and not self.plans_seen:
             return
-        if all(group.matched() for group in self.groups.values()):
+        if all(group.matched(self.expect_paths) for group in self.groups.values()):
             self.ready = True
             self.ready_timer.cancel()
             self.announce()

@@ -50,14 +50,17 @@ def node_parameters(scenario, args, run_dir, scenario_path):
     host = {'use_sim_time': True, 'dim': int(scenario.dim), 'host_count': int(args.hosts),
             'agents_per_node': int(args.agents_per_node),
             'guidance_sync': bool(args.guidance_sync),
+            'expect_paths': bool(scenario.uses_guidance or args.guidance_cmd),
             'waypoint_capture_radius_m': float(aircraft.waypoint_capture_radius_m),
             'arrival_radius_m': float(aircraft.arrival_radius_m),
             'control_gain_per_s': float(aircraft.control_gain_per_s),
             **dataclass_parameters(aircraft.orca, 'orca'), **airspace}
     lookahead_s = 30.0
-    if args.agents_per_node == 1:
+    if args.agents_per_node == 1 or args.guidance_cmd:
         # One Node per aircraft: publish every flight plan at the start so that every agent
-        # Node exists, and is announced, before step 0.
+        # Node exists, and is announced, before step 0. A user's guidance that does not take
+        # part in lock-step gets them all before step 0 too (the simulator waits for its first
+        # paths), instead of racing the steps for each new flight.
         lookahead_s = float(scenario.duration_s) + 1.0
     sim = {'scenario': scenario_path, 'mode': args.mode, 'rate': float(args.rate),
            'command_deadline_s': float(args.deadline),
