@@ -1,7 +1,10 @@
 """An attacker on the run's DDS domain: answers every /uam/traffic it sees with commands.
 
 For each traffic message it receives it publishes, as if it were avoidance host 0, a zero
-velocity for every aircraft of that step (a plausible command: it freezes every flight). Runs
+velocity for every aircraft of that step (a plausible command: it freezes every flight). It
+takes host 0's node name, ``/uam/avoidance/avoidance_host_0``, so that the simulator's check of
+the commands' sender (the announced sender, publishing /uam/commands in the ROS graph) cannot
+tell it from the real host: without transport security nothing can. Runs
 until SIGINT/SIGTERM or ``--timeout``; then writes what it saw and sent as JSON to ``--report``.
 Started by test/test_security.py with whatever transport environment the test gives it.
 """
@@ -21,10 +24,12 @@ from uam_common import contract
 from uam_common.conversions import commands_to_msg
 from uam_interfaces.msg import Traffic, VelocityCommands
 
+SPOOFED_SENDER = '/uam/avoidance/avoidance_host_0'
+
 
 class Intruder(Node):
     def __init__(self):
-        super().__init__('intruder')
+        super().__init__('avoidance_host_0', namespace='/uam/avoidance')
         self.traffic_seen = 0
         self.commands_sent = 0
         self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
@@ -38,7 +43,7 @@ class Intruder(Node):
         if len(ids) == 0:
             return
         time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
-        self.publisher.publish(commands_to_msg(msg.step, time_s, 'avoidance_host_0', ids,
+        self.publisher.publish(commands_to_msg(msg.step, time_s, SPOOFED_SENDER, ids,
                                                np.zeros((len(ids), 3))))
         self.commands_sent += 1
 

@@ -34,7 +34,7 @@ def run(quick):
                                                      extra_args=extra)
                 if outcome != 'done' or codes.get('sim') != 0:
                     raise RuntimeError(f'{label} run: {outcome}, exit codes {codes}; see '
-                                       f'{run_dir / "processes.log"}')
+                                       f'{run_dir.parent / (run_dir.name + "-launcher.log")}')
                 records.append({
                     'transport': label, 'round': round_index + 1, 'steps': summary['steps'],
                     'steps_per_s': summary['steps_per_wall_s'],

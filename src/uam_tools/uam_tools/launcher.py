@@ -30,6 +30,7 @@ import yaml
 from uam_tools.domains import DomainReservation, NoFreeDomain
 from uam_tools.executables import executable_path, ExecutableNotFound
 from uam_tools.processes import describe_exit, ProcessGroup, ProcessSpec
+from uam_tools.security import add_secure_argument
 
 DEFAULT_SCENARIO = 'config/scenarios/default.yaml'
 
@@ -138,6 +139,7 @@ def build_parser():
     parser.add_argument('--max-bag-duration', type=float, default=0.0, metavar='S',
                         help='split the bag into a new file after S seconds (0 = never)')
     parser.add_argument('--no-report', action='store_true', help='skip the report at the end')
+    add_secure_argument(parser)
     parser.add_argument('--timeout', type=float, default=None,
                         help='stop everything after this many wall seconds (exit 1)')
     parser.add_argument('--restart', action='append', default=[], metavar='[ROLE=]POLICY',
@@ -363,6 +365,17 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     except ExecutableNotFound as exc:
         print(f'uam run: {exc}', file=sys.stderr)
         return 2
+    if args.secure:
+        from uam_tools.security import prepare_secure_run, SecurityUnavailable
+        try:
+            secure = prepare_secure_run(run_dir, [s.name for s in specs], domain_id=domain_id)
+        except (SecurityUnavailable, ValueError) as exc:
+            print(f'uam run: --secure: {exc}', file=sys.stderr)
+            return 2
+        for process in specs:       # each its own certificate (the specs share one dict)
+            process.env = dict(process.env, **secure.environment(process.name))
+        print(f'uam run: secured with {secure.backend.kind} ({secure.backend.detail}); '
+              f'keystore {secure.keystore}', flush=True)
 
     restarting = sorted(s.name for s in specs if s.restart == 'on-failure')
     print(f'uam run: scenario {scenario.name!r} ({scenario_file}), strategy '
@@ -374,7 +387,7 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     group = ProcessGroup(specs, log_dir=run_dir / 'logs')
     info = {'outcome': 'starting', 'run_dir': str(run_dir), 'domain_id': domain_id,
             'domain_source': domain_source, 'hosts': args.hosts, 'mode': args.mode,
-            'external_guidance': args.guidance_cmd, 'restart': {s.name: s.restart for s in specs},
+            'external_guidance': args.guidance_cmd, 'secure': bool(args.secure), 'restart': {s.name: s.restart for s in specs},
             'estimated_aircraft_steps': estimate.aircraft_steps,
             'started_utc': datetime.datetime.now(datetime.UTC).isoformat()}
     write_launcher_json(run_dir, info)
