@@ -387,7 +387,8 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     group = ProcessGroup(specs, log_dir=run_dir / 'logs')
     info = {'outcome': 'starting', 'run_dir': str(run_dir), 'domain_id': domain_id,
             'domain_source': domain_source, 'hosts': args.hosts, 'mode': args.mode,
-            'external_guidance': args.guidance_cmd, 'secure': bool(args.secure), 'restart': {s.name: s.restart for s in specs},
+            'external_guidance': args.guidance_cmd, 'secure': bool(args.secure),
+            'restart': {s.name: s.restart for s in specs},
             'estimated_aircraft_steps': estimate.aircraft_steps,
             'started_utc': datetime.datetime.now(datetime.UTC).isoformat()}
     write_launcher_json(run_dir, info)
