@@ -245,8 +245,13 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
     assert replans, 'no replan after the closure'
     replan = replans[0]
     traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path, '/uam/traffic')}
-    at_replan = traffic[replan.valid_from_step]
-    inside_at_replan = set(at_replan.ids[at_replan.regions == 0].tolist())
+    # Guidance plans from the traffic of a step at or before valid_from_step, so an aircraft
+    # that was in R0 at any step in between may still start its route there (and leave).
+    inside_at_replan = set()
+    for step in range(handled_step, replan.valid_from_step + 1):
+        if step in traffic:
+            now = traffic[step]
+            inside_at_replan |= set(now.ids[now.regions == 0].tolist())
     for aircraft_id, (_waypoints, regions) in paths_from_msg(replan).items():
         route = regions.tolist()
         if aircraft_id in inside_at_replan:     # may only leave: R0 first, never again

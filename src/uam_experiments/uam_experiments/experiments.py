@@ -1,6 +1,6 @@
 """The paper's section-3 experiments: which runs each profile makes, running them, reading them.
 
-Seven experiments of issue 6, as run definitions over the scenario files in config/scenarios/:
+Seven experiments, as run definitions over the scenario files in config/scenarios/:
 
     motivating     1. uniform vs directional OD, 20 aircraft, 2D, ORCA only (paper sec. 1)
     intersections  2.+3. "+", "#", "*" x (2D, [450, 550] m, [400, 600] m), baseline vs guidance
