@@ -21,6 +21,7 @@ import yaml
 
 from uam_sim.scenario import (
     estimate_run_cost,
+    Limits,
     load_scenario,
     Scenario,
     scenario_from_dict,
@@ -253,9 +254,13 @@ def test_the_cost_limit_can_be_raised_by_the_scenario():
 
 
 def test_every_shipped_scenario_is_within_its_limits():
+    # load_scenario refuses a scenario beyond its limits; the default limits bound every
+    # shipped scenario (none raises them), the city included.
     for path in sorted((ROOT / 'config' / 'scenarios').glob('*.yaml')):
+        assert 'limits' not in yaml.safe_load(path.read_text()), path.name
         cost = estimate_run_cost(load_scenario(path))
-        assert 0 < cost.aircraft_steps < 1e6, (path.name, cost)
+        assert 0 < cost.aircraft_steps <= Limits().max_aircraft_steps, (path.name, cost)
+        assert 0 < cost.flights <= Limits().max_flights, (path.name, cost)
 
 
 @pytest.mark.parametrize('command', ['run', 'batch'])

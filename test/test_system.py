@@ -129,16 +129,25 @@ def test_replay_republishes_the_same_traffic(lockstep_runs, ros_env, tmp_path):
     try:
         time.sleep(2.0)
         replay = subprocess.run([executable_path('uam_tools', 'replay'), str(source), '--rate',
-                                 '20', '--topics', '/uam/traffic', '--wait-subscribers', '10'],
+                                 '20', '--topics', '/uam/traffic', '--wait-subscribers', '10',
+                                 '--start-delay', '1'],
                                 env=ros_env, capture_output=True, text=True, timeout=120)
         assert replay.returncode == 0, replay.stdout + replay.stderr
         time.sleep(1.0)
     finally:
         recorder.send_signal(2)
-        recorder.communicate(timeout=30)
+        recorder_output, _ = recorder.communicate(timeout=30)
     original = [data for _t, _ty, _l, data in read_messages(source, topics=['/uam/traffic'])]
     again = [data for _t, _ty, _l, data in read_messages(copy, topics=['/uam/traffic'])]
     assert len(original) > 100
+    if again != original:
+        from rclpy.serialization import deserialize_message
+
+        from uam_common.conversions import traffic_from_msg
+        from uam_interfaces.msg import Traffic
+        steps = [[traffic_from_msg(deserialize_message(d, Traffic)).step for d in data]
+                 for data in (original, again)]
+        assert steps[1] == steps[0], (len(original), len(again), recorder_output[-3000:])
     assert again == original
 
 
@@ -241,8 +250,11 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
     handled_step = round(time_s_of(closing[0].header.stamp) / 1.0)
     assert handled_step >= closed_at_step - 5
     paths = recorded(tmp_path, '/uam/paths')
-    replans = [m for m in paths if m.valid_from_step > handled_step]
+    # Real time plans asynchronously: the first paths after the closure may have been planned
+    # on the status before it. The ones planned on it say so.
+    replans = [m for m in paths if m.status_version >= closing[0].status_version]
     assert replans, 'no replan after the closure'
+    assert replans[0].valid_from_step > handled_step
     replan = replans[0]
     traffic = {m.step: traffic_from_msg(m) for m in recorded(tmp_path, '/uam/traffic')}
     # Guidance plans from the traffic of a step at or before valid_from_step, so an aircraft
@@ -256,7 +268,11 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
         route = regions.tolist()
         if aircraft_id in inside_at_replan:     # may only leave: R0 first, never again
             route = route[1:] if route[:1] == [0] else route
-        assert 0 not in route, f'aircraft {aircraft_id} still routed through R0: {regions}'
+        assert 0 not in route, (
+            f'aircraft {aircraft_id} still routed through R0: {regions}; planned for step '
+            f'{replan.valid_from_step} (closure handled at {handled_step}); its regions: '
+            + str({k: traffic[k].regions[traffic[k].ids == aircraft_id].tolist()
+                   for k in range(handled_step - 3, replan.valid_from_step + 4) if k in traffic}))
     entered = set()
     for step in sorted(traffic):
         if step <= replan.valid_from_step:

@@ -50,8 +50,11 @@ def _cpu_by_role(pid):
     return out
 
 
-def _sample(pid, peaks, stop):
-    """Peak VmRSS [MB] per role over the launcher's process tree."""
+def _sample(pid, peaks, stop, series=None, period_s=0.5):
+    """Peak VmRSS [MB] per role over the launcher's process tree.
+
+    With ``series`` (a list), also appends (monotonic time [s], role, pid, VmRSS [MB]) samples.
+    """
     while not stop.is_set():
         for child in _children(pid):
             try:
@@ -67,11 +70,13 @@ def _sample(pid, peaks, stop):
                 if needle.encode() in cmdline:
                     key = (role, child)
                     peaks[key] = max(peaks.get(key, 0.0), mb)
-        stop.wait(0.5)
+                    if series is not None:
+                        series.append((time.monotonic(), role, child, mb))
+        stop.wait(period_s)
 
 
 def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario_data=None,
-               cpu=None):
+               cpu=None, rss_series=None, progress=None, sample_period_s=0.5):
     """One launcher run; returns (summary.json of the sim, {role: max RSS over its processes}).
 
     The summary gets 'steady_steps_per_s': steps per second between the simulator's first and
@@ -84,6 +89,10 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario
             role]}, from the processes' CPU times when the simulator reports its progress
             (between its first report and its last one, so that start-up and the first plan do
             not count).
+        rss_series: a list that receives (time [s], role, pid, VmRSS [MB]) every
+            ``sample_period_s``.
+        progress: a list that receives (time [s], step, active aircraft, deadline misses) at
+            each progress report of the simulator.
     """
     with tempfile.TemporaryDirectory(prefix='uam-bench-') as tmp, reserved_domain() as domain_id:
         scenario = pathlib.Path(tmp) / 'scenario.yaml'
@@ -98,17 +107,22 @@ def run_system(n_aircraft, strategy, steps, hosts, mode, extra_args=(), scenario
         launcher = subprocess.Popen(command, env=env, stdout=subprocess.PIPE,
                                     stderr=subprocess.STDOUT, text=True)
         peaks, stop, marks = {}, threading.Event(), []
-        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop),
-                                   daemon=True)
+        sampler = threading.Thread(target=_sample, args=(launcher.pid, peaks, stop, rss_series,
+                                                         sample_period_s), daemon=True)
         sampler.start()
         lines = []
         for line in launcher.stdout:
             lines.append(line)
             if 'steps/s' in line and '[sim]' in line:
                 print('  ' + line.rstrip()[-110:], file=sys.stderr)
-                progress = re.search(r'step (\d+)/\d+', line)
-                if progress:
-                    marks.append((int(progress.group(1)), time.monotonic(),
+                report = re.search(r'step (\d+)/\d+ .*?(\d+) active, .*?(\d+) deadline misses',
+                                   line)
+                if report and progress is not None:
+                    progress.append((time.monotonic(), int(report.group(1)),
+                                     int(report.group(2)), int(report.group(3))))
+                progress_step = re.search(r'step (\d+)/\d+', line)
+                if progress_step:
+                    marks.append((int(progress_step.group(1)), time.monotonic(),
                                   _cpu_by_role(launcher.pid) if cpu is not None else {}))
         launcher.wait()
         stop.set()

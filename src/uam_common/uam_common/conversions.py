@@ -148,8 +148,12 @@ def flight_plans_from_msg(msg):
 
 
 def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None, plan_ms=0.0,
-                 cost_s=0.0):
-    """FlightPaths from {aircraft_id: (waypoints (m+2, 3), region_ids (m,))} and failures."""
+                 cost_s=0.0, status_version=0):
+    """FlightPaths from {aircraft_id: (waypoints (m+2, 3), region_ids (m,))} and failures.
+
+    ``status_version`` is the airspace status the plan saw (an asynchronous replan published
+    after a closure may still be planned on the status before it).
+    """
     msg = FlightPaths()
     msg.header.frame_id = FRAME_ID
     msg.header.stamp = time_msg(time_s)
@@ -158,6 +162,7 @@ def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None
     msg.method = method
     msg.plan_ms = float(plan_ms)
     msg.cost_s = float(cost_s)
+    msg.status_version = int(status_version)
     out = []
     for aircraft_id in sorted(paths):
         waypoints, region_ids = paths[aircraft_id]

@@ -234,7 +234,7 @@ class GuidanceNode(Node):
             paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
             self.paths_pub.publish(paths_to_msg(
                 traffic.time_s, self.published_revision, traffic.step, self.method, paths,
-                result.failures, result.plan_ms, result.cost_s))
+                result.failures, result.plan_ms, result.cost_s, result.status_version))
             for aircraft_id, reason in sorted(result.failures.items()):
                 self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
         status = GuidanceStatus(step=traffic.step, revision=self.published_revision,

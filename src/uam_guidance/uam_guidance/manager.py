@@ -646,6 +646,7 @@ class GuidanceManager:
                               result.pass_by_dist_m[keep])
         if result.paths:
             self.revision += 1
+        result.status_version = int(job.version)
         self.last_result = result
         self.replan_reasons = job.reasons
         self.replanned_aircraft = int(job.ids.size)

@@ -71,6 +71,8 @@ class PlanResult:
         planned_ids: (n,) the aircraft of ``paths`` in table order (None for 'direct').
         pass_by_regions: (n, M) their chosen pass-by regions, -1 padded (Alg. 3's rows).
         pass_by_dist_m: (n, M) the in-region distances of those cells [m].
+        status_version: the airspace status_version the plan saw (set by the GuidanceManager;
+            an asynchronous plan sees the status of its start).
     """
 
     paths: dict
@@ -81,6 +83,7 @@ class PlanResult:
     planned_ids: np.ndarray | None = None
     pass_by_regions: np.ndarray | None = None
     pass_by_dist_m: np.ndarray | None = None
+    status_version: int = 0
 
 
 class Planner(Protocol):

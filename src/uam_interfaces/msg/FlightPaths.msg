@@ -8,6 +8,7 @@ uint64 valid_from_step      # first traffic step these paths apply to [-]
 string method               # planner method, e.g. "fast", "exhaustive", "direct", or a user's
 float64 plan_ms             # wall time of the replan [ms]
 float64 cost_s              # estimated total cost of the joint path [s]
+uint32 status_version       # the /uam/airspace status_version the plan saw (0 = not given) [-]
 FlightPath[] paths
 uint32[] failed_ids         # aircraft that could not be planned (keep their previous path)
 string[] failure_reasons    # one reason per failed id

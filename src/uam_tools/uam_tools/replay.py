@@ -92,6 +92,10 @@ def _parser():
     return parser
 
 
+# Discovery is symmetric but not simultaneous: time for the other side to match.
+SUBSCRIBER_MATCH_GRACE_S = 0.5
+
+
 def _fail(text):
     print(f'replay: {text}', file=sys.stderr, flush=True)
     return 1
@@ -187,6 +191,10 @@ def _replay(args, info, topics, classes, ros_args):
         while (rclpy.ok() and time.monotonic() < deadline
                and any(p.get_subscription_count() == 0 for p in publishers.values())):
             time.sleep(0.05)
+        if all(p.get_subscription_count() > 0 for p in publishers.values()):
+            # The publisher has matched the subscriber; the subscriber may not have matched
+            # the publisher yet, and a volatile reader drops what arrives before that.
+            time.sleep(SUBSCRIBER_MATCH_GRACE_S)
         if args.start_delay:
             time.sleep(args.start_delay)
         print(f'replay: {args.path}: {total} messages on {len(topics)} topics, '
