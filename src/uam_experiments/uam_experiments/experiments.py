@@ -32,10 +32,10 @@ values are derived and kept in ``<out>/derived.json``, then the near-critical ru
 planner comparison.
 """
 
+import contextlib
 import copy
 from dataclasses import asdict, dataclass, field
 import json
-import multiprocessing
 import pathlib
 import sys
 import time
@@ -502,23 +502,27 @@ def estimate_s(profile: Profile, specs: list[RunSpec], out: pathlib.Path, jobs: 
 # ---------------------------------------------------------------------------------------------
 # Running
 
-def _execute(job: tuple) -> tuple[str, float, str]:
-    """Worker: one simulation run. Returns (run key, wall [s], error or '')."""
-    spec, out = job
+def _execute(spec: RunSpec) -> tuple:
+    """Worker: one simulation run -> (batch.RunResult, wall [s]); nothing written here (the
+    process that runs the sweep writes, ``_store_run``).
+    """
     from uam_sim import batch
     from uam_sim.scenario import scenario_from_dict
     started = time.perf_counter()
-    try:
-        scenario = scenario_from_dict(spec.data, source=spec.source or spec.name)
-        batch.run(scenario, out_dir=pathlib.Path(out) / 'runs' / spec.experiment,
-                  progress=False)
-    except Exception as error:   # one failed run must not stop the others; reported
-        return (_key(spec), time.perf_counter() - started, f'{type(error).__name__}: {error}')
-    wall = time.perf_counter() - started
+    scenario = scenario_from_dict(spec.data, source=spec.source or spec.name)
+    result = batch.run(scenario, out_dir=None, progress=False)
+    return result, time.perf_counter() - started
+
+
+def _store_run(spec: RunSpec, out: pathlib.Path, value: tuple) -> float:
+    """Write a finished run into its directory; returns its wall time [s]."""
+    from uam_sim import batch
+    result, wall = value
+    batch.write_run(result, pathlib.Path(out) / 'runs' / spec.experiment)
     info = {'experiment': spec.experiment, 'scenario': spec.name, 'strategy': spec.strategy,
             'seed': spec.seed, 'source': spec.source, 'wall_s': wall}
     (spec.run_dir(out) / 'reproduce_run.json').write_text(json.dumps(info, indent=2) + '\n')
-    return (_key(spec), wall, '')
+    return wall
 
 
 def _key(spec: RunSpec) -> str:
@@ -547,18 +551,21 @@ def _od_pairs(airspace, rng, n, min_distance_m, z_m):
     return o[:n], d[:n]
 
 
-def _gap_job(job: tuple) -> tuple[str, float, str]:
-    """Worker: the planner comparison at one problem size -> runs/gap/n<N>.json."""
-    n, settings, out, critical_accumulation = job
+def _gap_job(job: tuple) -> tuple:
+    """Worker: the planner comparison at one problem size -> (record, wall [s])."""
+    n, settings, critical_accumulation = job
     started = time.perf_counter()
-    try:
-        record = gap_size(n, settings, critical_accumulation)
-    except Exception as error:
-        return (f'gap/n{n}', time.perf_counter() - started, f'{type(error).__name__}: {error}')
+    record = gap_size(n, settings, critical_accumulation)
+    return record, time.perf_counter() - started
+
+
+def _store_gap(n: int, out: pathlib.Path, value: tuple) -> float:
+    """Write a planner comparison record into runs/gap/n<N>.json; returns its wall time [s]."""
+    record, wall = value
     path = gap_path(out, n)
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(record, indent=1) + '\n')
-    return (f'gap/n{n}', time.perf_counter() - started, '')
+    return wall
 
 
 def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None = None
@@ -671,21 +678,24 @@ def dependency_specs(profile: Profile, experiments) -> list[RunSpec]:
 
 
 def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPERIMENTS,
-            log=print) -> dict:
+            log=print, pool=None) -> dict:
     """Run what is not done yet, in two phases (module docstring).
 
     Args:
         profile: the profile.
         out: output directory.
-        jobs: worker processes (1 = in this process).
+        jobs: worker processes (1 = in this process); used when ``pool`` is None.
         experiments: canonical experiment names to run.
         log: progress printer (one line per finished run).
+        pool: an open ``uam_sim.sweep.executor`` (e.g. on a Dask cluster); None opens a local
+            one of ``jobs`` processes.
 
     Returns:
         {'ran': [keys], 'skipped': [keys], 'failed': {key: error}, 'wall_s': float,
         'derived': the derived values (or None)}.
     """
     from uam_experiments import derived
+    from uam_sim import sweep
     out = pathlib.Path(out)
     write_profile_marker(profile, out)
     first = run_specs(profile, [e for e in experiments if e != 'near_critical'])
@@ -696,41 +706,40 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
     failed: dict[str, str] = {}
     count = [0]
 
-    def report(result, total):
-        key, wall, error = result
-        count[0] += 1
-        if error:
-            failed[key] = error
-            log(f'[{count[0]}/{total}] FAILED {key}: {error}')
-        else:
-            ran.append(key)
-            log(f'[{count[0]}/{total}] {key} in {wall:.1f} s '
-                f'(elapsed {time.perf_counter() - started:.0f} s)')
-
-    def phase(specs, gap_jobs, pool):
-        todo: list[tuple] = [(_execute, (s, str(out))) for s in specs if not s.done(out)]
+    def phase(specs, gap_sizes, pool):
+        todo = [s for s in specs if not s.done(out)]
         skipped.extend(_key(s) for s in specs if s.done(out))
-        todo += gap_jobs
-        # Longest first keeps both workers busy to the end.
-        todo.sort(key=lambda item: -(_estimate_run_s(item[1][0], profile)
-                                     if item[0] is _execute else 1.0))
-        total = count[0] + len(todo)
-        if pool is None:
-            for fn, job in todo:
-                report(fn(job), total)
-            return
-        pending = [pool.apply_async(fn, (job,)) for fn, job in todo]
-        while pending:
-            for r in list(pending):
-                if r.ready():
-                    pending.remove(r)
-                    report(r.get(), total)
-            time.sleep(0.2)
+        # Longest first keeps every worker busy to the end.
+        todo.sort(key=lambda s: -_estimate_run_s(s, profile))
+        tasks = [sweep.Task(_key(s), _execute, s) for s in todo]
+        stores = {_key(s): (lambda value, s=s: _store_run(s, out, value)) for s in todo}
+        for n, n_cr in gap_sizes:
+            tasks.append(sweep.Task(f'gap/n{n}', _gap_job, (n, profile.gap, n_cr)))
+            stores[f'gap/n{n}'] = lambda value, n=n: _store_gap(n, out, value)
+        total = count[0] + len(tasks)
+
+        def done(outcome):        # in this process, as each run finishes
+            count[0] += 1
+            error = outcome.error
+            if not error:
+                try:
+                    wall = stores[outcome.name](outcome.value)
+                except Exception as store_error:   # one run's files; the others go on
+                    error = f'storing: {type(store_error).__name__}: {store_error}'
+            if error:
+                failed[outcome.name] = error
+                log(f'[{count[0]}/{total}] FAILED {outcome.name}: {error}')
+            else:
+                ran.append(outcome.name)
+                log(f'[{count[0]}/{total}] {outcome.name} in {wall:.1f} s '
+                    f'(elapsed {time.perf_counter() - started:.0f} s)')
+
+        sweep.map_runs(tasks, pool, on_done=done)
 
     def second_phase_jobs(values):
         specs = run_specs(profile, ('near_critical',), values) \
             if 'near_critical' in experiments else []
-        gap_jobs = []
+        gap_sizes = []
         if 'gap' in experiments:
             n_cr = (derived.gap_critical_accumulation(values)
                     if profile.gap.critical_accumulation == 'measured' else None)
@@ -738,22 +747,17 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
                 if gap_path(out, n).is_file():
                     skipped.append(f'gap/n{n}')
                 else:
-                    gap_jobs.append((_gap_job, (n, profile.gap, str(out), n_cr)))
-        return specs, gap_jobs
+                    gap_sizes.append((n, n_cr))
+        return specs, gap_sizes
 
     needs_values = 'near_critical' in experiments or 'gap' in experiments
-    pool = None
-    if jobs > 1:
-        pool = multiprocessing.get_context('spawn').Pool(jobs)
-    try:
+    with contextlib.ExitStack() as stack:
+        if pool is None:
+            pool = stack.enter_context(sweep.executor(jobs))
         phase(first, [], pool)
         values = derived.load_or_derive(out) if needs_values else None
-        second_specs, gap_jobs = second_phase_jobs(values)
-        phase(second_specs, gap_jobs, pool)
-    finally:
-        if pool is not None:
-            pool.close()
-            pool.join()
+        second_specs, gap_sizes = second_phase_jobs(values)
+        phase(second_specs, gap_sizes, pool)
     return {'ran': ran, 'skipped': skipped, 'failed': failed,
             'wall_s': time.perf_counter() - started, 'derived': values}
 

@@ -1,14 +1,17 @@
 """``uam reproduce``: run the paper's section-3 experiments and write the report.
 
-    uam reproduce [--profile quick|full|tiny|FILE] [--out DIR] [--jobs N] [--only EXP ...]
-                  [--report-only]
+    uam reproduce [--profile quick|full|tiny|FILE] [--out DIR] [--jobs N | --scheduler ADDRESS]
+                  [--only EXP ...] [--report-only]
 
 Prints the estimated run time up front (from per-run times measured on this machine), runs
 what is not done yet (resumable: finished runs are kept), then draws the figures and writes
 ``<out>/report.md`` and ``<out>/report.html``. Experiments: see ``uam_experiments.experiments``.
+The runs go to local worker processes (``--jobs``) or to a Dask cluster (``--scheduler``), see
+``uam_sim.sweep``.
 """
 
 import argparse
+import contextlib
 import json
 import pathlib
 import sys
@@ -21,6 +24,47 @@ DEFAULT_OUT = 'runs/reproduce-{profile}'
 
 def _minutes(seconds: float) -> str:
     return f'{seconds / 60:.1f} min' if seconds >= 90 else f'{seconds:.0f} s'
+
+
+def _run(args, profile, chosen, out, pool):
+    """Estimate, then run what is left on ``pool``: (status, timing, estimate [s], start) or
+    an exit status.
+    """
+    workers = pool.workers if pool is not None else args.jobs
+    where = pool.where if pool is not None else f'--jobs {args.jobs}'
+    from uam_experiments import derived
+    specs = (experiments.run_specs(profile, chosen, derived.stored(out))
+             + experiments.dependency_specs(profile, chosen))
+    left_s, whole_s = experiments.estimate_s(profile, specs, out, workers, chosen)
+    print(f'uam reproduce: profile {profile.name!r} ({profile.source}) -> {out}')
+    print(f'  experiments: {", ".join(chosen)}; {len(specs)} simulation runs'
+          + (f' + planner comparison N = {list(profile.gap.sizes)}' if 'gap' in chosen else ''))
+    print(f'  estimated run time on {where}: {_minutes(whole_s)} for the whole '
+          f'profile, {_minutes(left_s)} for what is not done yet', flush=True)
+    started = time.perf_counter()
+    status = 0
+    if not args.report_only:
+        try:
+            result = experiments.run_all(profile, out, jobs=args.jobs, experiments=chosen,
+                                         log=lambda line: print('  ' + line, flush=True),
+                                         pool=pool)
+        except experiments.ProfileError as error:
+            print(f'uam reproduce: {error}', file=sys.stderr)
+            return 2
+        print(f'  runs: {len(result["ran"])} done now, {len(result["skipped"])} already done, '
+              f'{len(result["failed"])} failed; {_minutes(result["wall_s"])}', flush=True)
+        if result['failed']:
+            status = 1
+        timing = {'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
+                  'measured_runs_s': result['wall_s'], 'ran': len(result['ran']),
+                  'skipped': len(result['skipped']), 'failed': result['failed']}
+    else:
+        timing = None
+        timing_path = out / 'timing.json'
+        if timing_path.is_file():          # show the measured time of the command that ran
+            made = [t for t in json.loads(timing_path.read_text()) if not t.get('report_only')]
+            timing = made[-1] if made else None
+    return status, timing, left_s, started
 
 
 def main(argv=None) -> int:
@@ -36,6 +80,10 @@ def main(argv=None) -> int:
                         help='output directory (default runs/reproduce-<profile>)')
     parser.add_argument('--jobs', type=int, default=2, metavar='N',
                         help='parallel worker processes (default 2)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run on a Dask distributed cluster: the address (tcp://host:port) '
+                        'of its scheduler; its workers need this workspace (default: local '
+                        'processes, --jobs)')
     parser.add_argument('--only', nargs='+', metavar='EXP',
                         help=f'run only these experiments: {", ".join(experiments.EXPERIMENTS)}'
                         f' (aliases {", ".join(sorted(experiments.ALIASES))}); the report '
@@ -53,37 +101,21 @@ def main(argv=None) -> int:
         print(f'uam reproduce: {error}', file=sys.stderr)
         return 2
     out = pathlib.Path(args.out or DEFAULT_OUT.format(profile=profile.name))
-    from uam_experiments import derived
-    specs = (experiments.run_specs(profile, chosen, derived.stored(out))
-             + experiments.dependency_specs(profile, chosen))
-    left_s, whole_s = experiments.estimate_s(profile, specs, out, args.jobs, chosen)
-    print(f'uam reproduce: profile {profile.name!r} ({profile.source}) -> {out}')
-    print(f'  experiments: {", ".join(chosen)}; {len(specs)} simulation runs'
-          + (f' + planner comparison N = {list(profile.gap.sizes)}' if 'gap' in chosen else ''))
-    print(f'  estimated run time with --jobs {args.jobs}: {_minutes(whole_s)} for the whole '
-          f'profile, {_minutes(left_s)} for what is not done yet', flush=True)
-    started = time.perf_counter()
-    status = 0
-    if not args.report_only:
-        try:
-            result = experiments.run_all(profile, out, jobs=args.jobs, experiments=chosen,
-                                         log=lambda line: print('  ' + line, flush=True))
-        except experiments.ProfileError as error:
-            print(f'uam reproduce: {error}', file=sys.stderr)
-            return 2
-        print(f'  runs: {len(result["ran"])} done now, {len(result["skipped"])} already done, '
-              f'{len(result["failed"])} failed; {_minutes(result["wall_s"])}', flush=True)
-        if result['failed']:
-            status = 1
-        timing = {'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
-                  'measured_runs_s': result['wall_s'], 'ran': len(result['ran']),
-                  'skipped': len(result['skipped']), 'failed': result['failed']}
-    else:
-        timing = None
-        timing_path = out / 'timing.json'
-        if timing_path.is_file():          # show the measured time of the command that ran
-            made = [t for t in json.loads(timing_path.read_text()) if not t.get('report_only')]
-            timing = made[-1] if made else None
+    with contextlib.ExitStack() as stack:
+        pool = None
+        if not args.report_only:
+            from uam_sim import sweep
+            try:
+                pool = stack.enter_context(sweep.executor(args.jobs, args.scheduler))
+            except OSError as error:      # the scheduler cannot be reached
+                if not args.scheduler:
+                    raise
+                print(f'uam reproduce: scheduler {args.scheduler}: {error}', file=sys.stderr)
+                return 2
+        ran = _run(args, profile, chosen, out, pool)
+    if isinstance(ran, int):
+        return ran
+    status, timing, left_s, started = ran
     from uam_experiments import paper_report
     report = paper_report.build_report(out, profile, gif=not args.no_gif, timing=timing,
                                        total_started=started)
@@ -95,6 +127,8 @@ def main(argv=None) -> int:
     history = json.loads(timing_path.read_text()) if timing_path.is_file() else []
     entry = {'profile': profile.name, 'jobs': args.jobs, 'estimated_s': left_s,
              'measured_s': wall, 'report_only': args.report_only, 'experiments': list(chosen)}
+    if args.scheduler:
+        entry['scheduler'] = args.scheduler
     if not args.report_only and timing is not None:
         entry.update({k: timing[k] for k in ('measured_runs_s', 'ran', 'skipped', 'failed')})
     history.append(entry)

@@ -13,7 +13,8 @@ writes ``<out>/<scenario>/<strategy>/seed<k>/``:
 - ``scenario.yaml``: the scenario as run (with the overrides applied).
 
 Several seeds write ``<out>/<scenario>/<strategy>/summary.csv`` (one row per seed). ``main`` is
-the command line (the ``uam batch`` CLI calls it):
+the command line (the ``uam batch`` CLI calls it); the seeds run in local processes
+(``--jobs``) or on a Dask cluster (``--scheduler tcp://host:port``), see ``uam_sim.sweep``:
 
     python -m uam_sim.batch config/scenarios/plus_2d.yaml --strategy baseline \
         --seeds 1 2 3 --jobs 2
@@ -24,7 +25,6 @@ import csv
 from dataclasses import dataclass
 import json
 import math
-import multiprocessing
 import pathlib
 import sys
 import time
@@ -33,7 +33,7 @@ import warnings
 import numpy as np
 import yaml
 
-from uam_sim import mfd
+from uam_sim import mfd, sweep
 from uam_sim.scenario import load_scenario, Scenario, ScenarioError, STRATEGIES, with_overrides
 from uam_sim.simulation import InProcessController, Simulation
 
@@ -47,6 +47,7 @@ class RunResult:
     metrics: dict                      # the figures (as in metrics.json, without the scenario)
     run_dir: pathlib.Path | None       # where the files went (None when not written)
     timeseries: dict                   # the arrays of timeseries.npz
+    scenario: Scenario | None = None   # the scenario as run (with the overrides applied)
 
 
 def _mfd_section(scenario: Scenario, series: dict) -> dict:
@@ -134,33 +135,49 @@ def run(scenario: Scenario | str | pathlib.Path, strategy: str | None = None,
                    'flight_departure_s': sim.flights.departure_s,
                    'region_centres_m': sim.airspace.centres})
     metrics['mfd'] = _mfd_section(scenario, series)
-    run_dir = None
+    result = RunResult(metrics=metrics, run_dir=None, timeseries=series, scenario=scenario)
     if out_dir is not None:
-        run_dir = (pathlib.Path(out_dir) / scenario.name / scenario.strategy
-                   / f'seed{scenario.seed}')
-        run_dir.mkdir(parents=True, exist_ok=True)
-        scalars = {k: _jsonable(v) for k, v in metrics.items()
-                   if not isinstance(v, (dict, list))}
-        document = {k: (_jsonable(v) if not isinstance(v, dict) else v)
-                    for k, v in metrics.items()}
-        document['scenario_source'] = scenario.source
-        (run_dir / 'metrics.json').write_text(json.dumps(document, indent=2, default=_jsonable)
-                                              + '\n')
-        with open(run_dir / 'metrics.csv', 'w', newline='', encoding='utf-8') as handle:
-            writer = csv.DictWriter(handle, fieldnames=list(scalars))
-            writer.writeheader()
-            writer.writerow(scalars)
-        np.savez_compressed(run_dir / 'timeseries.npz', **series)  # type: ignore[arg-type]
-        (run_dir / 'scenario.yaml').write_text(yaml.safe_dump(scenario.to_dict(),
-                                                              sort_keys=False))
-    return RunResult(metrics=metrics, run_dir=run_dir, timeseries=series)
+        write_run(result, out_dir)
+    return result
 
 
-def _run_job(job: tuple) -> dict:
-    path, strategy, seed, out_dir, duration_s = job
-    result = run(path, strategy=strategy, seed=seed, out_dir=out_dir, duration_s=duration_s,
-                 progress=False)
-    return {k: v for k, v in result.metrics.items() if not isinstance(v, (dict, list))}
+def write_run(result: RunResult, out_dir: str | pathlib.Path) -> pathlib.Path:
+    """Write a run's files into ``<out_dir>/<scenario>/<strategy>/seed<k>/`` (module
+    docstring) and set ``result.run_dir``. Separate from ``run`` so that a sweep's workers
+    compute and the process that started the sweep writes.
+    """
+    scenario, metrics, series = result.scenario, result.metrics, result.timeseries
+    if scenario is None:
+        raise ValueError('write_run needs the RunResult of run() (it carries the scenario)')
+    run_dir = (pathlib.Path(out_dir) / scenario.name / scenario.strategy
+               / f'seed{scenario.seed}')
+    run_dir.mkdir(parents=True, exist_ok=True)
+    scalars = {k: _jsonable(v) for k, v in metrics.items()
+               if not isinstance(v, (dict, list))}
+    document = {k: (_jsonable(v) if not isinstance(v, dict) else v)
+                for k, v in metrics.items()}
+    document['scenario_source'] = scenario.source
+    (run_dir / 'metrics.json').write_text(json.dumps(document, indent=2, default=_jsonable)
+                                          + '\n')
+    with open(run_dir / 'metrics.csv', 'w', newline='', encoding='utf-8') as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(scalars))
+        writer.writeheader()
+        writer.writerow(scalars)
+    np.savez_compressed(run_dir / 'timeseries.npz', **series)  # type: ignore[arg-type]
+    (run_dir / 'scenario.yaml').write_text(yaml.safe_dump(scenario.to_dict(),
+                                                          sort_keys=False))
+    result.run_dir = run_dir
+    return run_dir
+
+
+def _simulate(job: tuple) -> RunResult:
+    """Worker of a sweep: one run, nothing written (the process that started it writes)."""
+    scenario, progress = job
+    return run(scenario, out_dir=None, progress=progress)
+
+
+def _scalars(metrics: dict) -> dict:
+    return {k: v for k, v in metrics.items() if not isinstance(v, (dict, list))}
 
 
 _SUMMARY_KEYS = ('average_min_separation_m', 'average_travel_speed_mps',
@@ -179,6 +196,10 @@ def main(argv=None) -> int:
                         help="demand seeds (default: the scenario's seed)")
     parser.add_argument('--jobs', type=int, default=1, metavar='N',
                         help='run seeds in N parallel processes (default 1)')
+    parser.add_argument('--scheduler', metavar='ADDRESS',
+                        help='run the seeds on a Dask distributed cluster: the address '
+                        '(tcp://host:port) of its scheduler; its workers need this workspace '
+                        '(default: local processes, --jobs)')
     parser.add_argument('--out', default=DEFAULT_OUT, metavar='DIR',
                         help=f'root of the run directories (default {DEFAULT_OUT})')
     parser.add_argument('--duration', type=float, metavar='S', help='override duration_s [s]')
@@ -193,22 +214,41 @@ def main(argv=None) -> int:
     except ScenarioError as error:
         print(f'uam batch: {error}', file=sys.stderr)
         return 2
-    seeds = args.seeds or [scenario.seed]
-    jobs = [(args.scenario, scenario.strategy, seed, args.out, args.duration) for seed in seeds]
-    rows = []
-    if args.jobs > 1 and len(jobs) > 1:
-        context = multiprocessing.get_context('spawn')
-        with context.Pool(min(args.jobs, len(jobs))) as pool:
-            iterator = pool.imap(_run_job, jobs)
-            if not args.quiet:
+    runs = [with_overrides(scenario, {'seed': seed}) for seed in args.seeds or [scenario.seed]]
+    # One at a time in this process shows each run's steps; a pool shows finished runs.
+    one_by_one = not args.scheduler and (args.jobs == 1 or len(runs) == 1)
+    tasks = [sweep.Task(f'{s.name}/{s.strategy}/seed{s.seed}', _simulate,
+                        (s, one_by_one and not args.quiet)) for s in runs]
+    bar = None
+
+    def write(outcome: sweep.Outcome) -> None:
+        try:
+            if outcome.ok:
+                write_run(outcome.value, args.out)
+        finally:
+            if bar is not None:
+                bar.update(1)
+
+    try:
+        with sweep.executor(1 if one_by_one else min(args.jobs, len(runs)),
+                            args.scheduler) as pool:
+            if not args.quiet and not one_by_one:
                 from tqdm import tqdm
-                iterator = tqdm(iterator, total=len(jobs), desc='seeds', file=sys.stderr)
-            rows = list(iterator)
-    else:
-        for seed in seeds:
-            result = run(scenario, seed=seed, out_dir=args.out, progress=not args.quiet)
-            rows.append({k: v for k, v in result.metrics.items()
-                         if not isinstance(v, (dict, list))})
+                bar = tqdm(total=len(tasks), desc=f'seeds on {pool.where}', unit='run',
+                           file=sys.stderr)
+            outcomes = sweep.map_runs(tasks, pool, on_done=write)
+    except OSError as error:          # the scheduler cannot be reached
+        if not args.scheduler:
+            raise
+        print(f'uam batch: scheduler {args.scheduler}: {error}', file=sys.stderr)
+        return 2
+    finally:
+        if bar is not None:
+            bar.close()
+    rows = [_scalars(o.value.metrics) for o in outcomes if o.ok]
+    failed = [o for o in outcomes if not o.ok]
+    for outcome in failed:
+        print(f'uam batch: {outcome.name} failed: {outcome.error}', file=sys.stderr)
     base = pathlib.Path(args.out) / scenario.name / scenario.strategy
     if len(rows) > 1:
         with open(base / 'summary.csv', 'w', newline='', encoding='utf-8') as handle:
@@ -228,7 +268,7 @@ def main(argv=None) -> int:
                     values = [fn(np.array([row[k] for row in rows], dtype=float))
                               for k in _SUMMARY_KEYS]
                 print(f'{name:>4s}  ' + '  '.join(f'{v:28.4g}' for v in values))
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == '__main__':
