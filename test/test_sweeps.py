@@ -18,7 +18,7 @@ import yaml
 
 # A short two-way flow with guidance: every part of a run, in a few seconds.
 TINY = {
-    'name': 'tiny', 'seed': 2, 'duration_s': 40.0, 'dim': 2, 'strategy': 'guidance',
+    'name': 'tiny', 'seed': 2, 'duration_s': 150.0, 'dim': 2, 'strategy': 'guidance',
     'demand': {'inflow': [
         {'origin': {'region': 13, 'spread_m': 100.0}, 'destination': {'region': 7},
          'count': 4, 'departure_s': [0.0, 20.0]},
@@ -33,7 +33,7 @@ WALL_CLOCK = {'wall_s', 'steps_per_wall_s', 'plan_ms_total'}
 def cluster():
     from distributed import LocalCluster
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
-                      dashboard_address=None) as local:
+                      dashboard_address='127.0.0.1:0') as local:
         yield local
 
 

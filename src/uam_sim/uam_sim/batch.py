@@ -163,7 +163,7 @@ def write_run(result: RunResult, out_dir: str | pathlib.Path) -> pathlib.Path:
         writer = csv.DictWriter(handle, fieldnames=list(scalars))
         writer.writeheader()
         writer.writerow(scalars)
-    np.savez_compressed(run_dir / 'timeseries.npz', **series)  # type: ignore[arg-type]
+    np.savez_compressed(run_dir / 'timeseries.npz', **series)
     (run_dir / 'scenario.yaml').write_text(yaml.safe_dump(scenario.to_dict(),
                                                           sort_keys=False))
     result.run_dir = run_dir

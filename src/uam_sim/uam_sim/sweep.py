@@ -79,10 +79,7 @@ def executor(jobs: int = 1, scheduler: str | None = None) -> Iterator[Pool]:
         OSError: the scheduler cannot be reached.
     """
     if scheduler:
-        try:
-            from distributed import Client      # only here: dask is slow to import
-        except ImportError as error:            # pragma: no cover - a broken install
-            raise RuntimeError(f'--scheduler needs dask distributed: {error}') from error
+        from distributed import Client  # only here: dask takes seconds to import
         client = Client(scheduler, set_as_default=False)
         try:
             workers = sum(client.nthreads().values())
