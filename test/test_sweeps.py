@@ -1,8 +1,8 @@
 """``uam batch --scheduler``: the seeds of a sweep on a Dask distributed cluster give the same
 run directories as the local process pool (bit for bit, but for the wall-clock figures).
 
-The cluster is a local one of two worker processes started here (as ``dask-scheduler`` plus
-two ``dask-worker`` on a cluster, or dask-jobqueue's batch jobs), on the loopback address.
+The cluster is a local one of two worker processes started here (as ``dask scheduler`` plus
+two ``dask worker`` on a cluster, or dask-jobqueue's batch jobs), on the loopback address.
 """
 
 import csv

@@ -5,7 +5,7 @@ Three executors, the same runs and results on each (a run depends only on its de
 
 - none: one after another in this process (``--jobs 1``);
 - a local process pool (``--jobs N``, the default of both commands);
-- a Dask distributed cluster (``--scheduler tcp://HOST:PORT`` of a running ``dask-scheduler``,
+- a Dask distributed cluster (``--scheduler tcp://HOST:PORT`` of a running ``dask scheduler``,
   or of a dask-jobqueue ``SLURMCluster`` / ``PBSCluster``, whose workers are batch jobs).
 
 Workers only compute: each run returns its result to this process, which writes the files, so
