@@ -7,7 +7,6 @@ two ``dask worker`` on a cluster, or dask-jobqueue's batch jobs), on the loopbac
 
 import csv
 import json
-import os
 import socket
 import subprocess
 import sys
@@ -29,18 +28,25 @@ TINY = {
 WALL_CLOCK = {'wall_s', 'steps_per_wall_s', 'plan_ms_total'}
 
 
+# Generous connection timeouts: the machine may be loaded by other tests.
+PATIENT = {'distributed.comm.timeouts.connect': '120s', 'distributed.comm.timeouts.tcp': '120s'}
+
+
 @pytest.fixture
 def cluster():
+    import dask
     from distributed import LocalCluster
-    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
-                      dashboard_address='127.0.0.1:0') as local:
+    with dask.config.set(PATIENT), \
+            LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host='127.0.0.1',
+                         dashboard_address='127.0.0.1:0') as local:
         yield local
 
 
-def batch(scenario, out, *options):
+def batch(env, scenario, out, *options):
+    env = {**env, 'DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT': '120s'}
     done = subprocess.run([sys.executable, '-m', 'uam_tools.cli', 'batch', str(scenario),
                            '--seeds', '1', '2', '--out', str(out), '--quiet', *options],
-                          capture_output=True, text=True, timeout=600)
+                          capture_output=True, text=True, timeout=600, env=env)
     assert done.returncode == 0, done.stderr
     return out / 'tiny' / 'guidance'
 
@@ -54,11 +60,12 @@ def summary(base):
         return [without_wall_clock(row) for row in csv.DictReader(handle)]
 
 
-def test_a_sweep_on_a_dask_cluster_equals_the_local_pool(tmp_path, cluster):
+def test_a_sweep_on_a_dask_cluster_equals_the_local_pool(tmp_path, cluster, ros_env):
     scenario = tmp_path / 'tiny.yaml'
     scenario.write_text(yaml.safe_dump(TINY))
-    on_cluster = batch(scenario, tmp_path / 'dask', '--scheduler', cluster.scheduler_address)
-    local = batch(scenario, tmp_path / 'local', '--jobs', '2')
+    on_cluster = batch(ros_env, scenario, tmp_path / 'dask', '--scheduler',
+                       cluster.scheduler_address)
+    local = batch(ros_env, scenario, tmp_path / 'local', '--jobs', '2')
     assert [int(row['seed']) for row in summary(on_cluster)] == [1, 2]
     assert summary(on_cluster) == summary(local)
     for seed in (1, 2):
@@ -76,7 +83,7 @@ def test_a_sweep_on_a_dask_cluster_equals_the_local_pool(tmp_path, cluster):
                 assert x.tobytes() == y.tobytes(), name
 
 
-def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
+def test_an_unreachable_scheduler_is_a_clear_error(tmp_path, ros_env):
     scenario = tmp_path / 'tiny.yaml'
     scenario.write_text(yaml.safe_dump(TINY))
     with socket.socket() as probe:          # a port nobody listens on
@@ -86,6 +93,6 @@ def test_an_unreachable_scheduler_is_a_clear_error(tmp_path):
                            '--quiet', '--out', str(tmp_path / 'out'),
                            '--scheduler', f'tcp://127.0.0.1:{port}'],
                           capture_output=True, text=True, timeout=600,
-                          env={**os.environ, 'DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT': '3s'})
+                          env={**ros_env, 'DASK_DISTRIBUTED__COMM__TIMEOUTS__CONNECT': '3s'})
     assert done.returncode == 2
     assert f'scheduler tcp://127.0.0.1:{port}' in done.stderr
