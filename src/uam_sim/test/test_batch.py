@@ -69,3 +69,24 @@ def test_main_reports_a_bad_scenario(tmp_path, capsys):
     assert batch.main([str(path), '--quiet']) == 2
     err = capsys.readouterr().err
     assert str(path) in err and 'strategy' in err
+
+
+def test_a_failed_seed_is_named_and_the_others_are_written(tmp_path, monkeypatch, capsys):
+    path = write_tiny(tmp_path)
+    real_run = batch.run
+
+    def failing_on_seed_2(scenario, **kwargs):
+        if scenario.seed == 2:
+            raise RuntimeError('solver diverged')
+        return real_run(scenario, **kwargs)
+
+    monkeypatch.setattr(batch, 'run', failing_on_seed_2)
+    out = tmp_path / 'out'
+    assert batch.main([str(path), '--seeds', '1', '2', '3', '--out', str(out), '--quiet',
+                       '--duration', '20']) == 1
+    assert 'tiny/baseline/seed2 failed: RuntimeError: solver diverged' in capsys.readouterr().err
+    base = out / 'tiny' / 'baseline'
+    assert all((base / f'seed{seed}' / 'metrics.json').is_file() for seed in (1, 3))
+    assert not (base / 'seed2').exists()
+    with open(base / 'summary.csv', encoding='utf-8') as handle:
+        assert [int(r['seed']) for r in csv.DictReader(handle)] == [1, 3]

@@ -195,7 +195,7 @@ def main(argv=None) -> int:
     parser.add_argument('--seeds', type=int, nargs='+', metavar='SEED',
                         help="demand seeds (default: the scenario's seed)")
     parser.add_argument('--jobs', type=int, default=1, metavar='N',
-                        help='run seeds in N parallel processes (default 1)')
+                        help='run seeds in N parallel processes (default 1; not with --scheduler)')
     parser.add_argument('--scheduler', metavar='ADDRESS',
                         help='run the seeds on a Dask distributed cluster: the address '
                         '(tcp://host:port) of its scheduler; its workers need this workspace '
