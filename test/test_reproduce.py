@@ -262,3 +262,27 @@ def test_completion_window_is_scaled_with_the_profile():
     window = experiments._scenario_dict('plus_2d_near_critical')['metrics']['completion_window_s']
     assert spec.data['metrics']['completion_window_s'] == [t * 0.5 for t in window]
     assert spec.data['stop_when_all_arrived'] is False
+
+
+def test_a_failed_run_is_named_and_the_others_are_stored(tmp_path, monkeypatch):
+    real_execute = experiments._execute
+
+    def failing_once(spec):
+        if spec.name == 'uniform_od_20' and spec.seed == 1:
+            raise RuntimeError('solver diverged')
+        return real_execute(spec)
+
+    monkeypatch.setattr(experiments, '_execute', failing_once)
+    profile = experiments.load_profile('tiny')
+    lines = []
+    result = experiments.run_all(profile, tmp_path / 'out', jobs=1, experiments=('motivating',),
+                                 log=lines.append)
+    key = 'motivating/uniform_od_20/baseline/seed1'
+    assert result['failed'] == {key: 'RuntimeError: solver diverged'}
+    assert any('FAILED ' + key in line for line in lines)
+    specs = experiments.run_specs(profile, ('motivating',))
+    assert len(result['ran']) == len(specs) - 1
+    for spec in specs:
+        assert spec.done(tmp_path / 'out') == (experiments._key(spec) != key)
+        if spec.done(tmp_path / 'out'):
+            assert (spec.run_dir(tmp_path / 'out') / 'reproduce_run.json').is_file()
