@@ -185,7 +185,15 @@ def test_replay_reads_the_legacy_integer_qos_of_older_bags():
 def test_replay_qos_fallbacks():
     assert replay.topic_qos('/uam/paths', contract.PATHS.type_name, '') == contract.LATCHED
     default = replay.topic_qos('/other', 'std_msgs/msg/String', 'not: [valid')
-    assert isinstance(default, QoSProfile) and default.depth == replay.DEFAULT_DEPTH
+    assert isinstance(default, QoSProfile) and default.depth == replay.BURST_DEPTH
+    # Volatile contract topics: a deeper writer history for fast replays, the rest kept.
+    status = replay.topic_qos(contract.GUIDANCE_STATUS.name, contract.GUIDANCE_STATUS.type_name,
+                              '')
+    assert status.depth == replay.BURST_DEPTH > contract.GUIDANCE_STATUS.qos.depth
+    assert status.liveliness == contract.GUIDANCE_STATUS.qos.liveliness
+    lease = contract.GUIDANCE_STATUS.qos.liveliness_lease_duration
+    assert status.liveliness_lease_duration == lease
+    assert status.reliability == contract.GUIDANCE_STATUS.qos.reliability
 
 
 def test_replay_timing_scales_with_rate():

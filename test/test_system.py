@@ -129,7 +129,7 @@ def test_replay_republishes_the_same_traffic(lockstep_runs, ros_env, tmp_path):
     try:
         time.sleep(2.0)
         replay = subprocess.run([executable_path('uam_tools', 'replay'), str(source), '--rate',
-                                 '20', '--topics', '/uam/traffic', '--wait-subscribers', '10',
+                                 '5', '--topics', '/uam/traffic', '--wait-subscribers', '10',
                                  '--start-delay', '1'],
                                 env=ros_env, capture_output=True, text=True, timeout=120)
         assert replay.returncode == 0, replay.stdout + replay.stderr

@@ -59,7 +59,9 @@ except ImportError:
     validation = None
 
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
-RECORD_DEPTH = 100
+# A reader queue for bursts: a lock-step run or a fast replay sends hundreds of messages per
+# second, and a keep-last reader drops the oldest once its queue is full.
+RECORD_DEPTH = 1000
 REJECTED_KEY = 'uam.rejected'
 # Topics whose messages are checked before they are written: the project's own interfaces, what
 # a report is computed from. /clock and /uam/markers are recorded as received (decoding every

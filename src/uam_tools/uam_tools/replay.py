@@ -23,6 +23,7 @@ replayed as far as it is on disk, with a warning.
 """
 
 import argparse
+import copy
 import sys
 import time
 
@@ -33,6 +34,7 @@ from uam_tools import bag_format
 from uam_tools.recording import read_messages, recording_info, RecordingError
 
 DEFAULT_DEPTH = 100
+BURST_DEPTH = 1000          # writer history of volatile topics (topic_qos)
 TOPICS_BY_NAME = {topic.name: topic for topic in contract.TOPICS}
 
 
@@ -60,14 +62,26 @@ def qos_from_rosbag2_yaml(text):
 
 
 def topic_qos(topic, type_name, offered_qos_profiles):
-    """The QoS a topic is replayed with: contract, else recorded, else reliable default."""
-    from rclpy.qos import QoSProfile, ReliabilityPolicy
+    """The QoS a topic is replayed with: contract, else recorded, else reliable default.
+
+    Volatile keep-last topics get a history of at least BURST_DEPTH: a lock-step recording
+    replayed fast is a burst (hundreds of messages per second), and a reliable keep-last
+    writer drops the oldest unacknowledged samples of a slow reader once its history is full.
+    Latched (transient local) topics keep their depth: late joiners get only what they would.
+    """
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
     known = TOPICS_BY_NAME.get(topic)
     if known is not None and known.type_name == type_name:
-        return known.qos
-    return (qos_from_rosbag2_yaml(offered_qos_profiles)
-            or QoSProfile(depth=DEFAULT_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
+        qos = known.qos
+    else:
+        qos = (qos_from_rosbag2_yaml(offered_qos_profiles)
+               or QoSProfile(depth=DEFAULT_DEPTH, reliability=ReliabilityPolicy.RELIABLE))
+    if qos.durability == DurabilityPolicy.VOLATILE and qos.history == HistoryPolicy.KEEP_LAST \
+            and qos.depth < BURST_DEPTH:
+        qos = copy.copy(qos)       # the contract's profile is shared; liveliness etc. kept
+        qos.depth = BURST_DEPTH
+    return qos
 
 
 def _parser():
