@@ -42,11 +42,13 @@ from uam_common.airspace import Airspace, AirspaceConfig
 from uam_common.conversions import apply_airspace_status, commands_to_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
-    AIRSPACE_DESCRIPTIONS,
-    airspace_parameters,
+    airspace_specs,
+    check_unknown_parameters,
     dataclass_from_parameters,
     dataclass_parameters,
-    declare_parameters,
+    declare,
+    Spec,
+    specs_of,
 )
 from uam_common.participants import Announcer, ROLE_AVOIDANCE
 from uam_common.rejections import RejectionReporter
@@ -339,22 +341,32 @@ def _nearest_leg(path, position):
     return int(np.argmin(gap)) + 1
 
 
-PARAMETERS = {
-    'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands'),
-    'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]'),
-    'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]'),
+# name: (default, description, low, high)
+PARAMETERS = specs_of({
+    'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands',
+            2, 3),
+    'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]',
+                                  0.0, 1e5),
+    'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]',
+                         0.0, 1e5),
     'control_gain_per_s': (5.0, 'velocity tracking gain l of the aircraft [1/s] (the agents '
-                                'correct the altitude band for the velocity lag)'),
-    'host_index': (0, 'this host serves the aircraft with id % host_count == host_index'),
-    'host_count': (1, 'number of avoidance host processes sharing the fleet'),
+                                'correct the altitude band for the velocity lag)', 1e-3, 1e3),
+    'host_index': (0, 'this host serves the aircraft with id % host_count == host_index', 0,
+                   9999),
+    'host_count': (1, 'number of avoidance host processes sharing the fleet', 1, 10000),
     'agents_per_node': (0, 'hosting granularity: 0 = all agents of this host behind one Node; '
-                           '1 = one rclpy Node per aircraft, /uam/aircraft/a<id>'),
+                           '1 = one rclpy Node per aircraft, /uam/aircraft/a<id>', 0, 1),
     'guidance_sync': (True, 'lock-step: wait for guidance to acknowledge each step '
                             '(/uam/guidance_status); false for a guidance node that does not '
                             'publish it, or for the baseline'),
     'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
                             'matched (its latched paths then reach the agents before step 0)'),
-}
+})
+
+ORCA_RANGES = {'orca.safety_radius_m': (0.0, 1e4), 'orca.detection_radius_m': (0.0, 1e5),
+               'orca.max_speed_mps': (0.1, 1e3), 'orca.time_horizon_s': (1e-3, 1e4),
+               'orca.max_neighbors': (0, 100000), 'orca.time_step_s': (1e-3, 1e4),
+               'orca.symmetry_breaking_rad': (0.0, 3.2)}
 
 
 class AvoidanceHost(Node):
@@ -365,12 +377,14 @@ class AvoidanceHost(Node):
     def __init__(self, executor, context=None, parameter_overrides=None,
                  name='avoidance_host'):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides)
-        values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
-                                    {k: v[1] for k, v in PARAMETERS.items()})
-        values.update(declare_parameters(self, dataclass_parameters(OrcaParams(), 'orca'),
-                                         ORCA_DESCRIPTIONS))
-        values.update(declare_parameters(self, airspace_parameters(AirspaceConfig()),
-                                         AIRSPACE_DESCRIPTIONS))
+        orca = {name: Spec(default, ORCA_DESCRIPTIONS.get(name, name),
+                           *ORCA_RANGES.get(name, (None, None)))
+                for name, default in dataclass_parameters(OrcaParams(), 'orca').items()}
+        try:
+            values = declare(self, dict(PARAMETERS, **orca, **airspace_specs(AirspaceConfig())))
+            check_unknown_parameters(self)
+        except ValueError as exc:
+            raise SystemExit(f'avoidance_host: {exc}') from None
         get = values.__getitem__
         try:
             self.settings = {

@@ -19,6 +19,7 @@ the first step it handles; the simulator gives it the active scheduled closures 
 """
 
 import collections
+import dataclasses
 import sys
 import time
 
@@ -34,36 +35,71 @@ from uam_common.airspace import Airspace, AirspaceConfig
 from uam_common.conversions import airspace_to_msg, paths_to_msg, time_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
-    AIRSPACE_DESCRIPTIONS,
-    airspace_parameters,
-    declare_parameters,
+    airspace_specs,
+    check_unknown_parameters,
+    declare,
+    on_change,
+    specs_of,
 )
 from uam_common.participants import Announcer, ROLE_GUIDANCE
 from uam_common.rejections import RejectionReporter
-from uam_guidance.manager import GuidanceManager
-from uam_guidance.planner import make_planner
+from uam_guidance.manager import GuidanceManager, REPLAN_SCOPES
+from uam_guidance.planner import make_planner, PLANNER_METHODS
 from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
 from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
 
-PARAMETERS = {
+def _known_planner(method):
+    return None if method in PLANNER_METHODS else (f'unknown planner {method!r}; known: '
+                                                   f'{", ".join(PLANNER_METHODS)}')
+
+
+def _planner_params(text):
+    """The planner_params YAML as a mapping (ValueError naming what is wrong)."""
+    try:
+        value = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f'planner_params: not YAML ({exc})') from None
+    if not isinstance(value, dict):
+        raise ValueError(f'planner_params: expected a YAML mapping, got {text!r}')
+    return value
+
+
+def _yaml_mapping(text):
+    try:
+        _planner_params(text)
+    except ValueError as exc:
+        return str(exc).split(': ', 1)[1]
+    return None
+
+
+# name: (default, description, low, high, settable while running, check)
+PARAMETERS = specs_of({
     'planner': ('fast', "planner method: 'fast' (the paper's Alg. 1-4), 'exhaustive' (exact, "
-                        "small fleets), 'direct' (no guidance: direct routes)"),
-    'replan_period_s': (60.0, 'replan at least this often [s of simulation time]'),
-    'replan_on_new_flights': (True, 'replan when new flights become active'),
+                        "small fleets), 'direct' (no guidance: direct routes); settable while "
+                        'running (applies from the next replan, which it triggers)',
+                None, None, True, _known_planner),
+    'replan_period_s': (60.0, 'replan at least this often [s of simulation time]; settable '
+                              'while running', 0.1, 1e6, True),
+    'replan_on_new_flights': (True, 'replan when new flights become active; settable while '
+                                    'running', None, None, True),
     'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
-                             "'{improvement_passes: 3, allow_closed_origin: true}'"),
+                             "'{improvement_passes: 3, allow_closed_origin: true}'; settable "
+                             'while running', None, None, True, _yaml_mapping),
     'replan_scope': ('all', "'all' (every active aircraft at every trigger, the paper's) or "
-                            "'incremental' (new flights and touched aircraft only)"),
+                            "'incremental' (new flights and touched aircraft only)", None, None,
+                     False, lambda v: None if v in REPLAN_SCOPES else
+                     f'expected one of {", ".join(REPLAN_SCOPES)}, got {v!r}'),
     'affected_by_new_flights': (False, "with 'incremental': also replan the aircraft sharing "
-                                       "a cell with a new flight's path"),
+                                       "a cell with a new flight's path; settable while running",
+                                None, None, True),
     'keep_tube_commitments': (True, "aircraft out of their destination's layer keep their "
                                     'paths at replans (tube decisions stick)'),
     'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
                                     'time); false plans within the traffic callback (lock-step)'),
     'aircraft_max_speed_mps': (-1.0, 'v_max of the aircraft, for the plausibility checks of the '
-                                     'traffic [m/s]; -1 = airspace.max_speed_mps'),
-}
+                                     'traffic [m/s]; -1 = airspace.max_speed_mps', -1.0, 1000.0),
+})
 
 
 class GuidanceNode(Node):
@@ -72,17 +108,14 @@ class GuidanceNode(Node):
     def __init__(self, context=None, parameter_overrides=None):
         super().__init__('guidance', namespace='/uam', context=context,
                          parameter_overrides=parameter_overrides)
-        values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
-                                    {k: v[1] for k, v in PARAMETERS.items()})
-        values.update(declare_parameters(self, airspace_parameters(AirspaceConfig()),
-                                         AIRSPACE_DESCRIPTIONS))
+        self.specs = dict(PARAMETERS, **airspace_specs(AirspaceConfig(),
+                                                       settable_capacity=True))
+        values = declare(self, self.specs)
+        check_unknown_parameters(self)
         config = airspace_config_from_parameters(values)
         self.airspace = Airspace(config)
         self.method = values['planner']
-        planner_params = yaml.safe_load(values['planner_params']) or {}
-        if not isinstance(planner_params, dict):
-            raise ValueError(f'parameter planner_params: expected a YAML mapping, got '
-                             f"{values['planner_params']!r}")
+        planner_params = _planner_params(values['planner_params'])
         self.manager = GuidanceManager(
             self.airspace, make_planner(self.method, self.airspace, **planner_params),
             replan_period_s=float(values['replan_period_s']),
@@ -126,8 +159,43 @@ class GuidanceNode(Node):
         self.publish_airspace()
         self.timer = self.create_timer(0.05, self.on_tick,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        on_change(self, self.specs, self.apply_parameters)
         self.get_logger().info(f'guidance: planner {self.method!r}, {self.airspace.n_regions} '
                                f'regions in {self.airspace.n_layers} layer(s)')
+
+    def apply_parameters(self, changes):
+        """Carry out a parameter change while running (ValueError: refused, nothing changed)."""
+        planner = None
+        if 'planner' in changes or 'planner_params' in changes:
+            method = changes.get('planner', self.method)
+            text = changes.get('planner_params', self.get_parameter('planner_params').value)
+            if self.manager.busy():
+                raise ValueError('a replan is running: change the planner once it is done')
+            planner = make_planner(method, self.airspace, **_planner_params(text))
+            if self.manager.replan_scope == 'incremental' and \
+                    not getattr(planner, 'supports_background', False):
+                raise ValueError(f"planner {method!r} cannot plan with replan_scope "
+                                 "'incremental' (it needs 'fast')")
+            self.warm_up(method, self.airspace.config, _planner_params(text))
+        if planner is not None:
+            self.manager.planner, self.method = planner, changes.get('planner', self.method)
+            self.manager.request_replan()       # the new planner takes over at once
+        for name in ('replan_period_s', 'replan_on_new_flights', 'affected_by_new_flights'):
+            if name in changes:
+                setattr(self.manager, name, type(getattr(self.manager, name))(changes[name]))
+        if 'airspace.critical_accumulation' in changes:
+            value = float(changes['airspace.critical_accumulation'])
+            if value < 0:               # back to the values derived from the band heights
+                derived = Airspace(dataclasses.replace(self.airspace.config,
+                                                       critical_accumulation=None))
+                for n_cr in np.unique(derived.critical_accumulation):
+                    self.airspace.set_critical_accumulation(
+                        np.flatnonzero(derived.critical_accumulation == n_cr), n_cr)
+            else:
+                self.airspace.set_critical_accumulation(np.arange(self.airspace.n_regions),
+                                                        value)
+            self.publish_airspace()
+        self.get_logger().info(f'parameters changed: {changes}')
 
     @staticmethod
     def warm_up(method, config, planner_params):

@@ -786,6 +786,7 @@ class DirectPlanner(_BasePlanner):
 _METHODS = {'direct': DirectPlanner, 'fast': FastPlanner, 'exhaustive': ExhaustivePlanner,
             'predictive': PredictivePlanner,
             'exhaustive_predictive': PredictiveExhaustivePlanner}
+PLANNER_METHODS = tuple(_METHODS)       # the names make_planner knows
 
 
 def make_planner(method: str, airspace: Airspace, **params) -> Planner:

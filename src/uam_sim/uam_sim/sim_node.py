@@ -58,7 +58,7 @@ from uam_common.conversions import (
     time_msg,
     traffic_to_msg,
 )
-from uam_common.parameters import declare_parameters
+from uam_common.parameters import check_unknown_parameters, declare, on_change, specs_of
 from uam_common.rejections import RejectionReporter
 from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import Metrics, Participant, VelocityCommands
@@ -75,38 +75,49 @@ from uam_sim.stepping import (
     StepScheduler,
 )
 
-PARAMETERS = {
+# name: (default, description, low, high, settable while running, check)
+PARAMETERS = specs_of({
     'scenario': ('', 'path of the scenario YAML (required)'),
-    'seed': (-1, "demand seed; -1 = the scenario's"),
+    'seed': (-1, "demand seed; -1 = the scenario's", -1, None),
     'strategy': ('', "label of the run ('baseline', 'guidance', ...); empty = the scenario's"),
     'mode': ('lockstep', "'lockstep' (wait for every command, deterministic) or 'realtime' "
-                         '(wall clock paces the steps)'),
-    'rate': (1.0, 'realtime mode: simulated seconds per wall second'),
+                         '(wall clock paces the steps)', None, None, False,
+             lambda v: None if v in MODES else f"expected 'lockstep' or 'realtime', got {v!r}"),
+    'rate': (1.0, 'realtime mode: simulated seconds per wall second; settable while running',
+             1e-3, 1e4, True),
     'command_deadline_s': (10.0, 'lockstep mode: wall seconds to wait for the commands of a '
-                                 'step before integrating without the missing ones'),
+                                 'step before integrating without the missing ones; settable '
+                                 'while running', 1e-3, 1e6, True),
     'resend_period_s': (0.5, 'lockstep mode: send the traffic of a step again this often while '
-                             'commands are missing [s]; 0 = never'),
+                             'commands are missing [s]; 0 = never; settable while running',
+                        0.0, 1e6, True),
     'host_count': (0, 'avoidance hosts to wait for before step 0 (host_index 0..host_count-1); '
-                      'their announced host_count must match; 0 = none awaited'),
+                      'their announced host_count must match; 0 = none awaited', 0, 10000),
     'expect_guidance': (False, 'wait for guidance before step 0: its announcement as ready, or '
                                '(a guidance that does not announce itself) its first paths'),
     'expect_recorder': (False, 'wait for a ready recorder before step 0'),
     'start_timeout_s': (300.0, 'start anyway (with an error) after waiting this long for the '
-                               'participants [s]'),
+                               'participants [s]', 0.0, 1e6),
     'command_relays': ('', 'comma-separated node names trusted to forward the commands of '
                            'hosts (e.g. a bridge); empty = none'),
     'closures_via_service': (False, "apply the scenario's scheduled no-fly zones through "
                                     "guidance's set_region_closed service"),
     'closure_timeout_s': (10.0, 'publish the step anyway when set_region_closed has not '
-                                'answered after this long [s, wall]'),
-    'plan_lookahead_s': (30.0, 'publish flight plans this long before departure [s]'),
-    'metrics_period_s': (10.0, 'publish /uam/metrics every this many simulated seconds'),
-    'markers_period_s': (1.0, 'publish /uam/markers every this many simulated seconds'),
+                                'answered after this long [s, wall]; settable while running',
+                          0.0, 1e6, True),
+    'plan_lookahead_s': (30.0, 'publish flight plans this long before departure [s]', 0.0,
+                         1e9),
+    'metrics_period_s': (10.0, 'publish /uam/metrics every this many simulated seconds (at '
+                               'least every step); settable while running', 0.0, 1e6, True),
+    'markers_period_s': (1.0, 'publish /uam/markers every this many simulated seconds; 0 = no '
+                              'markers; settable while running', 0.0, 1e6, True),
     'output_dir': ('', 'write summary.json and timeseries.npz here at the end (empty = no)'),
-    'progress_period_s': (5.0, 'log a progress line every this many wall seconds'),
+    'progress_period_s': (5.0, 'log a progress line every this many wall seconds; settable '
+                               'while running', 0.0, 1e6, True),
     'final_drain_s': (0.5, 'after the last step, wait this long for the last diagnostics and '
-                           'let the final messages leave before writing the summary [s, wall]'),
-}
+                           'let the final messages leave before writing the summary [s, wall]',
+                      0.0, 600.0),
+})
 
 TICK_S = 0.02                   # wall period of the scheduler's clock [s]
 PARTICIPANT_GRACE_S = 2.0       # an announcement's node must show in the ROS graph by then [s]
@@ -121,17 +132,10 @@ class SimNode(Node):
     def __init__(self, context=None, parameter_overrides=None):
         super().__init__('sim', namespace='/uam', context=context,
                          parameter_overrides=parameter_overrides)
-        self.p = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
-                                    {k: v[1] for k, v in PARAMETERS.items()})
+        self.p = declare(self, PARAMETERS)
+        check_unknown_parameters(self)
         if not self.p['scenario']:
             raise ValueError('parameter "scenario" (a scenario YAML path) is required')
-        if self.p['mode'] not in MODES:
-            raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', got "
-                             f"{self.p['mode']!r}")
-        if self.p['host_count'] < 0:
-            raise ValueError(f"parameter host_count: expected >= 0, got {self.p['host_count']}")
-        if not self.p['rate'] > 0:
-            raise ValueError(f"parameter rate: expected > 0, got {self.p['rate']}")
         scenario = load_scenario(self.p['scenario'])
         self.sim = Simulation(scenario, seed=None if self.p['seed'] < 0 else self.p['seed'],
                               strategy=self.p['strategy'] or None)
@@ -210,6 +214,20 @@ class SimNode(Node):
             f'scenario {self.scenario.name!r} seed {self.sim.seed} strategy '
             f'{self.sim.strategy!r}: {len(self.sim.flights)} flights, {self.scenario.n_steps} '
             f'steps of {self.sim.dt_s} s, mode {self.p["mode"]}')
+        on_change(self, PARAMETERS, self.apply_parameters)
+
+    def apply_parameters(self, changes):
+        """Carry out a parameter change while running: the scheduler's periods take effect
+        from the next step they govern, the publication periods from the next step.
+        """
+        if 'rate' in changes:
+            self.scheduler.step_period_s = self.sim.dt_s / float(changes['rate'])
+        if 'command_deadline_s' in changes:
+            self.scheduler.command_deadline_s = float(changes['command_deadline_s'])
+        if 'resend_period_s' in changes:
+            self.scheduler.resend_period_s = float(changes['resend_period_s'])
+        self.p.update(changes)
+        self.get_logger().info(f'parameters changed: {changes}')
 
     # -- inputs ----------------------------------------------------------------------------------
     def on_submit(self, request, response):
@@ -521,7 +539,8 @@ class SimNode(Node):
         dt = self.sim.dt_s
         if self._due(self.p['metrics_period_s']):
             self.metrics_pub.publish(self.metrics_msg(traffic))
-        if self._due(self.p['markers_period_s']) and len(traffic.ids):
+        if self.p['markers_period_s'] > 0 and self._due(self.p['markers_period_s']) and \
+                len(traffic.ids):
             self.markers_pub.publish(self.markers_msg(traffic))
         now = time.monotonic()
         if now - self.last_progress >= self.p['progress_period_s']:
