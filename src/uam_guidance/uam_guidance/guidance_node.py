@@ -49,6 +49,7 @@ from uam_interfaces.msg import Airspace as AirspaceMsg
 from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
 from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
 
+
 def _known_planner(method):
     return None if method in PLANNER_METHODS else (f'unknown planner {method!r}; known: '
                                                    f'{", ".join(PLANNER_METHODS)}')
