@@ -19,6 +19,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 import yaml
 
+from uam_interfaces.srv import Replan
 from uam_tools.executables import executable_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -104,6 +105,11 @@ def test_guidance_parameters_through_the_set_parameters_service(context):
         assert guidance.airspace.status_version > version
         ok, reason = client.set('airspace.critical_accumulation', -3.0)
         assert not ok and 'range' in reason
+
+        replan = client.node.create_client(Replan, '/uam/guidance/replan')
+        answer = client.call(replan, Replan.Request())      # no traffic yet: nothing to plan
+        assert not answer.success and 'nothing to replan' in answer.message
+        assert answer.revision == 0 and answer.plan_ms == 0.0
 
         ok, reason = client.set('asynchronous_replans', True)
         assert not ok and 'read-only' in reason

@@ -52,8 +52,6 @@ from uam_common.parameters import (
 )
 from uam_common.participants import Announcer, ROLE_AVOIDANCE
 from uam_common.rejections import RejectionReporter
-from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic, VelocityCommands
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -113,22 +111,15 @@ class AgentGroup(Node):
         self.joining = False            # the first step we compute is not the run's first
         self.guidance_alive = False     # guidance's status publisher alive (liveliness)
         self.guidance_seen = False
-        self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
-                                               contract.COMMANDS.qos)
-        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
-                                                    self.on_traffic, contract.TRAFFIC.qos)
-        self.plans_sub = self.create_subscription(
-            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-            contract.FLIGHT_PLANS.subscription_qos)
-        self.paths_sub = self.create_subscription(FlightPaths, contract.PATHS.name,
-                                                  self.on_paths, contract.PATHS.subscription_qos)
-        self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
-                                 contract.AIRSPACE.subscription_qos)
+        self.publisher = contract.publisher(self, contract.COMMANDS)
+        self.traffic_sub = contract.subscription(self, contract.TRAFFIC, self.on_traffic)
+        self.plans_sub = contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
+        self.paths_sub = contract.subscription(self, contract.PATHS, self.on_paths)
+        contract.subscription(self, contract.AIRSPACE, self.on_airspace)
         self.status_sub = None
         if guidance_sync:
-            self.status_sub = self.create_subscription(
-                GuidanceStatus, contract.GUIDANCE_STATUS.name, self.on_status,
-                contract.GUIDANCE_WATCH,
+            self.status_sub = contract.subscription(
+                self, contract.GUIDANCE_STATUS, self.on_status,
                 event_callbacks=SubscriptionEventCallbacks(liveliness=self.on_liveliness))
 
     @staticmethod
@@ -415,8 +406,7 @@ class AvoidanceHost(Node):
                                                       self.settings['orca'].max_speed_mps)
         if self.per_aircraft:
             # One Node per aircraft, created when its flight plan appears, removed on arrival.
-            self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-                                     contract.FLIGHT_PLANS.subscription_qos)
+            contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
         else:
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
                                lambda i: i % self.count == self.index, self.settings,

@@ -76,6 +76,7 @@ class Topic:
     qos: QoSProfile
     publisher: str          # who publishes it
     description: str
+    watch_qos: QoSProfile | None = None     # subscribers' profile when not derived (below)
 
     @property
     def latched(self):
@@ -85,8 +86,11 @@ class Topic:
     def subscription_qos(self):
         """The QoS to subscribe with: the publishers' profile, but a latched topic keeps one
         sample per publisher (``WATCH_LATCHED``), so that another publisher's message - a
-        malformed one, say - never pushes out the good one before the callback takes it.
+        malformed one, say - never pushes out the good one before the callback takes it; a
+        topic with a liveliness lease is watched with a longer one (``watch_qos``).
         """
+        if self.watch_qos is not None:
+            return self.watch_qos
         return WATCH_LATCHED if self.latched else self.qos
 
 
@@ -104,7 +108,7 @@ PATHS = Topic('/uam/paths', 'uam_interfaces/msg/FlightPaths', LATCHED, 'guidance
               'every current path (snapshot per replan): waypoints, region ids, revision')
 GUIDANCE_STATUS = Topic('/uam/guidance_status', 'uam_interfaces/msg/GuidanceStatus',
                         GUIDANCE_STREAM, 'guidance', 'per traffic step: handled, latest paths '
-                        'revision (lock-step synchronisation)')
+                        'revision (lock-step synchronisation)', watch_qos=GUIDANCE_WATCH)
 COMMANDS = Topic('/uam/commands', 'uam_interfaces/msg/VelocityCommands', ALL_SAMPLES,
                  'avoidance', 'per step and agent host: velocity commands of its aircraft')
 PARTICIPANTS = Topic('/uam/participants', 'uam_interfaces/msg/Participant', LATCHED, 'any',
@@ -119,13 +123,30 @@ MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', BEST_EFFOR
 TOPICS = (CLOCK_TOPIC, SCENARIO, AIRSPACE, FLIGHT_PLANS, TRAFFIC, PATHS, GUIDANCE_STATUS,
           COMMANDS, METRICS, MARKERS, PARTICIPANTS, DIAGNOSTICS)
 
-# Services: name -> (type, server)
-SERVICES = {
-    '/uam/guidance/set_region_closed': ('uam_interfaces/srv/SetRegionClosed', 'guidance'),
-    '/uam/guidance/set_region_capacity': ('uam_interfaces/srv/SetRegionCapacity', 'guidance'),
-    '/uam/guidance/replan': ('uam_interfaces/srv/Replan', 'guidance'),
-    '/uam/sim/submit_flight': ('uam_interfaces/srv/SubmitFlight', 'sim'),
-}
+
+
+@dataclasses.dataclass(frozen=True)
+class Service:
+    """One service of the contract."""
+
+    name: str
+    type_name: str          # 'pkg/srv/Type'
+    server: str             # who serves it
+    description: str
+
+
+SET_REGION_CLOSED = Service('/uam/guidance/set_region_closed',
+                            'uam_interfaces/srv/SetRegionClosed', 'guidance',
+                            'close or reopen regions or sub-cells (dynamic no-fly zones)')
+SET_REGION_CAPACITY = Service('/uam/guidance/set_region_capacity',
+                              'uam_interfaces/srv/SetRegionCapacity', 'guidance',
+                              'set N_cr of regions')
+REPLAN = Service('/uam/guidance/replan', 'uam_interfaces/srv/Replan', 'guidance',
+                 'replan every active aircraft now; answers the revision published')
+SUBMIT_FLIGHT = Service('/uam/sim/submit_flight', 'uam_interfaces/srv/SubmitFlight', 'sim',
+                        'a new flight during the run')
+
+SERVICES = (SET_REGION_CLOSED, SET_REGION_CAPACITY, REPLAN, SUBMIT_FLIGHT)
 
 
 def agent_name(aircraft_id):
@@ -134,7 +155,28 @@ def agent_name(aircraft_id):
 
 
 def message_class(type_name):
-    """Import a message class from its ``'pkg/msg/Type'`` name."""
+    """Import a message or service class from its ``'pkg/msg/Type'`` (``srv``) name."""
     import importlib
     package, kind, name = type_name.split('/')
     return getattr(importlib.import_module(f'{package}.{kind}'), name)
+
+
+def publisher(node, topic):
+    """The node's publisher of a contract ``Topic``: its name, type and QoS."""
+    return node.create_publisher(message_class(topic.type_name), topic.name, topic.qos)
+
+
+def subscription(node, topic, callback, **kwargs):
+    """The node's subscription to a contract ``Topic`` (``Topic.subscription_qos``)."""
+    return node.create_subscription(message_class(topic.type_name), topic.name, callback,
+                                    topic.subscription_qos, **kwargs)
+
+
+def service(node, entry, callback):
+    """The node's server of a contract ``Service``."""
+    return node.create_service(message_class(entry.type_name), entry.name, callback)
+
+
+def client(node, entry):
+    """A client of a contract ``Service``."""
+    return node.create_client(message_class(entry.type_name), entry.name)

@@ -29,8 +29,7 @@ class Announcer:
 
     def __init__(self, node, role):
         self.node = node
-        self.publisher = node.create_publisher(Participant, contract.PARTICIPANTS.name,
-                                               contract.PARTICIPANTS.qos)
+        self.publisher = contract.publisher(node, contract.PARTICIPANTS)
         self.msg = Participant(node=node.get_fully_qualified_name(), role=int(role),
                                incarnation=secrets.randbits(63), ready=False)
         self._sent = None

@@ -11,7 +11,6 @@ heartbeat. Timers run on the steady wall clock (the nodes use simulation time).
 
 import time
 
-from diagnostic_msgs.msg import DiagnosticArray
 from rclpy.clock import Clock, ClockType
 
 from uam_common import contract
@@ -35,8 +34,7 @@ class RejectionReporter:
         self.min_interval_s = float(min_interval_s)
         self._published_s = -1e9
         self._dirty = False
-        self.publisher = node.create_publisher(DiagnosticArray, contract.DIAGNOSTICS.name,
-                                               contract.DIAGNOSTICS.qos)
+        self.publisher = contract.publisher(node, contract.DIAGNOSTICS)
         steady = Clock(clock_type=ClockType.STEADY_TIME)
         self.timer = node.create_timer(period_s, self.publish, clock=steady)
         self.flush_timer = node.create_timer(self.min_interval_s, self._flush, clock=steady)

@@ -45,9 +45,7 @@ from uam_common.participants import Announcer, ROLE_GUIDANCE
 from uam_common.rejections import RejectionReporter
 from uam_guidance.manager import GuidanceManager, REPLAN_SCOPES
 from uam_guidance.planner import make_planner, PLANNER_METHODS
-from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
-from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
+from uam_interfaces.msg import GuidanceStatus
 
 
 def _known_planner(method):
@@ -140,23 +138,17 @@ class GuidanceNode(Node):
         self.blocked_logged = time.monotonic()
         self.handled = 0
         self.last_time_s = 0.0
+        self.last_traffic = None   # the latest traffic step handled (a replan's positions)
         self.published_revision = 0
         self.ready = False
-        self.airspace_pub = self.create_publisher(AirspaceMsg, contract.AIRSPACE.name,
-                                                  contract.AIRSPACE.qos)
-        self.paths_pub = self.create_publisher(FlightPaths, contract.PATHS.name,
-                                               contract.PATHS.qos)
-        self.status_pub = self.create_publisher(GuidanceStatus, contract.GUIDANCE_STATUS.name,
-                                                contract.GUIDANCE_STATUS.qos)
-        self.plans_sub = self.create_subscription(
-            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-            contract.FLIGHT_PLANS.subscription_qos)
-        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
-                                                    self.on_traffic, contract.TRAFFIC.qos)
-        self.create_service(SetRegionClosed, '/uam/guidance/set_region_closed', self.on_closed)
-        self.create_service(SetRegionCapacity, '/uam/guidance/set_region_capacity',
-                            self.on_capacity)
-        self.create_service(Replan, '/uam/guidance/replan', self.on_replan)
+        self.airspace_pub = contract.publisher(self, contract.AIRSPACE)
+        self.paths_pub = contract.publisher(self, contract.PATHS)
+        self.status_pub = contract.publisher(self, contract.GUIDANCE_STATUS)
+        self.plans_sub = contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
+        self.traffic_sub = contract.subscription(self, contract.TRAFFIC, self.on_traffic)
+        contract.service(self, contract.SET_REGION_CLOSED, self.on_closed)
+        contract.service(self, contract.SET_REGION_CAPACITY, self.on_capacity)
+        contract.service(self, contract.REPLAN, self.on_replan)
         self.publish_airspace()
         self.timer = self.create_timer(0.05, self.on_tick,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
@@ -208,6 +200,19 @@ class GuidanceNode(Node):
         centres = airspace.centres
         far = int(np.argmax(np.linalg.norm(centres - centres[0], axis=1)))
         planner.plan(np.arange(2), centres[[0, far]], centres[[far, 0]], time_s=0.0)
+
+    def publish_paths(self, result, traffic, valid_from_step=None):
+        """Publish a replan's paths: the complete snapshot, with the manager's revision, valid
+        from the step given (default: the step whose traffic it was planned from).
+        """
+        self.published_revision = int(self.manager.revision)
+        paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
+        self.paths_pub.publish(paths_to_msg(
+            traffic.time_s, self.published_revision,
+            traffic.step if valid_from_step is None else valid_from_step, self.method, paths,
+            result.failures, result.plan_ms, result.cost_s))
+        for aircraft_id, reason in sorted(result.failures.items()):
+            self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
 
     def publish_airspace(self):
         self.airspace_pub.publish(airspace_to_msg(self.airspace, self.last_time_s))
@@ -298,14 +303,9 @@ class GuidanceNode(Node):
                   if len(traffic.ids) else None)
         if self.airspace.status_version != version:    # a scheduled closure started or ended
             self.publish_airspace()
+        self.last_traffic = traffic
         if result is not None:
-            self.published_revision = int(self.manager.revision)
-            paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
-            self.paths_pub.publish(paths_to_msg(
-                traffic.time_s, self.published_revision, traffic.step, self.method, paths,
-                result.failures, result.plan_ms, result.cost_s))
-            for aircraft_id, reason in sorted(result.failures.items()):
-                self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
+            self.publish_paths(result, traffic)
         status = GuidanceStatus(step=traffic.step, revision=self.published_revision,
                                 status_version=int(self.airspace.status_version),
                                 replanned=result is not None)
@@ -320,7 +320,7 @@ class GuidanceNode(Node):
             regions, subcells = validation.check_set_region_closed(request,
                                                                    self.airspace.n_regions)
         except validation.Rejected as rejection:
-            self.reporter.reject('/uam/guidance/set_region_closed', rejection)
+            self.reporter.reject(contract.SET_REGION_CLOSED.name, rejection)
             response.success, response.message = False, rejection.detail
             response.status_version = int(self.airspace.status_version)
             return response
@@ -348,7 +348,7 @@ class GuidanceNode(Node):
             regions, value = validation.check_set_region_capacity(request,
                                                                   self.airspace.n_regions)
         except validation.Rejected as rejection:
-            self.reporter.reject('/uam/guidance/set_region_capacity', rejection)
+            self.reporter.reject(contract.SET_REGION_CAPACITY.name, rejection)
             response.success, response.message = False, rejection.detail
             response.status_version = int(self.airspace.status_version)
             return response
@@ -361,12 +361,40 @@ class GuidanceNode(Node):
         return response
 
     def on_replan(self, request, response):
-        started = time.perf_counter()
+        """Replan every active aircraft now, from their positions in the latest traffic step
+        handled, and publish the paths before answering: the answer carries the revision
+        published and the planner's wall time. In lock-step the hosts take the new paths from
+        the next step on (its acknowledgement names this revision).
+        """
+        response.revision = int(self.published_revision)
+        response.plan_ms = 0.0
+        traffic = self.last_traffic
+        if traffic is None or not len(traffic.ids):
+            response.success = False
+            response.message = 'no aircraft in the air: nothing to replan'
+            return response
+        if self.manager.busy():
+            response.success = False
+            response.message = ('a replan is running: its paths are published with the next '
+                                'step')
+            return response
         self.manager.request_replan()
+        result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+        if result is None and self.manager.busy():      # asynchronous: wait for it here
+            self.manager.wait()
+            result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+        if result is None:
+            response.success = False
+            response.message = 'no aircraft to replan'
+            return response
+        # The hosts may have answered this step already: the paths apply from the next one.
+        self.publish_paths(result, traffic, valid_from_step=int(traffic.step) + 1)
         response.success = True
-        response.message = 'replan scheduled for the next traffic step'
-        response.revision = int(self.manager.revision) + 1
-        response.plan_ms = (time.perf_counter() - started) * 1e3
+        response.revision = int(self.published_revision)
+        response.plan_ms = float(result.plan_ms)
+        response.message = (f'replanned {len(result.paths)} aircraft from step {traffic.step}: '
+                            f'paths revision {response.revision}')
+        self.get_logger().info(response.message)
         return response
 
 

@@ -37,7 +37,6 @@ import sys
 import time
 
 from builtin_interfaces.msg import Duration
-from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Point
 import numpy as np
 import rclpy
@@ -60,9 +59,8 @@ from uam_common.conversions import (
 )
 from uam_common.parameters import check_unknown_parameters, declare, on_change, specs_of
 from uam_common.rejections import RejectionReporter
-from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import Metrics, Participant, VelocityCommands
-from uam_interfaces.srv import SetRegionClosed, SubmitFlight
+from uam_interfaces.msg import Metrics, Participant
+from uam_interfaces.srv import SetRegionClosed
 from uam_sim.scenario import load_scenario
 from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
 from uam_sim.stepping import (
@@ -154,35 +152,21 @@ class SimNode(Node):
         self.others_rejected = {}       # node -> [(topic, reason, count)] from /diagnostics
         self.unverified = {}            # node -> (announcement, wall time first seen)
 
-        self.clock_pub = self.create_publisher(Clock, contract.CLOCK_TOPIC.name,
-                                               contract.CLOCK_TOPIC.qos)
-        self.scenario_pub = self.create_publisher(String, contract.SCENARIO.name,
-                                                  contract.SCENARIO.qos)
-        self.plans_pub = self.create_publisher(contract.message_class(
-            contract.FLIGHT_PLANS.type_name), contract.FLIGHT_PLANS.name,
-            contract.FLIGHT_PLANS.qos)
-        self.traffic_pub = self.create_publisher(contract.message_class(
-            contract.TRAFFIC.type_name), contract.TRAFFIC.name, contract.TRAFFIC.qos)
-        self.metrics_pub = self.create_publisher(Metrics, contract.METRICS.name,
-                                                 contract.METRICS.qos)
-        self.markers_pub = self.create_publisher(MarkerArray, contract.MARKERS.name,
-                                                 contract.MARKERS.qos)
-        self.commands_sub = self.create_subscription(
-            VelocityCommands, contract.COMMANDS.name, self.on_commands, contract.COMMANDS.qos)
-        self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
-                                 contract.AIRSPACE.subscription_qos)
-        self.create_subscription(Participant, contract.PARTICIPANTS.name, self.on_participant,
-                                 contract.PARTICIPANTS.subscription_qos)
-        self.create_subscription(DiagnosticArray, contract.DIAGNOSTICS.name, self.on_diagnostics,
-                                 contract.DIAGNOSTICS.qos)
-        self.paths_sub = (self.create_subscription(
-            contract.message_class(contract.PATHS.type_name), contract.PATHS.name,
-            self.on_paths, contract.PATHS.subscription_qos)
-            if self.p['expect_guidance'] else None)
-        self.closure_client = (self.create_client(SetRegionClosed,
-                                                  '/uam/guidance/set_region_closed')
+        self.clock_pub = contract.publisher(self, contract.CLOCK_TOPIC)
+        self.scenario_pub = contract.publisher(self, contract.SCENARIO)
+        self.plans_pub = contract.publisher(self, contract.FLIGHT_PLANS)
+        self.traffic_pub = contract.publisher(self, contract.TRAFFIC)
+        self.metrics_pub = contract.publisher(self, contract.METRICS)
+        self.markers_pub = contract.publisher(self, contract.MARKERS)
+        self.commands_sub = contract.subscription(self, contract.COMMANDS, self.on_commands)
+        contract.subscription(self, contract.AIRSPACE, self.on_airspace)
+        contract.subscription(self, contract.PARTICIPANTS, self.on_participant)
+        contract.subscription(self, contract.DIAGNOSTICS, self.on_diagnostics)
+        self.paths_sub = (contract.subscription(self, contract.PATHS, self.on_paths)
+                          if self.p['expect_guidance'] else None)
+        self.closure_client = (contract.client(self, contract.SET_REGION_CLOSED)
                                if self.p['closures_via_service'] else None)
-        self.create_service(SubmitFlight, '/uam/sim/submit_flight', self.on_submit)
+        contract.service(self, contract.SUBMIT_FLIGHT, self.on_submit)
         self.closed_regions = np.zeros(self.sim.airspace.n_regions, dtype=bool)
         self.closure_applied = [False] * len(self.scenario.closures)
         self.reapply_closures = False
@@ -232,7 +216,7 @@ class SimNode(Node):
     # -- inputs ----------------------------------------------------------------------------------
     def on_submit(self, request, response):
         """A new flight during the run; it departs at the next step (or at its time)."""
-        name = '/uam/sim/submit_flight'
+        name = contract.SUBMIT_FLIGHT.name
         try:
             origin, destination, departure_s = validation.check_submit_flight(request,
                                                                               self.limits)
