@@ -1,0 +1,81 @@
+#!/usr/bin/env python3
+"""A minimal external guidance node written from the README's contract alone (no uam_common).
+
+Direct routes with one midpoint waypoint (region id -1: not a region centroid), one snapshot
+when flight plans arrive, and one GuidanceStatus per traffic step (the same again for a step
+that comes again; status_version 0: it publishes no /uam/airspace) so that avoidance hosts with
+guidance_sync can wait for it. Used by test_external_guidance_contract.py.
+"""
+
+import array
+import sys
+
+import rclpy
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from rclpy.qos import (DurabilityPolicy, HistoryPolicy, LivelinessPolicy, QoSProfile,
+                       ReliabilityPolicy)
+
+from uam_interfaces.msg import FlightPath, FlightPaths, FlightPlans, GuidanceStatus, Traffic
+
+RELIABLE = dict(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST)
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, **RELIABLE)
+LATCHED_IN = QoSProfile(depth=100, durability=DurabilityPolicy.TRANSIENT_LOCAL, **RELIABLE)
+STREAM = QoSProfile(depth=100, durability=DurabilityPolicy.VOLATILE, **RELIABLE)
+STATUS = QoSProfile(depth=100, durability=DurabilityPolicy.VOLATILE,
+                    liveliness=LivelinessPolicy.AUTOMATIC,
+                    liveliness_lease_duration=Duration(seconds=1.0), **RELIABLE)
+
+
+class ContractGuidance(Node):
+    def __init__(self):
+        super().__init__('contract_guidance')
+        self.paths = {}         # aircraft id -> flattened waypoints
+        self.revision = 0       # of the latest snapshot
+        self.acks = {}          # step -> GuidanceStatus sent for it
+        self.paths_pub = self.create_publisher(FlightPaths, '/uam/paths', LATCHED)
+        self.status_pub = self.create_publisher(GuidanceStatus, '/uam/guidance_status', STATUS)
+        self.create_subscription(FlightPlans, '/uam/flight_plans', self.on_plans, LATCHED_IN)
+        self.create_subscription(Traffic, '/uam/traffic', self.on_traffic, STREAM)
+
+    def on_plans(self, msg):
+        new = [p for p in msg.plans if p.aircraft_id not in self.paths]
+        for plan in new:
+            o, d = plan.origin, plan.destination
+            self.paths[plan.aircraft_id] = [o.x, o.y, o.z, (o.x + d.x) / 2, (o.y + d.y) / 2,
+                                            (o.z + d.z) / 2, d.x, d.y, d.z]
+        if not new:
+            return
+        self.revision += 1
+        out = FlightPaths(revision=self.revision, method='contract-test')
+        out.header.stamp, out.header.frame_id = msg.header.stamp, 'airspace'
+        out.paths = [FlightPath(aircraft_id=i, revision=self.revision,
+                                region_ids=array.array('i', [-1]),
+                                waypoints=array.array('d', w))
+                     for i, w in sorted(self.paths.items())]
+        self.paths_pub.publish(out)
+
+    def on_traffic(self, msg):
+        if msg.step not in self.acks:
+            ack = GuidanceStatus(step=msg.step, revision=self.revision, status_version=0)
+            ack.header.stamp, ack.header.frame_id = msg.header.stamp, 'airspace'
+            self.acks[msg.step] = ack
+        self.status_pub.publish(self.acks[msg.step])
+
+
+def main():
+    rclpy.init()
+    node = ContractGuidance()
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
