@@ -9,9 +9,12 @@ opposite streams apart). Run it in place of ours:
 
     ./uam run --guidance-cmd "python examples/external_guidance.py"
 
-The avoidance agents follow whatever path revision they last received; this node does not take
-part in lock-step synchronisation (no /uam/guidance_status), which is why the launcher starts
-the agents with guidance_sync:=false for an external guidance command.
+The avoidance agents follow whatever path revision they last received. It also acknowledges
+every traffic step on /uam/guidance_status (the revision of its latest snapshot; status_version
+0, as it publishes no /uam/airspace; the same message when a step comes again), so it can take
+part in lock-step too:
+
+    ./uam run --guidance-cmd "python examples/external_guidance.py" --guidance-sync
 """
 
 import array
@@ -19,15 +22,30 @@ import math
 import sys
 
 import rclpy
+from rclpy.duration import Duration
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.qos import (
+    DurabilityPolicy,
+    HistoryPolicy,
+    LivelinessPolicy,
+    QoSProfile,
+    ReliabilityPolicy,
+)
 
-from uam_interfaces.msg import FlightPath, FlightPaths, FlightPlans
+from uam_interfaces.msg import FlightPath, FlightPaths, FlightPlans, GuidanceStatus, Traffic
 
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+# The acknowledgements carry a liveliness lease of 1 s: hosts that wait for them (and ask for a
+# lease) see in time when this node is gone, and fly their last paths meanwhile.
+STATUS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
+                    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE,
+                    liveliness=LivelinessPolicy.AUTOMATIC,
+                    liveliness_lease_duration=Duration(seconds=1.0))
 
 
 class DetourGuidance(Node):
@@ -36,8 +54,11 @@ class DetourGuidance(Node):
         self.offset_m = self.declare_parameter('offset_m', 120.0).value
         self.paths = {}
         self.revision = 0
+        self.acks = {}      # traffic step -> its acknowledgement (sent again if it comes again)
         self.publisher = self.create_publisher(FlightPaths, '/uam/paths', LATCHED)
+        self.status_pub = self.create_publisher(GuidanceStatus, '/uam/guidance_status', STATUS)
         self.create_subscription(FlightPlans, '/uam/flight_plans', self.on_plans, LATCHED)
+        self.create_subscription(Traffic, '/uam/traffic', self.on_traffic, STREAM)
         self.get_logger().info(f'example guidance: detour {self.offset_m} m to the right')
 
     def detour(self, plan):
@@ -67,6 +88,16 @@ class DetourGuidance(Node):
         self.publisher.publish(out)
         self.get_logger().info(f'revision {self.revision}: {len(new)} new paths, '
                                f'{len(self.paths)} in all')
+
+    def on_traffic(self, msg):
+        if msg.step not in self.acks:
+            # Only the latest snapshot counts for the agents: name its revision.
+            ack = GuidanceStatus(step=msg.step, revision=self.revision, status_version=0)
+            ack.header.stamp = msg.header.stamp
+            ack.header.frame_id = 'airspace'
+            self.acks = {s: a for s, a in self.acks.items() if s > msg.step - 100}
+            self.acks[msg.step] = ack
+        self.status_pub.publish(self.acks[msg.step])
 
 
 def main(args=None):
