@@ -3,6 +3,12 @@
 ROS parameters are flat (scalars and arrays of scalars), so the airspace configuration is
 carried as ``airspace.*`` parameters (layer lists, flattened tube pairs) and rebuilt here; the
 launcher fills them from a scenario, a user sets them in a parameter YAML (config/ros_params.yaml).
+
+Every node declares its parameters through ``declare`` from a table of ``Spec`` (default,
+description, range, settable while running, extra check): the range goes into the descriptor,
+an integer given for a double is taken as the double, a bad value is a ValueError naming it;
+``check_unknown_parameters`` names the keys a node was given but does not declare (with the
+parameter file holding them); ``on_change`` validates and applies changes while running.
 """
 
 import dataclasses
@@ -111,8 +117,6 @@ def dataclass_from_parameters(cls, values, prefix):
         if key in values:
             kwargs[f.name] = values[key]
     return cls(**kwargs)
-
-
 
 
 # -- declared parameters: ranges, types, unknown keys, changes while running ----------------------
@@ -245,14 +249,6 @@ def declare(node, specs):
     return values
 
 
-def declare_parameters(node, defaults, descriptions=None, read_only=True):
-    """Declare every parameter of ``defaults`` with a descriptor; return their current values."""
-    descriptions = descriptions or {}
-    return declare(node, {name: Spec(default, descriptions.get(name, name),
-                                     settable=not read_only)
-                          for name, default in defaults.items()})
-
-
 def params_files(args=None):
     """The ``--params-file`` paths of a command line (``sys.argv`` when None)."""
     args = sys.argv if args is None else list(args)
@@ -290,7 +286,9 @@ def unknown_parameters(node, args=None):
 
     ``where`` is the parameter file whose section for this node holds the key, or '-p or the
     node's constructor'. Keys of wildcard sections (``/**``) are meant for many nodes and are
-    not reported.
+    not reported. rclpy itself only offers to accept such keys (allow_undeclared_parameters,
+    automatically_declare_parameters_from_overrides), which hides a misspelling, and keeps the
+    overrides without their file; the files come from the command line here.
     """
     declared = set(node._parameters)
     unknown = [name for name in node._parameter_overrides if name not in declared]
