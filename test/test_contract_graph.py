@@ -103,13 +103,22 @@ def test_replan_answers_the_revision_it_published(running):
                               contract.PATHS.subscription_qos)
     client = probe.create_client(Replan, contract.REPLAN.name)
     assert system.spin_until(client.service_is_ready, 60)
-    assert system.spin_until(lambda: len(guidance.last_traffic.ids) > 0, 60)
-    before = guidance.published_revision
-    step = guidance.last_traffic.step
-    future = client.call_async(Replan.Request())
-    assert system.spin_until(future.done, 120), 'no answer from replan'
-    answer = future.result()
-    assert answer.success, answer.message
+    refusals = []
+    for _attempt in range(30):
+        assert system.spin_until(lambda: len(guidance.last_traffic.ids) > 0, 60)
+        before = guidance.published_revision
+        step = guidance.last_traffic.step
+        future = client.call_async(Replan.Request())
+        assert system.spin_until(future.done, 120), 'no answer from replan'
+        answer = future.result()
+        if answer.success:
+            break
+        # The step was replanned by a trigger already (at most one replan per step).
+        assert 'replanned already' in answer.message, answer.message
+        assert answer.revision <= guidance.published_revision and answer.plan_ms == 0.0
+        refusals.append(answer.message)
+        system.spin_until(lambda s=step: guidance.last_traffic.step > s, 60)
+    assert answer.success, refusals
     assert answer.revision > before
     assert answer.plan_ms > 0.0
     assert system.spin_until(lambda: any(m.revision == answer.revision for m in received), 60)
@@ -120,3 +129,10 @@ def test_replan_answers_the_revision_it_published(running):
     assert system.spin_until(lambda: guidance.answered is not None
                              and guidance.answered[0] > step + 1, 120)
     assert guidance.answered[1].revision >= answer.revision
+    # Twice within one step (no spinning between: no traffic step in between): one replan.
+    assert system.spin_until(lambda: len(guidance.last_traffic.ids) > 0, 60)
+    first = guidance.on_replan(Replan.Request(), Replan.Response())
+    second = guidance.on_replan(Replan.Request(), Replan.Response())
+    assert not second.success and 'replanned already' in second.message
+    assert second.revision == guidance.published_revision
+    assert first.revision <= second.revision

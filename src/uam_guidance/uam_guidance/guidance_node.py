@@ -139,6 +139,7 @@ class GuidanceNode(Node):
         self.handled = 0
         self.last_time_s = 0.0
         self.last_traffic = None   # the latest traffic step handled (a replan's positions)
+        self.replanned_step = None  # the latest traffic step a replan was planned from
         self.published_revision = 0
         self.ready = False
         self.airspace_pub = contract.publisher(self, contract.AIRSPACE)
@@ -205,6 +206,7 @@ class GuidanceNode(Node):
         """Publish a replan's paths: the complete snapshot, with the manager's revision, valid
         from the step given (default: the step whose traffic it was planned from).
         """
+        self.replanned_step = int(traffic.step)
         self.published_revision = int(self.manager.revision)
         paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
         self.paths_pub.publish(paths_to_msg(
@@ -364,7 +366,9 @@ class GuidanceNode(Node):
         """Replan every active aircraft now, from their positions in the latest traffic step
         handled, and publish the paths before answering: the answer carries the revision
         published and the planner's wall time. In lock-step the hosts take the new paths from
-        the next step on (its acknowledgement names this revision).
+        the next step on (its acknowledgement names this revision). Refused, with the reason,
+        when no aircraft flies, an asynchronous replan is running, or that step was replanned
+        already (at most one replan per step).
         """
         response.revision = int(self.published_revision)
         response.plan_ms = 0.0
@@ -377,6 +381,13 @@ class GuidanceNode(Node):
             response.success = False
             response.message = ('a replan is running: its paths are published with the next '
                                 'step')
+            return response
+        if self.replanned_step == int(traffic.step):
+            # At most one replan per traffic step: the hosts' plausibility check of the
+            # acknowledged revisions and a restarted guidance's revisions rely on it.
+            response.success = False
+            response.message = (f'step {traffic.step} was replanned already (paths revision '
+                                f'{self.published_revision}); ask again after the next step')
             return response
         self.manager.request_replan()
         result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
