@@ -7,6 +7,9 @@ QoS that discovery carries (reliability, durability, liveliness lease) with the 
 same run answers a Replan request: the answer names the revision that reached /uam/paths.
 """
 
+import pathlib
+import re
+
 import pytest
 import rclpy
 from rclpy.context import Context
@@ -136,3 +139,12 @@ def test_replan_answers_the_revision_it_published(running):
     assert not second.success and 'replanned already' in second.message
     assert second.revision == guidance.published_revision
     assert first.revision <= second.revision
+
+
+def test_readme_tables_list_every_topic_and_service_of_the_contract():
+    readme = (pathlib.Path(__file__).resolve().parents[1] / 'README.md').read_text()
+    rows = dict(re.findall(r'^\| `(/[^`]+)` \| `([^`]+)`', readme, flags=re.MULTILINE))
+    for entry in (*contract.TOPICS, *contract.SERVICES):
+        package, _kind, name = entry.type_name.split('/')
+        assert rows.get(entry.name) == f'{package}/{name}', entry.name
+    assert set(rows) == {e.name for e in (*contract.TOPICS, *contract.SERVICES)}

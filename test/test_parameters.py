@@ -217,3 +217,13 @@ def test_the_shipped_params_file_names_only_declared_parameters():
     params = yaml.safe_load((ROOT / 'config' / 'ros_params.yaml').read_text())
     for node, names in declared.items():
         assert set(params[node]['ros__parameters']) <= names, node
+
+
+def test_integer_for_a_double_on_the_command_line_is_taken(ros_env):
+    # The misspelt key stops the node after every declared parameter was read: so the integer
+    # for the double got through, and the message names only the misspelling.
+    done = run_guidance(ros_env, '-p', 'replan_period_s:=30', '-p', 'planner:=direct',
+                        '-p', 'replan_perod_s:=30')
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert "'replan_perod_s' in -p or the node's constructor" in done.stderr
+    assert 'expected a double' not in done.stderr and 'Traceback' not in done.stderr
