@@ -83,7 +83,7 @@ def test_guidance_parameters_through_the_set_parameters_service(context):
         assert guidance.manager.replan_period_s == 30.0
         descriptor = client.describe('replan_period_s')
         assert not descriptor.read_only
-        assert descriptor.floating_point_range[0].from_value == pytest.approx(0.1)
+        assert descriptor.floating_point_range[0].from_value == pytest.approx(1e-3)
 
         assert client.set('replan_period_s', 20) == (True, '')     # integer for a double
         assert guidance.manager.replan_period_s == 20.0
@@ -152,7 +152,7 @@ def test_bad_values_at_start_are_clear_errors(context):
     from uam_guidance.guidance_node import GuidanceNode
     from uam_sim.sim_node import SimNode
     cases = [(GuidanceNode, [Parameter('replan_period_s', value=0.0)],
-              'replan_period_s: 0.0 is outside its range [0.1, 1e+06]'),
+              'replan_period_s: 0.0 is outside its range [0.001, inf]'),
              (GuidanceNode, [Parameter('replan_period_s', value='often')],
               "replan_period_s: expected a double, got a string 'often'"),
              (GuidanceNode, [Parameter('replan_perod_s', value=30.0)],

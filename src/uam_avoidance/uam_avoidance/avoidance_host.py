@@ -337,11 +337,11 @@ PARAMETERS = specs_of({
     'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands',
             2, 3),
     'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]',
-                                  0.0, 1e5),
+                                  1e-3, None),
     'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]',
-                         0.0, 1e5),
+                         1e-3, None),
     'control_gain_per_s': (5.0, 'velocity tracking gain l of the aircraft [1/s] (the agents '
-                                'correct the altitude band for the velocity lag)', 1e-3, 1e3),
+                                'correct the altitude band for the velocity lag)', 1e-3, None),
     'host_index': (0, 'this host serves the aircraft with id % host_count == host_index', 0,
                    9999),
     'host_count': (1, 'number of avoidance host processes sharing the fleet', 1, 10000),
@@ -354,10 +354,11 @@ PARAMETERS = specs_of({
                             'matched (its latched paths then reach the agents before step 0)'),
 })
 
-ORCA_RANGES = {'orca.safety_radius_m': (0.0, 1e4), 'orca.detection_radius_m': (0.0, 1e5),
-               'orca.max_speed_mps': (0.1, 1e3), 'orca.time_horizon_s': (1e-3, 1e4),
-               'orca.max_neighbors': (0, 100000), 'orca.time_step_s': (1e-3, 1e4),
-               'orca.symmetry_breaking_rad': (0.0, 3.2)}
+# Lower bounds as the scenario schema's (uam_sim.scenario); OrcaParams checks the rest.
+ORCA_RANGES = {'orca.safety_radius_m': (1e-3, None), 'orca.detection_radius_m': (1e-3, None),
+               'orca.max_speed_mps': (1e-3, None), 'orca.time_horizon_s': (1e-3, None),
+               'orca.max_neighbors': (1, None), 'orca.time_step_s': (1e-3, None),
+               'orca.symmetry_breaking_rad': (0.0, None)}
 
 
 class AvoidanceHost(Node):

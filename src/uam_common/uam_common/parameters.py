@@ -56,14 +56,15 @@ def airspace_specs(config, settable_capacity=False):
     node holding the airspace's status applies it).
     """
     values = airspace_parameters(config)
-    limits = {'airspace.rings': (0, 50, None),
-              'airspace.region_radius_m': (1.0, 1e5, None),
+    # The scenario schema's bounds (uam_sim.scenario), where it has them.
+    limits = {'airspace.rings': (0, 60, None),
+              'airspace.region_radius_m': (1e-3, None, None),
               'airspace.layer_z_m': (None, None, _finite_list),
               'airspace.layer_z_min_m': (None, None, _finite_list),
               'airspace.layer_z_max_m': (None, None, _finite_list),
               'airspace.tubes': (-1, None, None),
               'airspace.critical_accumulation': (-1.0, 1e6, None),
-              'airspace.max_speed_mps': (0.1, 1000.0, None)}
+              'airspace.max_speed_mps': (1e-3, None, None)}
     return {name: Spec(values[name], AIRSPACE_DESCRIPTIONS[name], low, high,
                        settable_capacity and name == 'airspace.critical_accumulation', check)
             for name, (low, high, check) in limits.items()}

@@ -79,7 +79,7 @@ PARAMETERS = specs_of({
                         'running (applies from the next replan, which it triggers)',
                 None, None, True, _known_planner),
     'replan_period_s': (60.0, 'replan at least this often [s of simulation time]; settable '
-                              'while running', 0.1, 1e6, True),
+                              'while running', 1e-3, None, True),
     'replan_on_new_flights': (True, 'replan when new flights become active; settable while '
                                     'running', None, None, True),
     'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
@@ -97,7 +97,7 @@ PARAMETERS = specs_of({
     'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
                                     'time); false plans within the traffic callback (lock-step)'),
     'aircraft_max_speed_mps': (-1.0, 'v_max of the aircraft, for the plausibility checks of the '
-                                     'traffic [m/s]; -1 = airspace.max_speed_mps', -1.0, 1000.0),
+                                     'traffic [m/s]; -1 = airspace.max_speed_mps', -1.0, None),
 })
 
 

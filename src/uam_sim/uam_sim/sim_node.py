@@ -82,7 +82,7 @@ PARAMETERS = specs_of({
                          '(wall clock paces the steps)', None, None, False,
              lambda v: None if v in MODES else f"expected 'lockstep' or 'realtime', got {v!r}"),
     'rate': (1.0, 'realtime mode: simulated seconds per wall second; settable while running',
-             1e-3, 1e4, True),
+             1e-6, None, True),
     'command_deadline_s': (10.0, 'lockstep mode: wall seconds to wait for the commands of a '
                                  'step before integrating without the missing ones; settable '
                                  'while running', 1e-3, 1e6, True),
