@@ -29,6 +29,11 @@ NODE_SERVICES = {'describe_parameters', 'get_parameter_types', 'get_parameters',
                  'list_parameters', 'set_parameters', 'set_parameters_atomically',
                  'get_type_description'}
 
+# The nodes a contract role stands for ('any' and 'every node': anyone).
+ROLES = {'sim': lambda node: node == '/uam/sim',
+         'guidance': lambda node: node == '/uam/guidance',
+         'avoidance': lambda node: node.startswith(('/uam/avoidance/', '/uam/aircraft/'))}
+
 
 @pytest.fixture(scope='module')
 def running(tmp_path_factory):
@@ -72,6 +77,8 @@ def test_live_topics_services_and_qos_equal_the_contract(running):
         assert publishers, f'{topic.name}: no publisher'
         for info in publishers:
             assert _qos_matches(info, topic.qos), (topic.name, info.node_name, info.qos_profile)
+            node = f'{info.node_namespace.rstrip("/")}/{info.node_name}'
+            assert ROLES.get(topic.publisher, lambda _n: True)(node), (topic.name, node)
         for info in probe.get_subscriptions_info_by_topic(topic.name):
             if topic is contract.CLOCK_TOPIC:
                 # rclpy's own time source subscribes best effort: compatible with the contract.
