@@ -227,3 +227,13 @@ def test_integer_for_a_double_on_the_command_line_is_taken(ros_env):
     assert done.returncode == 2, done.stdout + done.stderr
     assert "'replan_perod_s' in -p or the node's constructor" in done.stderr
     assert 'expected a double' not in done.stderr and 'Traceback' not in done.stderr
+
+
+
+def test_misspelt_key_in_a_nested_section_is_named_with_its_file(ros_env, tmp_path):
+    path = tmp_path / 'nested.yaml'
+    path.write_text('/uam:\n  guidance:\n    ros__parameters:\n      planner: direct\n'
+                    '      airspace:\n        ring: 2\n')
+    done = run_guidance(ros_env, '--params-file', str(path))
+    assert done.returncode == 2, done.stdout + done.stderr
+    assert f"'airspace.ring' in {path} (did you mean 'airspace.rings'?)" in done.stderr

@@ -256,20 +256,23 @@ def params_files(args=None):
     return [args[k + 1] for k, arg in enumerate(args[:-1]) if arg == '--params-file']
 
 
-def _sections(data, node_fqn):
+def _sections(data, node_fqn, prefix=''):
     """The ros__parameters of a parameter file's sections that name ``node_fqn`` exactly, and
-    those of wildcard sections (``/**``, ``/uam/*``, ...), each as (exact, {key: value}).
+    those of wildcard sections (``/**``, ``/uam/*``, ...), each as (exact, {key: value});
+    namespaces may be nested (``/uam: {guidance: {ros__parameters: ...}}``) as rcl allows.
     """
     out = []
     if not isinstance(data, dict):
         return out
     for section, entry in data.items():
-        if not isinstance(entry, dict) or not isinstance(entry.get('ros__parameters'), dict):
+        if not isinstance(entry, dict):
             continue
-        key = str(section) if str(section).startswith('/') else '/' + str(section)
-        if key == node_fqn:
+        name = f'{prefix}/{str(section).strip("/")}'
+        if not isinstance(entry.get('ros__parameters'), dict):
+            out += _sections(entry, node_fqn, name)
+        elif name == node_fqn:
             out.append((True, entry['ros__parameters']))
-        elif '*' in key and fnmatch.fnmatchcase(node_fqn, key.replace('**', '*')):
+        elif '*' in name and fnmatch.fnmatchcase(node_fqn, name.replace('**', '*')):
             out.append((False, entry['ros__parameters']))
     return out
 
