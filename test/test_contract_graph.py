@@ -114,7 +114,7 @@ def test_replan_answers_the_revision_it_published(running):
     client = probe.create_client(Replan, contract.REPLAN.name)
     assert system.spin_until(client.service_is_ready, 60)
     refusals = []
-    for _attempt in range(30):
+    for _attempt in range(10):
         assert system.spin_until(lambda: len(guidance.last_traffic.ids) > 0, 60)
         before = guidance.published_revision
         step = guidance.last_traffic.step
@@ -127,7 +127,8 @@ def test_replan_answers_the_revision_it_published(running):
         assert 'replanned already' in answer.message, answer.message
         assert answer.revision <= guidance.published_revision and answer.plan_ms == 0.0
         refusals.append(answer.message)
-        system.spin_until(lambda s=step: guidance.last_traffic.step > s, 60)
+        if not system.spin_until(lambda s=step: guidance.last_traffic.step > s, 60):
+            break                       # the run is over: fail with the refusals
     assert answer.success, refusals
     assert answer.revision > before
     assert answer.plan_ms > 0.0
