@@ -42,16 +42,16 @@ from uam_common.airspace import Airspace, AirspaceConfig
 from uam_common.conversions import apply_airspace_status, commands_to_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
-    AIRSPACE_DESCRIPTIONS,
-    airspace_parameters,
+    airspace_specs,
+    check_unknown_parameters,
     dataclass_from_parameters,
     dataclass_parameters,
-    declare_parameters,
+    declare,
+    Spec,
+    specs_of,
 )
 from uam_common.participants import Announcer, ROLE_AVOIDANCE
 from uam_common.rejections import RejectionReporter
-from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic, VelocityCommands
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -111,22 +111,15 @@ class AgentGroup(Node):
         self.joining = False            # the first step we compute is not the run's first
         self.guidance_alive = False     # guidance's status publisher alive (liveliness)
         self.guidance_seen = False
-        self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
-                                               contract.COMMANDS.qos)
-        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
-                                                    self.on_traffic, contract.TRAFFIC.qos)
-        self.plans_sub = self.create_subscription(
-            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-            contract.FLIGHT_PLANS.subscription_qos)
-        self.paths_sub = self.create_subscription(FlightPaths, contract.PATHS.name,
-                                                  self.on_paths, contract.PATHS.subscription_qos)
-        self.create_subscription(AirspaceMsg, contract.AIRSPACE.name, self.on_airspace,
-                                 contract.AIRSPACE.subscription_qos)
+        self.publisher = contract.publisher(self, contract.COMMANDS)
+        self.traffic_sub = contract.subscription(self, contract.TRAFFIC, self.on_traffic)
+        self.plans_sub = contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
+        self.paths_sub = contract.subscription(self, contract.PATHS, self.on_paths)
+        contract.subscription(self, contract.AIRSPACE, self.on_airspace)
         self.status_sub = None
         if guidance_sync:
-            self.status_sub = self.create_subscription(
-                GuidanceStatus, contract.GUIDANCE_STATUS.name, self.on_status,
-                contract.GUIDANCE_WATCH,
+            self.status_sub = contract.subscription(
+                self, contract.GUIDANCE_STATUS, self.on_status,
                 event_callbacks=SubscriptionEventCallbacks(liveliness=self.on_liveliness))
 
     @staticmethod
@@ -339,22 +332,33 @@ def _nearest_leg(path, position):
     return int(np.argmin(gap)) + 1
 
 
-PARAMETERS = {
-    'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands'),
-    'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]'),
-    'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]'),
+# name: (default, description, low, high)
+PARAMETERS = specs_of({
+    'dim': (2, 'ORCA dimension: 2 = in the horizontal plane (v_z = 0), 3 = with altitude bands',
+            2, 3),
+    'waypoint_capture_radius_m': (100.0, 'advance to the next waypoint within this distance [m]',
+                                  1e-3, None),
+    'arrival_radius_m': (50.0, 'an aircraft within this distance of its destination arrives [m]',
+                         1e-3, None),
     'control_gain_per_s': (5.0, 'velocity tracking gain l of the aircraft [1/s] (the agents '
-                                'correct the altitude band for the velocity lag)'),
-    'host_index': (0, 'this host serves the aircraft with id % host_count == host_index'),
-    'host_count': (1, 'number of avoidance host processes sharing the fleet'),
+                                'correct the altitude band for the velocity lag)', 1e-3, None),
+    'host_index': (0, 'this host serves the aircraft with id % host_count == host_index', 0,
+                   9999),
+    'host_count': (1, 'number of avoidance host processes sharing the fleet', 1, 10000),
     'agents_per_node': (0, 'hosting granularity: 0 = all agents of this host behind one Node; '
-                           '1 = one rclpy Node per aircraft, /uam/aircraft/a<id>'),
+                           '1 = one rclpy Node per aircraft, /uam/aircraft/a<id>', 0, 1),
     'guidance_sync': (True, 'lock-step: wait for guidance to acknowledge each step '
                             '(/uam/guidance_status); false for a guidance node that does not '
                             'publish it, or for the baseline'),
     'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
                             'matched (its latched paths then reach the agents before step 0)'),
-}
+})
+
+# Lower bounds as the scenario schema's (uam_sim.scenario); OrcaParams checks the rest.
+ORCA_RANGES = {'orca.safety_radius_m': (1e-3, None), 'orca.detection_radius_m': (1e-3, None),
+               'orca.max_speed_mps': (1e-3, None), 'orca.time_horizon_s': (1e-3, None),
+               'orca.max_neighbors': (1, None), 'orca.time_step_s': (1e-3, None),
+               'orca.symmetry_breaking_rad': (0.0, None)}
 
 
 class AvoidanceHost(Node):
@@ -365,12 +369,14 @@ class AvoidanceHost(Node):
     def __init__(self, executor, context=None, parameter_overrides=None,
                  name='avoidance_host'):
         super().__init__(name, context=context, parameter_overrides=parameter_overrides)
-        values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
-                                    {k: v[1] for k, v in PARAMETERS.items()})
-        values.update(declare_parameters(self, dataclass_parameters(OrcaParams(), 'orca'),
-                                         ORCA_DESCRIPTIONS))
-        values.update(declare_parameters(self, airspace_parameters(AirspaceConfig()),
-                                         AIRSPACE_DESCRIPTIONS))
+        orca = {name: Spec(default, ORCA_DESCRIPTIONS.get(name, name),
+                           *ORCA_RANGES.get(name, (None, None)))
+                for name, default in dataclass_parameters(OrcaParams(), 'orca').items()}
+        try:
+            values = declare(self, dict(PARAMETERS, **orca, **airspace_specs(AirspaceConfig())))
+            check_unknown_parameters(self)
+        except ValueError as exc:
+            raise SystemExit(f'avoidance_host: {exc}') from None
         get = values.__getitem__
         try:
             self.settings = {
@@ -401,8 +407,7 @@ class AvoidanceHost(Node):
                                                       self.settings['orca'].max_speed_mps)
         if self.per_aircraft:
             # One Node per aircraft, created when its flight plan appears, removed on arrival.
-            self.create_subscription(FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-                                     contract.FLIGHT_PLANS.subscription_qos)
+            contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
         else:
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
                                lambda i: i % self.count == self.index, self.settings,

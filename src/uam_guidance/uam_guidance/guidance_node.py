@@ -19,6 +19,7 @@ the first step it handles; the simulator gives it the active scheduled closures 
 """
 
 import collections
+import dataclasses
 import sys
 import time
 
@@ -34,36 +35,70 @@ from uam_common.airspace import Airspace, AirspaceConfig
 from uam_common.conversions import airspace_to_msg, paths_to_msg, time_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
-    AIRSPACE_DESCRIPTIONS,
-    airspace_parameters,
-    declare_parameters,
+    airspace_specs,
+    check_unknown_parameters,
+    declare,
+    on_change,
+    specs_of,
 )
 from uam_common.participants import Announcer, ROLE_GUIDANCE
 from uam_common.rejections import RejectionReporter
-from uam_guidance.manager import GuidanceManager
-from uam_guidance.planner import make_planner
-from uam_interfaces.msg import Airspace as AirspaceMsg
-from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
-from uam_interfaces.srv import Replan, SetRegionCapacity, SetRegionClosed
+from uam_guidance.manager import GuidanceManager, REPLAN_SCOPES
+from uam_guidance.planner import make_planner, PLANNER_METHODS
+from uam_interfaces.msg import GuidanceStatus
 
-PARAMETERS = {
+
+def _known_planner(method):
+    return None if method in PLANNER_METHODS else (f'unknown planner {method!r}; known: '
+                                                   f'{", ".join(PLANNER_METHODS)}')
+
+
+def _planner_params(text):
+    """The planner_params YAML as a mapping (ValueError naming what is wrong)."""
+    try:
+        value = yaml.safe_load(text) or {}
+    except yaml.YAMLError as exc:
+        raise ValueError(f'planner_params: not YAML ({exc})') from None
+    if not isinstance(value, dict):
+        raise ValueError(f'planner_params: expected a YAML mapping, got {text!r}')
+    return value
+
+
+def _yaml_mapping(text):
+    try:
+        _planner_params(text)
+    except ValueError as exc:
+        return str(exc).split(': ', 1)[1]
+    return None
+
+
+# name: (default, description, low, high, settable while running, check)
+PARAMETERS = specs_of({
     'planner': ('fast', "planner method: 'fast' (the paper's Alg. 1-4), 'exhaustive' (exact, "
-                        "small fleets), 'direct' (no guidance: direct routes)"),
-    'replan_period_s': (60.0, 'replan at least this often [s of simulation time]'),
-    'replan_on_new_flights': (True, 'replan when new flights become active'),
+                        "small fleets), 'direct' (no guidance: direct routes); settable while "
+                        'running (applies from the next replan, which it triggers)',
+                None, None, True, _known_planner),
+    'replan_period_s': (60.0, 'replan at least this often [s of simulation time]; settable '
+                              'while running', 1e-3, None, True),
+    'replan_on_new_flights': (True, 'replan when new flights become active; settable while '
+                                    'running', None, None, True),
     'planner_params': ('{}', 'extra keyword arguments of the planner as a YAML mapping, e.g. '
-                             "'{improvement_passes: 3, allow_closed_origin: true}'"),
+                             "'{improvement_passes: 3, allow_closed_origin: true}'; settable "
+                             'while running', None, None, True, _yaml_mapping),
     'replan_scope': ('all', "'all' (every active aircraft at every trigger, the paper's) or "
-                            "'incremental' (new flights and touched aircraft only)"),
+                            "'incremental' (new flights and touched aircraft only)", None, None,
+                     False, lambda v: None if v in REPLAN_SCOPES else
+                     f'expected one of {", ".join(REPLAN_SCOPES)}, got {v!r}'),
     'affected_by_new_flights': (False, "with 'incremental': also replan the aircraft sharing "
-                                       "a cell with a new flight's path"),
+                                       "a cell with a new flight's path; settable while running",
+                                None, None, True),
     'keep_tube_commitments': (True, "aircraft out of their destination's layer keep their "
                                     'paths at replans (tube decisions stick)'),
     'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
                                     'time); false plans within the traffic callback (lock-step)'),
     'aircraft_max_speed_mps': (-1.0, 'v_max of the aircraft, for the plausibility checks of the '
-                                     'traffic [m/s]; -1 = airspace.max_speed_mps'),
-}
+                                     'traffic [m/s]; -1 = airspace.max_speed_mps', -1.0, None),
+})
 
 
 class GuidanceNode(Node):
@@ -72,17 +107,14 @@ class GuidanceNode(Node):
     def __init__(self, context=None, parameter_overrides=None):
         super().__init__('guidance', namespace='/uam', context=context,
                          parameter_overrides=parameter_overrides)
-        values = declare_parameters(self, {k: v[0] for k, v in PARAMETERS.items()},
-                                    {k: v[1] for k, v in PARAMETERS.items()})
-        values.update(declare_parameters(self, airspace_parameters(AirspaceConfig()),
-                                         AIRSPACE_DESCRIPTIONS))
+        self.specs = dict(PARAMETERS, **airspace_specs(AirspaceConfig(),
+                                                       settable_capacity=True))
+        values = declare(self, self.specs)
+        check_unknown_parameters(self)
         config = airspace_config_from_parameters(values)
         self.airspace = Airspace(config)
         self.method = values['planner']
-        planner_params = yaml.safe_load(values['planner_params']) or {}
-        if not isinstance(planner_params, dict):
-            raise ValueError(f'parameter planner_params: expected a YAML mapping, got '
-                             f"{values['planner_params']!r}")
+        planner_params = _planner_params(values['planner_params'])
         self.manager = GuidanceManager(
             self.airspace, make_planner(self.method, self.airspace, **planner_params),
             replan_period_s=float(values['replan_period_s']),
@@ -106,28 +138,58 @@ class GuidanceNode(Node):
         self.blocked_logged = time.monotonic()
         self.handled = 0
         self.last_time_s = 0.0
+        self.last_traffic = None   # the latest traffic step handled (a replan's positions)
+        self.replanned_step = None  # the latest traffic step a replan was planned from
         self.published_revision = 0
         self.ready = False
-        self.airspace_pub = self.create_publisher(AirspaceMsg, contract.AIRSPACE.name,
-                                                  contract.AIRSPACE.qos)
-        self.paths_pub = self.create_publisher(FlightPaths, contract.PATHS.name,
-                                               contract.PATHS.qos)
-        self.status_pub = self.create_publisher(GuidanceStatus, contract.GUIDANCE_STATUS.name,
-                                                contract.GUIDANCE_STATUS.qos)
-        self.plans_sub = self.create_subscription(
-            FlightPlans, contract.FLIGHT_PLANS.name, self.on_plans,
-            contract.FLIGHT_PLANS.subscription_qos)
-        self.traffic_sub = self.create_subscription(Traffic, contract.TRAFFIC.name,
-                                                    self.on_traffic, contract.TRAFFIC.qos)
-        self.create_service(SetRegionClosed, '/uam/guidance/set_region_closed', self.on_closed)
-        self.create_service(SetRegionCapacity, '/uam/guidance/set_region_capacity',
-                            self.on_capacity)
-        self.create_service(Replan, '/uam/guidance/replan', self.on_replan)
+        self.airspace_pub = contract.publisher(self, contract.AIRSPACE)
+        self.paths_pub = contract.publisher(self, contract.PATHS)
+        self.status_pub = contract.publisher(self, contract.GUIDANCE_STATUS)
+        self.plans_sub = contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
+        self.traffic_sub = contract.subscription(self, contract.TRAFFIC, self.on_traffic)
+        contract.service(self, contract.SET_REGION_CLOSED, self.on_closed)
+        contract.service(self, contract.SET_REGION_CAPACITY, self.on_capacity)
+        contract.service(self, contract.REPLAN, self.on_replan)
         self.publish_airspace()
         self.timer = self.create_timer(0.05, self.on_tick,
                                        clock=Clock(clock_type=ClockType.STEADY_TIME))
+        on_change(self, self.specs, self.apply_parameters)
         self.get_logger().info(f'guidance: planner {self.method!r}, {self.airspace.n_regions} '
                                f'regions in {self.airspace.n_layers} layer(s)')
+
+    def apply_parameters(self, changes):
+        """Carry out a parameter change while running (ValueError: refused, nothing changed)."""
+        planner = None
+        if 'planner' in changes or 'planner_params' in changes:
+            method = changes.get('planner', self.method)
+            text = changes.get('planner_params', self.get_parameter('planner_params').value)
+            if self.manager.busy():
+                raise ValueError('a replan is running: change the planner once it is done')
+            planner = make_planner(method, self.airspace, **_planner_params(text))
+            if self.manager.replan_scope == 'incremental' and \
+                    not getattr(planner, 'supports_background', False):
+                raise ValueError(f"planner {method!r} cannot plan with replan_scope "
+                                 "'incremental' (it needs 'fast')")
+            self.warm_up(method, self.airspace.config, _planner_params(text))
+        if planner is not None:
+            self.manager.planner, self.method = planner, changes.get('planner', self.method)
+            self.manager.request_replan()       # the new planner takes over at once
+        for name in ('replan_period_s', 'replan_on_new_flights', 'affected_by_new_flights'):
+            if name in changes:
+                setattr(self.manager, name, type(getattr(self.manager, name))(changes[name]))
+        if 'airspace.critical_accumulation' in changes:
+            value = float(changes['airspace.critical_accumulation'])
+            if value < 0:               # back to the values derived from the band heights
+                derived = Airspace(dataclasses.replace(self.airspace.config,
+                                                       critical_accumulation=None))
+                for n_cr in np.unique(derived.critical_accumulation):
+                    self.airspace.set_critical_accumulation(
+                        np.flatnonzero(derived.critical_accumulation == n_cr), n_cr)
+            else:
+                self.airspace.set_critical_accumulation(np.arange(self.airspace.n_regions),
+                                                        value)
+            self.publish_airspace()
+        self.get_logger().info(f'parameters changed: {changes}')
 
     @staticmethod
     def warm_up(method, config, planner_params):
@@ -139,6 +201,20 @@ class GuidanceNode(Node):
         centres = airspace.centres
         far = int(np.argmax(np.linalg.norm(centres - centres[0], axis=1)))
         planner.plan(np.arange(2), centres[[0, far]], centres[[far, 0]], time_s=0.0)
+
+    def publish_paths(self, result, traffic, valid_from_step=None):
+        """Publish a replan's paths: the complete snapshot, with the manager's revision, valid
+        from the step given (default: the step whose traffic it was planned from).
+        """
+        self.replanned_step = int(traffic.step)
+        self.published_revision = int(self.manager.revision)
+        paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
+        self.paths_pub.publish(paths_to_msg(
+            traffic.time_s, self.published_revision,
+            traffic.step if valid_from_step is None else valid_from_step, self.method, paths,
+            result.failures, result.plan_ms, result.cost_s, result.status_version))
+        for aircraft_id, reason in sorted(result.failures.items()):
+            self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
 
     def publish_airspace(self):
         self.airspace_pub.publish(airspace_to_msg(self.airspace, self.last_time_s))
@@ -229,14 +305,9 @@ class GuidanceNode(Node):
                   if len(traffic.ids) else None)
         if self.airspace.status_version != version:    # a scheduled closure started or ended
             self.publish_airspace()
+        self.last_traffic = traffic
         if result is not None:
-            self.published_revision = int(self.manager.revision)
-            paths = {i: (p.waypoints, p.region_ids) for i, p in result.paths.items()}
-            self.paths_pub.publish(paths_to_msg(
-                traffic.time_s, self.published_revision, traffic.step, self.method, paths,
-                result.failures, result.plan_ms, result.cost_s, result.status_version))
-            for aircraft_id, reason in sorted(result.failures.items()):
-                self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
+            self.publish_paths(result, traffic)
         status = GuidanceStatus(step=traffic.step, revision=self.published_revision,
                                 status_version=int(self.airspace.status_version),
                                 replanned=result is not None)
@@ -251,7 +322,7 @@ class GuidanceNode(Node):
             regions, subcells = validation.check_set_region_closed(request,
                                                                    self.airspace.n_regions)
         except validation.Rejected as rejection:
-            self.reporter.reject('/uam/guidance/set_region_closed', rejection)
+            self.reporter.reject(contract.SET_REGION_CLOSED.name, rejection)
             response.success, response.message = False, rejection.detail
             response.status_version = int(self.airspace.status_version)
             return response
@@ -279,7 +350,7 @@ class GuidanceNode(Node):
             regions, value = validation.check_set_region_capacity(request,
                                                                   self.airspace.n_regions)
         except validation.Rejected as rejection:
-            self.reporter.reject('/uam/guidance/set_region_capacity', rejection)
+            self.reporter.reject(contract.SET_REGION_CAPACITY.name, rejection)
             response.success, response.message = False, rejection.detail
             response.status_version = int(self.airspace.status_version)
             return response
@@ -292,12 +363,49 @@ class GuidanceNode(Node):
         return response
 
     def on_replan(self, request, response):
-        started = time.perf_counter()
+        """Replan every active aircraft now, from their positions in the latest traffic step
+        handled, and publish the paths before answering: the answer carries the revision
+        published and the planner's wall time. In lock-step the hosts take the new paths from
+        the next step on (its acknowledgement names this revision). Refused, with the reason,
+        when no aircraft flies, an asynchronous replan is running, or that step was replanned
+        already (at most one replan per step).
+        """
+        response.revision = int(self.published_revision)
+        response.plan_ms = 0.0
+        traffic = self.last_traffic
+        if traffic is None or not len(traffic.ids):
+            response.success = False
+            response.message = 'no aircraft in the air: nothing to replan'
+            return response
+        if self.manager.busy():
+            response.success = False
+            response.message = ('a replan is running: its paths are published with the next '
+                                'step')
+            return response
+        if self.replanned_step == int(traffic.step):
+            # At most one replan per traffic step: the hosts' plausibility check of the
+            # acknowledged revisions and a restarted guidance's revisions rely on it.
+            response.success = False
+            response.message = (f'step {traffic.step} was replanned already (paths revision '
+                                f'{self.published_revision}); ask again after the next step')
+            return response
         self.manager.request_replan()
+        result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+        if result is None and self.manager.busy():      # asynchronous: wait for it here
+            self.manager.wait()
+            result = self.manager.update(traffic.time_s, traffic.ids, traffic.positions)
+        if result is None:
+            response.success = False
+            response.message = 'no aircraft to replan'
+            return response
+        # The hosts may have answered this step already: the paths apply from the next one.
+        self.publish_paths(result, traffic, valid_from_step=int(traffic.step) + 1)
         response.success = True
-        response.message = 'replan scheduled for the next traffic step'
-        response.revision = int(self.manager.revision) + 1
-        response.plan_ms = (time.perf_counter() - started) * 1e3
+        response.revision = int(self.published_revision)
+        response.plan_ms = float(result.plan_ms)
+        response.message = (f'replanned {len(result.paths)} aircraft from step {traffic.step}: '
+                            f'paths revision {response.revision}')
+        self.get_logger().info(response.message)
         return response
 
 
