@@ -59,6 +59,9 @@
     orca.max_neighbors: 32
     orca.time_step_s: 1.0
     orca.symmetry_breaking_rad: 0.05
+    orca.goal_tie_break: false
+    orca.altitude_band: true
+    orca.geofence: true
     airspace.rings: 2
     airspace.region_radius_m: 250.0
     airspace.layer_z_m:

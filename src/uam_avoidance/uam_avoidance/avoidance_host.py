@@ -62,6 +62,11 @@ ORCA_DESCRIPTIONS = {
     'orca.time_step_s': 'simulation time step (used for already-colliding pairs) [s]',
     'orca.symmetry_breaking_rad': 'deterministic id-based rotation of the preferred velocity '
                                   'that breaks exact symmetry (see docs/orca.md) [rad]',
+    'orca.goal_tie_break': 'infeasible programs: among the velocities of minimal penetration, '
+                           'the one nearest the preferred velocity (off: the reference '
+                           "fallback's answer; docs/orca.md)",
+    'orca.altitude_band': '3D: the layer band as hard bounds on the vertical velocity',
+    'orca.geofence': 'closed cells as hard half-planes on the velocity',
 }
 
 
