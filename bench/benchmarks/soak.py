@@ -5,7 +5,8 @@ tubes, guidance with incremental replans and everyone every 60 s), in real time 
 Δt = 1 s with 2 avoidance hosts, every process a real OS process over DDS as ``uam run``
 starts them. The fleet starts airborne and the departure rate is set to keep it about that
 size: rate = N / expected trip time, the expected trip time being the mean straight-line
-distance of the drawn trips over 0.8 v_max.
+distance of the drawn trips over 0.5 v_max. The airborne fleet is reported: a system that falls
+behind (deadline misses) slows its aircraft, and the fleet then grows.
 
 Figures: deadline misses, step latency (p50, p99, max), the airborne fleet (mean and minimum
 over the second half), and per role the RSS at the end and its slope [MB/h] (a least-squares
@@ -33,6 +34,10 @@ DESCRIPTION = ('1 h real-time distributed run at 2 000 aircraft (--quick: 2 min)
 
 N_AIRCRAFT = 2000
 HOSTS = 2
+# Mean trip speed as a share of v_max, for the departure rate: detours, climbs and the dense
+# flows of the city make trips slower than a straight line at v_max (0.8 let the fleet grow
+# from 2 000 to 5 000 in 15 minutes).
+EFFECTIVE_SPEED_SHARE = 0.5
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
@@ -44,7 +49,7 @@ def steady_scenario(n_aircraft: int, duration_s: int) -> dict:
     data = city_scenario(n_aircraft, 'guidance', duration_s)
     flights = generate_flights(scenario_from_dict(data, source='<soak>'))
     trip_m = float(np.mean(np.linalg.norm(flights.destinations - flights.origins, axis=1)))
-    trip_s = trip_m / (0.8 * data['aircraft']['max_speed_mps'])
+    trip_s = trip_m / (EFFECTIVE_SPEED_SHARE * data['aircraft']['max_speed_mps'])
     rates = [s for s in data['demand']['inflow'] if 'rate_per_s' in s]
     total = sum(s['rate_per_s'] for s in rates)
     for stream in rates:
@@ -87,8 +92,12 @@ def plot(samples, progress, started_s: float, path: pathlib.Path) -> None:
     if progress:
         t, _step, active, misses = np.array(progress, dtype=float).T
         fleet_axes.plot((t - started_s) / 60.0, active, label='airborne aircraft')
-        fleet_axes.plot((t - started_s) / 60.0, misses, label='deadline misses (cumulative)')
-        fleet_axes.legend(fontsize='small')
+        fleet_axes.legend(loc='upper left', fontsize='small')
+        miss_axes = fleet_axes.twinx()      # misses are aircraft-steps: another scale
+        miss_axes.plot((t - started_s) / 60.0, misses, color='tab:red',
+                       label='deadline misses (cumulative aircraft-steps)')
+        miss_axes.set_ylabel('aircraft-steps')
+        miss_axes.legend(loc='lower right', fontsize='small')
     fleet_axes.set_xlabel('wall time [min]')
     fleet_axes.set_ylabel('aircraft')
     figure.suptitle(f'soak: {N_AIRCRAFT} aircraft, {HOSTS} hosts, real time')
