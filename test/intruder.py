@@ -1,7 +1,9 @@
 """An attacker on the run's DDS domain: answers every /uam/traffic it sees with commands.
 
 For each traffic message it receives it publishes, as if it were avoidance host 0, a zero
-velocity for every aircraft of that step (a plausible command: it freezes every flight). It
+velocity for every aircraft of that step that host 0 owns (id % host count == 0; a plausible
+command: it freezes those flights). Reacting at once, it answers before the real host, whose
+commands for the same aircraft and step are then refused as conflicting. It
 takes host 0's node name, ``/uam/avoidance/avoidance_host_0``, so that the simulator's check of
 the commands' sender (the announced sender, publishing /uam/commands in the ROS graph) cannot
 tell it from the real host: without transport security nothing can. Runs
@@ -28,8 +30,9 @@ SPOOFED_SENDER = '/uam/avoidance/avoidance_host_0'
 
 
 class Intruder(Node):
-    def __init__(self):
+    def __init__(self, host_count):
         super().__init__('avoidance_host_0', namespace='/uam/avoidance')
+        self.host_count = int(host_count)
         self.traffic_seen = 0
         self.commands_sent = 0
         self.publisher = self.create_publisher(VelocityCommands, contract.COMMANDS.name,
@@ -40,6 +43,7 @@ class Intruder(Node):
     def on_traffic(self, msg):
         self.traffic_seen += 1
         ids = np.asarray(msg.aircraft_ids, dtype=np.int64)
+        ids = ids[ids % self.host_count == 0]   # host 0's: the simulator refuses the others
         if len(ids) == 0:
             return
         time_s = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
@@ -52,10 +56,11 @@ def main():
     parser = argparse.ArgumentParser(prog='intruder')
     parser.add_argument('--report', required=True, help='JSON file written at exit')
     parser.add_argument('--timeout', type=float, default=300.0, help='stop after [s]')
+    parser.add_argument('--host-count', type=int, default=2, help="the run's avoidance hosts")
     args, ros_args = parser.parse_known_args()
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     rclpy.init(args=ros_args)
-    node = Intruder()
+    node = Intruder(args.host_count)
     deadline = time.monotonic() + args.timeout
     try:
         while rclpy.ok() and time.monotonic() < deadline:

@@ -378,7 +378,7 @@ def system_run(tmp_path, env, secure, name):
 
 def start_intruder(env, report):
     return subprocess.Popen([sys.executable, str(ROOT / 'test' / 'intruder.py'), '--report',
-                             str(report), '--timeout', '600'], env=env,
+                             str(report), '--timeout', '600', '--host-count', '2'], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
 
 
