@@ -14,7 +14,6 @@ import argparse
 import math
 import pathlib
 
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 import matplotlib
 import numpy as np
 
@@ -23,17 +22,6 @@ from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402  (backend first)
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def decode(update):
-    """A foxglove SceneUpdate as its protobuf message (from its own schema)."""
-    schema = update.get_schema()
-    files = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-    pool = descriptor_pool.DescriptorPool()
-    for file in files.file:
-        pool.Add(file)
-    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-    return cls.FromString(update.encode())
 
 
 def draw(axes, scene):
@@ -96,7 +84,7 @@ def main(argv=None):
     figure, axes = plt.subplots(figsize=(7.5, 7))
     axes.set_facecolor('#1b1b22')            # Foxglove's 3D panel is dark
     for scene in scenes:
-        draw(axes, decode(scene))
+        draw(axes, live_scene.decoded(scene))
     axes.set_aspect('equal')
     axes.autoscale_view()
     axes.set_xlabel('x (east) [m]')

@@ -60,8 +60,7 @@ def test_an_arrow_points_along_the_velocity():
 
 def live_scene_entity(update):
     """The first entity of a SceneUpdate as plain data (decoded from its own encoding)."""
-    cls = message_class(update.get_schema())
-    message = cls.FromString(update.encode())
+    message = live_scene.decoded(update)
     entity = message.entities[0]
     return {
         'metadata': {kv.key: kv.value for kv in entity.metadata},
@@ -91,7 +90,7 @@ def test_regions_are_coloured_by_accumulation_and_closure():
     counts = np.zeros(airspace.n_regions)
     counts[5] = 1e9                                           # far above N_cr
     update = live_scene.region_update(airspace, counts, 0)
-    message = message_class(update.get_schema()).FromString(update.encode())
+    message = live_scene.decoded(update)
     (layer,) = message.entities
     assert len(layer.triangles) == airspace.n_regions
     colour = [(t.colors[0].r, t.colors[0].g, t.colors[0].b) for t in layer.triangles]

@@ -33,7 +33,7 @@ ROSDEP_KEYS = {
     'zstandard': 'python3-zstandard', 'tqdm': 'python3-tqdm', 'rosbags': 'python3-rosbags',
     'foxglove': 'python3-foxglove-sdk', 'cryptography': 'python3-cryptography',
     'dask': 'python3-dask', 'distributed': 'python3-distributed', 'markdown': 'python3-markdown',
-    'websockets': 'python3-websockets',
+    'websockets': 'python3-websockets', 'google': 'python3-protobuf',
 }
 DEPEND_TAGS = ('depend', 'exec_depend', 'build_export_depend')
 

@@ -26,7 +26,7 @@
   <test_depend>python3-hypothesis</test_depend>
   <test_depend>python3-rosbags</test_depend>
   <test_depend>python3-websockets</test_depend>
-  <test_depend>python3-protobuf</test_depend>
+  <exec_depend>python3-protobuf</exec_depend>
 
   <export>
     <build_type>ament_python</build_type>

@@ -46,6 +46,20 @@ AIRCRAFT = Color(r=1.0, g=1.0, b=1.0, a=1.0)
 AIRCRAFT_IN_LOSS = Color(r=1.0, g=0.35, b=0.2, a=1.0)
 
 
+def decoded(update):
+    """A foxglove message (e.g. a SceneUpdate) as the protobuf message its own schema
+    describes: what a Foxglove client decodes (for tests and previews).
+    """
+    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+
+    schema = update.get_schema()
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+        pool.Add(file)
+    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+    return cls.FromString(update.encode())
+
+
 def timestamp(time_ns):
     seconds, nanoseconds = divmod(int(time_ns), 1_000_000_000)
     return Timestamp(sec=seconds, nsec=nanoseconds)
