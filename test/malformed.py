@@ -268,6 +268,19 @@ class Injector:
         self.sent = []            # (case name, topic, reason)
         self.answers = []         # service responses
 
+    def matched(self, nodes):
+        """Every publisher is matched with every subscription the graph shows on its topic,
+        and each of ``nodes`` (fully qualified names) subscribes to one of them: a message sent
+        now reaches everyone (under load discovery can take longer than the run's start).
+        """
+        subscribers = set()
+        for topic, publisher in self.publishers.items():
+            infos = self.node.get_subscriptions_info_by_topic(topic)
+            if publisher.get_subscription_count() < len(infos):
+                return False
+            subscribers |= {f"{i.node_namespace.rstrip('/')}/{i.node_name}" for i in infos}
+        return set(nodes) <= subscribers
+
     def inject(self, case, rng):
         name, topic, kind, build, reason = case
         msg = build(rng, self.ctx)

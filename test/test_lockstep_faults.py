@@ -182,6 +182,13 @@ def test_malformed_messages_of_every_kind_into_a_real_run(ros_env, tmp_path):
         while (not steps or steps[-1] < 5) and time.monotonic() < deadline:
             executor.spin_once(timeout_sec=0.05)
         assert steps, 'the run did not start'
+        # The hosts' agents subscribe from /uam/avoidance/avoidance_host_K; the host process's
+        # own node /avoidance_host_K counts their rejections.
+        subscribers = ['/uam/sim', '/uam/guidance', '/uam/avoidance/avoidance_host_0',
+                       '/uam/avoidance/avoidance_host_1']
+        while not injector.matched(subscribers) and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.05)
+        assert injector.matched(subscribers), 'the injector never matched every subscriber'
         while pending and time.monotonic() < deadline + 60:
             if injector.inject(pending[0], rng):
                 pending.pop(0)
@@ -206,7 +213,9 @@ def test_malformed_messages_of_every_kind_into_a_real_run(ros_env, tmp_path):
     print(f'injected {len(injector.sent)} messages of {len({n for n, _t, _r in injector.sent})} '
           f'kinds; {summary["rejected_total"]} rejections counted by {len(nodes)} nodes',
           file=sys.stderr)
-    assert {'/uam/sim', '/uam/guidance', '/avoidance_host_0', '/avoidance_host_1'} <= nodes
+    counters = {'/uam/sim', '/uam/guidance', '/avoidance_host_0', '/avoidance_host_1'}
+    assert counters <= nodes, (summary['rejected_messages'],
+                                    summary.get('participant_restarts'), output[-5000:])
     assert not [a for _n, a in injector.answers
                 if getattr(a, 'success', getattr(a, 'accepted', False))]
     assert 'Traceback' not in output

@@ -453,3 +453,19 @@ def test_rejection_counts_say_when_a_kind_is_new():
     assert counts.total == 3
     assert counts.as_dict() == {'/uam/commands': {v.NON_FINITE: 1},
                                 '/uam/traffic': {v.NON_FINITE: 2}}
+
+
+def test_reported_rejections_keep_a_restarted_nodes_earlier_counts():
+    reported = v.ReportedRejections()
+    reported.update('/h0', [('/uam/traffic', v.NON_FINITE, 2), ('/uam/paths', v.NON_FINITE, 1)])
+    reported.update('/h0', [('/uam/traffic', v.NON_FINITE, 3), ('/uam/paths', v.NON_FINITE, 1)])
+    assert reported.rows('/h0') == [('/uam/paths', v.NON_FINITE, 1),
+                                    ('/uam/traffic', v.NON_FINITE, 3)]
+    reported.update('/h0', [])                       # restarted: its heartbeat starts from zero
+    reported.update('/h0', [('/uam/traffic', v.STALE_STEP, 1)])
+    assert reported.rows('/h0') == [('/uam/paths', v.NON_FINITE, 1),
+                                    ('/uam/traffic', v.NON_FINITE, 3),
+                                    ('/uam/traffic', v.STALE_STEP, 1)]
+    reported.update('/h1', [('/uam/traffic', v.NON_FINITE, 1)])
+    assert reported.nodes() == ['/h0', '/h1']
+    assert reported.rows('/h1') == [('/uam/traffic', v.NON_FINITE, 1)]

@@ -714,6 +714,37 @@ class RejectionCounts:
         return out
 
 
+class ReportedRejections:
+    """Every node's rejection counts as it reports them (cumulative per node), kept across a
+    node's restart: a restarted node counts from zero again, so when any of its counts goes
+    down the counts it had reported before are banked and added to the new ones.
+    """
+
+    def __init__(self) -> None:
+        self.latest: dict[str, dict[tuple[str, str], int]] = {}
+        self.banked: dict[str, dict[tuple[str, str], int]] = {}
+
+    def update(self, node: str, rows) -> None:
+        """A node's report: [(topic, reason, count)], its counts since it started."""
+        new = {(str(t), str(r)): int(n) for t, r, n in rows}
+        old = self.latest.get(node, {})
+        if any(new.get(key, 0) < count for key, count in old.items()):
+            bank = self.banked.setdefault(node, {})
+            for key, count in old.items():
+                bank[key] = bank.get(key, 0) + count
+        self.latest[node] = new
+
+    def rows(self, node: str) -> list[tuple[str, str, int]]:
+        """[(topic, reason, count)] of one node over all its lives, sorted."""
+        total = dict(self.banked.get(node, {}))
+        for key, count in self.latest.get(node, {}).items():
+            total[key] = total.get(key, 0) + count
+        return [(t, r, n) for (t, r), n in sorted(total.items()) if n > 0]
+
+    def nodes(self) -> list[str]:
+        return sorted(self.latest)
+
+
 def check_message(topic: str, msg, limits: Limits, airspace=None) -> Rejected | None:
     """The stateless check of a contract topic's message (the recorder's entry point).
 

@@ -149,7 +149,7 @@ class SimNode(Node):
         self.limits = validation.Limits.from_airspace(
             self.sim.airspace, self.scenario.aircraft.orca.max_speed_mps, dt_s=self.sim.dt_s)
         self.reporter = RejectionReporter(self)
-        self.others_rejected = {}       # node -> [(topic, reason, count)] from /diagnostics
+        self.others_rejected = validation.ReportedRejections()   # from /diagnostics
         self.unverified = {}            # node -> (announcement, wall time first seen)
 
         self.clock_pub = contract.publisher(self, contract.CLOCK_TOPIC)
@@ -304,7 +304,7 @@ class SimNode(Node):
             return
         for node, rows in reports.items():
             if node != self.reporter.name:
-                self.others_rejected[node] = rows
+                self.others_rejected.update(node, rows)
 
     def on_airspace(self, msg):
         try:
@@ -543,8 +543,8 @@ class SimNode(Node):
     def rejections(self):
         """[(node, topic, reason, count)] of this node and every node reporting on /diagnostics."""
         rows = [(self.reporter.name, t, r, n) for t, r, n in self.reporter.counts.items()]
-        for node in sorted(self.others_rejected):
-            rows += [(node, t, r, n) for t, r, n in self.others_rejected[node]]
+        for node in self.others_rejected.nodes():
+            rows += [(node, t, r, n) for t, r, n in self.others_rejected.rows(node)]
         return rows
 
     def metrics_msg(self, traffic):
