@@ -61,22 +61,25 @@ class DetourGuidance(Node):
         self.create_subscription(Traffic, '/uam/traffic', self.on_traffic, STREAM)
         self.get_logger().info(f'example guidance: detour {self.offset_m} m to the right')
 
-    def detour(self, plan):
-        o, d = plan.origin, plan.destination
-        dx, dy = d.x - o.x, d.y - o.y
+    def detour(self, o, d):
+        """Waypoints origin -> offset midpoint -> destination, flattened [m]."""
+        dx, dy = d[0] - o[0], d[1] - o[1]
         length = math.hypot(dx, dy) or 1.0
         # right-hand normal of the direction of flight (ENU: x east, y north)
         nx, ny = dy / length, -dx / length
-        mid = ((o.x + d.x) / 2 + self.offset_m * nx, (o.y + d.y) / 2 + self.offset_m * ny,
-               (o.z + d.z) / 2)
-        return [o.x, o.y, o.z, *mid, d.x, d.y, d.z]
+        mid = ((o[0] + d[0]) / 2 + self.offset_m * nx, (o[1] + d[1]) / 2 + self.offset_m * ny,
+               (o[2] + d[2]) / 2)
+        return [*o, *mid, *d]
 
     def on_plans(self, msg):
-        new = [p for p in msg.plans if p.aircraft_id not in self.paths]
+        # FlightPlans is a struct of arrays: flight k flies origins[3k:3k+3] to
+        # destinations[3k:3k+3] (x, y, z in the ENU frame "airspace", m).
+        new = [k for k, i in enumerate(msg.aircraft_ids) if i not in self.paths]
         if not new:
             return
-        for plan in new:
-            self.paths[plan.aircraft_id] = self.detour(plan)
+        for k in new:
+            self.paths[msg.aircraft_ids[k]] = self.detour(msg.origins[3 * k:3 * k + 3],
+                                                          msg.destinations[3 * k:3 * k + 3])
         self.revision += 1
         out = FlightPaths(revision=self.revision, method='example-detour')
         out.header.stamp = msg.header.stamp

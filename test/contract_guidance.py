@@ -45,11 +45,11 @@ class ContractGuidance(Node):
         self.create_subscription(Traffic, '/uam/traffic', self.on_traffic, STREAM)
 
     def on_plans(self, msg):
-        new = [p for p in msg.plans if p.aircraft_id not in self.paths]
-        for plan in new:
-            o, d = plan.origin, plan.destination
-            self.paths[plan.aircraft_id] = [o.x, o.y, o.z, (o.x + d.x) / 2, (o.y + d.y) / 2,
-                                            (o.z + d.z) / 2, d.x, d.y, d.z]
+        # struct of arrays: flight k flies origins[3k:3k+3] -> destinations[3k:3k+3]
+        new = [k for k, i in enumerate(msg.aircraft_ids) if i not in self.paths]
+        for k in new:
+            o, d = msg.origins[3 * k:3 * k + 3], msg.destinations[3 * k:3 * k + 3]
+            self.paths[msg.aircraft_ids[k]] = [*o, *((a + b) / 2 for a, b in zip(o, d)), *d]
         if not new:
             return
         self.revision += 1

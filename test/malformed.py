@@ -15,10 +15,14 @@ from geometry_msgs.msg import Point
 
 from uam_common import validation as v
 from uam_common.airspace import Airspace
-from uam_common.conversions import airspace_to_msg, paths_to_msg, time_msg
+from uam_common.conversions import (
+    airspace_to_msg,
+    flight_plans_to_msg,
+    paths_to_msg,
+    time_msg,
+)
 from uam_interfaces.msg import (
     FlightPlan,
-    FlightPlans,
     GuidanceStatus,
     Participant,
     Traffic,
@@ -119,15 +123,13 @@ def commands_not_owner(rng, ctx):
 
 
 def plans_non_finite(rng, ctx):
-    return FlightPlans(plans=[FlightPlan(aircraft_id=rng.randrange(100),
-                                         origin=Point(x=rng.choice(BAD), y=0.0, z=500.0),
-                                         destination=Point(x=100.0, y=0.0, z=500.0))])
+    return flight_plans_to_msg(0.0, [rng.randrange(100)], [[rng.choice(BAD), 0.0, 500.0]],
+                               [[100.0, 0.0, 500.0]], [0.0])
 
 
 def plans_far_away(rng, ctx):
-    return FlightPlans(plans=[FlightPlan(aircraft_id=rng.randrange(100),
-                                         origin=Point(x=0.0, y=0.0, z=500.0),
-                                         destination=Point(x=1e7, y=0.0, z=500.0))])
+    return flight_plans_to_msg(0.0, [rng.randrange(100)], [[0.0, 0.0, 500.0]],
+                               [[1e7, 0.0, 500.0]], [0.0])
 
 
 def _paths(waypoints, region_ids=()):

@@ -162,9 +162,12 @@ class AgentGroup(Node):
         except validation.Rejected as rejection:
             self.reporter.reject(contract.FLIGHT_PLANS.name, rejection)
             return
-        for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
-            if self.select(int(i)) and int(i) not in self.done:
-                self.plans[int(i)] = (origin, destination)
+        # Copies, once per flight (a plan never changes): a row view would keep the whole
+        # message's array alive for as long as the flight.
+        for k, aircraft_id in enumerate(plans.ids.tolist()):
+            if aircraft_id not in self.plans and aircraft_id not in self.done \
+                    and self.select(aircraft_id):
+                self.plans[aircraft_id] = (plans.origins[k].copy(), plans.destinations[k].copy())
         self.try_process()
 
     def on_paths(self, msg):

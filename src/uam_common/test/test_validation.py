@@ -188,24 +188,40 @@ def plans(draw):
     return flight_plans_to_msg(0.0, ids, origins, destinations, departures, [6000, 6001])
 
 
+def _set_value(msg, field, index, value):
+    values = list(getattr(msg, field))
+    values[index] = value
+    return _set(msg, field, values, 'd')
+
+
 PLAN_MUTATIONS = {
-    'nan origin': (lambda m, d: setattr(m.plans[0].origin, 'x', float('nan')) or m,
-                   v.NON_FINITE),
-    'far destination': (lambda m, d: setattr(m.plans[0].destination, 'y', 1e7) or m,
+    'nan origin': (lambda m, d: _set_value(m, 'origins', 0, float('nan')), v.NON_FINITE),
+    'far destination': (lambda m, d: _set_value(m, 'destinations', 1, 1e7),
                         v.OUTSIDE_AIRSPACE),
-    'id twice': (lambda m, d: setattr(m, 'plans', list(m.plans) + [m.plans[0]]) or m,
-                 v.DUPLICATE_ID),
-    'planned and arrived': (lambda m, d: _set(m, 'arrived_ids', [m.plans[0].aircraft_id], 'I'),
+    'id twice': (lambda m, d: _set(_set(_set(_set(
+        m, 'aircraft_ids', list(m.aircraft_ids) + [m.aircraft_ids[0]], 'I'),
+        'origins', list(m.origins) + list(m.origins[:3]), 'd'),
+        'destinations', list(m.destinations) + list(m.destinations[:3]), 'd'),
+        'departure_times_s', list(m.departure_times_s) + [m.departure_times_s[0]], 'd'),
+        v.DUPLICATE_ID),
+    'planned and arrived': (lambda m, d: _set(m, 'arrived_ids', [m.aircraft_ids[0]], 'I'),
                             v.CONFLICT),
-    'bad nanosec': (lambda m, d: setattr(m.plans[0].departure_time, 'nanosec', 2_000_000_000)
-                    or m, v.BAD_VALUE),
+    'short origins': (lambda m, d: _set(m, 'origins', list(m.origins)[:-1], 'd'),
+                      v.LENGTH_MISMATCH),
+    'departures missing': (lambda m, d: _set(m, 'departure_times_s',
+                                             list(m.departure_times_s)[1:], 'd'),
+                           v.LENGTH_MISMATCH),
+    'inf departure': (lambda m, d: _set_value(m, 'departure_times_s', 0, float('inf')),
+                      v.NON_FINITE),
+    'departure before 0': (lambda m, d: _set_value(m, 'departure_times_s', 0, -1.0),
+                           v.BAD_VALUE),
 }
 
 
 @SETTINGS
 @given(plans(), st.sampled_from(sorted(PLAN_MUTATIONS)), st.data())
 def test_malformed_flight_plans_are_rejected_with_their_reason(msg, mutation, data):
-    assert len(v.check_flight_plans(msg, LIMITS).ids) == len(msg.plans)
+    assert len(v.check_flight_plans(msg, LIMITS).ids) == len(msg.aircraft_ids)
     mutate, reason = PLAN_MUTATIONS[mutation]
     with pytest.raises(v.Rejected) as caught:
         v.check_flight_plans(mutate(msg, data), LIMITS)

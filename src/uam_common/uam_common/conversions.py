@@ -16,7 +16,6 @@ from uam_common.contract import FRAME_ID
 from uam_interfaces.msg import (
     FlightPath,
     FlightPaths,
-    FlightPlan,
     FlightPlans,
     Traffic,
     VelocityCommands,
@@ -130,20 +129,26 @@ def flight_plans_to_msg(time_s, ids, origins, destinations, departure_s, arrived
     msg = FlightPlans()
     msg.header.frame_id = FRAME_ID
     msg.header.stamp = time_msg(time_s)
-    msg.plans = [FlightPlan(aircraft_id=int(i), origin=point(o), destination=point(d),
-                            departure_time=time_msg(t))
-                 for i, o, d, t in zip(ids, origins, destinations, departure_s)]
+    msg.aircraft_ids = _u32(np.asarray(ids, dtype=np.int64))
+    msg.origins = _f64(np.asarray(origins, dtype=np.float64).reshape(-1, 3))
+    msg.destinations = _f64(np.asarray(destinations, dtype=np.float64).reshape(-1, 3))
+    msg.departure_times_s = _f64(departure_s)
     msg.arrived_ids = _u32(np.asarray(list(arrived_ids), dtype=np.int64))
     return msg
 
 
 def flight_plans_from_msg(msg):
-    n = len(msg.plans)
+    """FlightPlanArrays of a FlightPlans; raises ValueError when the array lengths disagree."""
+    n = len(msg.aircraft_ids)
+    if not (len(msg.origins) == len(msg.destinations) == 3 * n == 3 * len(msg.departure_times_s)):
+        raise ValueError(f'{n} aircraft_ids, {len(msg.origins)} origins values, '
+                         f'{len(msg.destinations)} destinations values, '
+                         f'{len(msg.departure_times_s)} departure_times_s')
     return FlightPlanArrays(
-        ids=np.array([p.aircraft_id for p in msg.plans], dtype=np.int64),
-        origins=np.array([xyz(p.origin) for p in msg.plans]).reshape(n, 3),
-        destinations=np.array([xyz(p.destination) for p in msg.plans]).reshape(n, 3),
-        departure_s=np.array([time_s_of(p.departure_time) for p in msg.plans], dtype=float),
+        ids=np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
+        origins=np.frombuffer(msg.origins, dtype=np.float64).reshape(n, 3),
+        destinations=np.frombuffer(msg.destinations, dtype=np.float64).reshape(n, 3),
+        departure_s=np.frombuffer(msg.departure_times_s, dtype=np.float64),
         arrived_ids=np.frombuffer(msg.arrived_ids, dtype=np.uint32).astype(np.int64))
 
 

@@ -292,13 +292,17 @@ def check_flight_plans(msg, limits: Limits) -> FlightPlanArrays:
     """Check FlightPlans: unique ids, finite origins and destinations near the airspace and
     apart, departure times >= 0, no id both planned and arrived.
     """
-    for k, plan in enumerate(msg.plans):
-        _finite_time(plan.departure_time, f'plans[{k}].departure_time')
+    n = len(msg.aircraft_ids)
+    _length('origins', msg.origins, 3 * n)
+    _length('destinations', msg.destinations, 3 * n)
+    _length('departure_times_s', msg.departure_times_s, n)
     _finite_time(msg.header.stamp, 'header.stamp')
     plans = flight_plans_from_msg(msg)
-    _unique(plans.ids, 'plans[].aircraft_id')
-    limits.check_positions(plans.origins, 'plans[].origin')
-    limits.check_positions(plans.destinations, 'plans[].destination')
+    _unique(plans.ids, 'aircraft_ids')
+    limits.check_positions(plans.origins, 'origins')
+    limits.check_positions(plans.destinations, 'destinations')
+    if not np.isfinite(plans.departure_s).all():
+        raise Rejected(NON_FINITE, 'departure_times_s holds NaN or inf')
     if (plans.departure_s < 0).any():
         raise Rejected(BAD_VALUE, 'a departure time before 0 s')
     _unique(plans.arrived_ids, 'arrived_ids')

@@ -242,9 +242,17 @@ class GuidanceNode(Node):
         except validation.Rejected as rejection:
             self.reporter.reject(contract.FLIGHT_PLANS.name, rejection)
             return
-        for i, origin, destination in zip(plans.ids, plans.origins, plans.destinations):
-            self.plans[int(i)] = (origin, destination)
-        self.arrived.update(int(i) for i in plans.arrived_ids)
+        # Keep copies of the plans not yet handed to the manager, and only while the simulator
+        # still lists them: a row view would keep the whole message's array alive.
+        ids = plans.ids.tolist()
+        for k, aircraft_id in enumerate(ids):
+            if aircraft_id not in self.known and aircraft_id not in self.plans:
+                self.plans[aircraft_id] = (plans.origins[k].copy(), plans.destinations[k].copy())
+        listed = set(ids)
+        for aircraft_id in [i for i in self.plans if i not in listed]:
+            del self.plans[aircraft_id]
+        if len(plans.arrived_ids) != len(self.arrived):      # cumulative: only when it grew
+            self.arrived.update(plans.arrived_ids.tolist())
         self.try_process()
 
     def on_traffic(self, msg):
@@ -298,6 +306,8 @@ class GuidanceNode(Node):
                                      np.array([self.plans[i][0] for i in new]),
                                      np.array([self.plans[i][1] for i in new]))
             self.known.update(new)
+            for aircraft_id in new:
+                del self.plans[aircraft_id]         # the manager has it now
         self.last_time_s = traffic.time_s
         version = self.airspace.status_version
         # As in the in-process runner: guidance is consulted only when aircraft are flying.

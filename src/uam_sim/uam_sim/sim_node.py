@@ -150,6 +150,7 @@ class SimNode(Node):
             self.sim.airspace, self.scenario.aircraft.orca.max_speed_mps, dt_s=self.sim.dt_s)
         self.reporter = RejectionReporter(self)
         self.others_rejected = validation.ReportedRejections()   # from /diagnostics
+        self._region_points = None      # the regions' outlines for /uam/markers (static)
         self.unverified = {}            # node -> (announcement, wall time first seen)
 
         self.clock_pub = contract.publisher(self, contract.CLOCK_TOPIC)
@@ -583,6 +584,21 @@ class SimNode(Node):
         msg.rejected_total = int(sum(r[3] for r in rows))
         return msg
 
+    def region_outline_points(self):
+        """Every region's hexagon as LINE_LIST points (12 per region); the geometry never
+        changes, so the Points are made once.
+        """
+        if self._region_points is None:
+            airspace = self.sim.airspace
+            points = []
+            for region in range(airspace.n_regions):
+                vertices = airspace.hexagon_vertices(region)
+                for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
+                    points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                               Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
+            self._region_points = points
+        return self._region_points
+
     def markers_msg(self, traffic):
         """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red."""
         stamp = time_msg(traffic.time_s)
@@ -594,26 +610,23 @@ class SimNode(Node):
         aircraft.pose.orientation.w = 1.0
         aircraft.color = ColorRGBA(r=0.1, g=0.4, b=1.0, a=0.9)
         aircraft.lifetime = lifetime
-        aircraft.points = [Point(x=float(p[0]), y=float(p[1]), z=float(p[2]))
-                           for p in traffic.positions]
+        aircraft.points = [Point(x=x, y=y, z=z) for x, y, z in traffic.positions.tolist()]
         airspace = self.sim.airspace
         valid = traffic.region_ids[traffic.region_ids >= 0]
         accumulation = np.bincount(valid, minlength=airspace.n_regions)
         n_cr = np.maximum(airspace.critical_accumulation, 1e-9)
+        loads = np.minimum(1.0, accumulation / (2.0 * n_cr))
         regions = Marker(ns='regions', id=1, type=Marker.LINE_LIST, action=Marker.ADD)
         regions.header.stamp, regions.header.frame_id = stamp, contract.FRAME_ID
         regions.scale.x = 8.0
         regions.pose.orientation.w = 1.0
         regions.lifetime = lifetime
-        for region in range(airspace.n_regions):
-            vertices = airspace.hexagon_vertices(region)
-            load = min(1.0, accumulation[region] / (2.0 * n_cr[region]))
-            colour = (ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if self.closed_regions[region]
-                      else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8))
-            for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
-                regions.points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                                   Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
-                regions.colors += [colour, colour]
+        regions.points = self.region_outline_points()
+        colours = [ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if closed
+                   else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8)
+                   for load, closed in zip(loads.tolist(), self.closed_regions.tolist())]
+        per_region = len(regions.points) // max(1, airspace.n_regions)
+        regions.colors = [c for c in colours for _ in range(per_region)]
         return MarkerArray(markers=[aircraft, regions])
 
     def complete(self):
