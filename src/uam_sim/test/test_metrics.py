@@ -185,3 +185,18 @@ def test_queue_term_charges_the_waiting_power_for_the_known_waiting_time():
         (47 * (p_v + p_h) + 7 * p_v) / 2 / 3.6e6)
     zeng = energy.zeng2019_power_w(np.array([[10.0, 0.0, 0.0], [0.0, 0.0, 0.0]]))
     assert by_model['zeng2019'] == pytest.approx((47 * zeng[0] + 7 * zeng[1]) / 2 / 3.6e6)
+
+
+def test_los_pairs_of_dense_random_fleets_equal_a_brute_force_count():
+    rng = np.random.default_rng(5)
+    for n, spread_m in [(2, 80.0), (40, 300.0), (300, 2000.0), (300, 200.0)]:
+        recorder = MetricsRecorder(n_flights=n, dt_s=1.0, safety_radius_m=50.0, n_regions=1,
+                                   circle_centre_m=(0.0, 0.0), circle_radius_m=100.0)
+        expected = 0
+        for k in range(3):
+            positions = rng.uniform(-spread_m, spread_m, (n, 3))
+            gaps = np.linalg.norm(positions[:, None] - positions[None], axis=2)
+            expected += int(np.count_nonzero(np.triu(gaps < 100.0, 1)))
+            recorder.update(float(k), np.arange(n), positions, positions,
+                            np.zeros(n, dtype=int))
+        assert recorder.summary(sim_time_s=3.0)['los_pair_steps'] == expected, (n, spread_m)

@@ -148,8 +148,13 @@ class MetricsRecorder:
             np.minimum.at(self.min_separation_m, ids, dist[:, 1])
             self.nn_distance_sum_m[ids] += dist[:, 1]
             self.nn_samples[ids] += 1
-            # query_pairs takes r inclusive; LoS is strictly closer than 2 r_s.
-            pairs = tree.query_pairs(np.nextafter(self.los_distance_m, 0.0), output_type='ndarray')
+            # query_pairs takes r inclusive; LoS is strictly closer than 2 r_s. Both aircraft of
+            # such a pair have their nearest neighbour that close: search among those only.
+            close = np.flatnonzero(dist[:, 1] < self.los_distance_m)
+            pairs = np.zeros((0, 2), dtype=np.intp)
+            if len(close) >= 2:
+                pairs = close[cKDTree(positions[close]).query_pairs(
+                    np.nextafter(self.los_distance_m, 0.0), output_type='ndarray')]
             n_los = len(pairs)
             if n_los:
                 a, b = ids[pairs[:, 0]], ids[pairs[:, 1]]
