@@ -74,7 +74,8 @@ _WARMED = set()     # ORCA dimensions whose kernels this process has run once
 
 
 class AgentGroup(Node):
-    """One rclpy Node serving the agents of the aircraft ``select(id)`` picks.
+    """One rclpy Node serving the agents of the aircraft ``select(ids)`` picks (``select`` takes
+    an int64 array of ids and returns a bool array of the same shape; it also takes one id).
 
     Every message is checked (``uam_common.validation``) before it touches an agent; rejected
     ones are counted by the host's ``reporter``. Lock-step protocol (docs/distributed.md): a
@@ -164,9 +165,9 @@ class AgentGroup(Node):
             return
         # Copies, once per flight (a plan never changes): a row view would keep the whole
         # message's array alive for as long as the flight.
-        for k, aircraft_id in enumerate(plans.ids.tolist()):
-            if aircraft_id not in self.plans and aircraft_id not in self.done \
-                    and self.select(aircraft_id):
+        for k in np.flatnonzero(self.select(plans.ids)).tolist():
+            aircraft_id = int(plans.ids[k])
+            if aircraft_id not in self.plans and aircraft_id not in self.done:
                 self.plans[aircraft_id] = (plans.origins[k].copy(), plans.destinations[k].copy())
         self.try_process()
 
@@ -264,7 +265,7 @@ class AgentGroup(Node):
         traffic = self.pending
         if traffic is None:
             return
-        own = np.array([self.select(int(i)) for i in traffic.ids], dtype=bool)
+        own = np.asarray(self.select(traffic.ids), dtype=bool)
         own_ids = traffic.ids[own]
         if not self._ready(traffic, own_ids):
             return
@@ -418,7 +419,7 @@ class AvoidanceHost(Node):
             contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
         else:
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
-                               lambda i: i % self.count == self.index, self.settings,
+                               lambda ids: ids % self.count == self.index, self.settings,
                                self.sync, self.reporter, context=context,
                                on_change=self.announce)
             self.groups['all'] = group
@@ -458,7 +459,7 @@ class AvoidanceHost(Node):
         live = {int(i) for i in plans.ids if i % self.count == self.index}
         for aircraft_id in sorted(live - set(self.groups)):
             group = AgentGroup('avoidance', contract.agent_name(aircraft_id),
-                               lambda i, a=aircraft_id: i == a, self.settings, self.sync,
+                               lambda ids, a=aircraft_id: ids == a, self.settings, self.sync,
                                self.reporter, context=self.context_, on_change=self.announce)
             self.groups[aircraft_id] = group
             self.spin_executor.add_node(group)

@@ -277,7 +277,7 @@ class GuidanceNode(Node):
                 while len(self.pending) > 1:
                     self.pending.popleft()
             traffic = self.pending[0]
-            new = [int(i) for i in traffic.ids if int(i) not in self.known]
+            new = [i for i in traffic.ids.tolist() if i not in self.known]
             missing = [i for i in new if i not in self.plans]
             if missing and len(self.pending) > 1 and all(i in self.arrived for i in missing):
                 self.pending.popleft()  # a step the run has left: its aircraft arrived since
@@ -296,8 +296,7 @@ class GuidanceNode(Node):
             self.manager.revision = base
             self.published_revision = base
         self.handled += 1
-        active = {int(i) for i in traffic.ids}
-        gone = sorted(i for i in self.known if i not in active)
+        gone = sorted(self.known.difference(traffic.ids.tolist()))
         if gone:
             self.manager.remove_flights(np.array(gone, dtype=np.int64))
             self.known.difference_update(gone)
