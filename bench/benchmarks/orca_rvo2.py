@@ -74,7 +74,7 @@ def run_rvo2(steps):
 def run_ours(steps, threads):
     """(wall s, cpu s, agent-steps, final positions (N, 2)) of orca_batch + integrate_rvo2."""
     from benchmarks.orca_circle import circle_scenario, preferred
-    from uam_avoidance.orca import OrcaParams, integrate_rvo2, orca_batch
+    from uam_avoidance.orca import integrate_rvo2, orca_batch, OrcaParams
     params = OrcaParams.rvo2_reference()
     ids, starts, goals, _bands, _radius = circle_scenario(N_AGENTS, 2)
     positions, velocities = starts.copy(), np.zeros_like(starts)
