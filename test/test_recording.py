@@ -20,6 +20,7 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rosbags.highlevel import AnyReader
 
 from uam_common import contract
+from uam_common.conversions import flight_plans_to_msg
 from uam_tools import bag_format, recording, replay
 from uam_tools.bag_writer import repair_file, Ros2McapWriter
 from uam_tools.executables import executable_path
@@ -88,7 +89,13 @@ def test_every_contract_type_decodes_in_both_independent_readers(tmp_path):
     with Ros2McapWriter(path) as writer:
         for index, topic in enumerate(contract.TOPICS):
             writer.add_topic(topic.name, topic.type_name, topic.qos)
+            # The struct-of-arrays types with some rows: rosbags 0.11 takes the padding Fast
+            # CDR writes after an empty float64[] that follows another empty array for a size
+            # mismatch, so an all-empty message does not decode there.
             msg = (expected_traffic(7, 3) if topic is contract.TRAFFIC
+                   else flight_plans_to_msg(5.0, [1, 4], [[0.0, 0.0, 500.0]] * 2,
+                                            [[900.0, 0.0, 500.0]] * 2, [3.0, 4.0], [2])
+                   if topic is contract.FLIGHT_PLANS
                    else contract.message_class(topic.type_name)())
             writer.write(topic.name, serialize_message(msg), 1_000 + index)
         writer.add_metadata('scenario', {'name': 'unit'})
