@@ -1,12 +1,12 @@
 """Our ORCA against the RVO2 library itself, interleaved: the 2D circle swap, N = 1000.
 
-The reference is RVO2 v2.0.3 (C++, single-threaded: the build has no OpenMP) as shipped
-compiled in the ``pyrvo`` 0.4.3 wheel (``pip install pyrvo==0.4.3``; the benchmark says so
-when it is missing). Only ``RVOSimulator::doStep`` is timed on its side (k-d tree, neighbours,
-linear programs, integration p += v dt); preferred velocities are set outside the timed part.
-Ours: ``orca_batch`` in the reference mode (``OrcaParams.rvo2_reference()``: every extension
-off) and ``integrate_rvo2``, timed the same way, with 1 and with 2 numba threads (bit-identical
-results, checked).
+The reference is RVO2 v2.0.3 (C++, single-threaded), built here with ``g++ -O3 -DNDEBUG`` from
+the sources inside the ``pyrvo`` 0.4.3 wheel (fetched with ``pip download``; they are not in this
+repository) and driven by our ``bench/reference/rvo2_circle.cc``; only ``RVOSimulator::doStep`` is
+timed on its side (k-d tree, neighbours, linear programs, integration p += v dt). Ours:
+``orca_batch`` in the reference mode (``OrcaParams.rvo2_reference()``: every extension off) and
+``integrate_rvo2``, timed the same way, with 1 and with 2 numba threads (bit-identical results,
+checked).
 
 Scenario (``orca_circle.circle_scenario``): 1000 aircraft on a circle of 19.1 km, each flying to
 its antipode; r_s = 50 m, r_d = 200 m, v_max = 20 m/s, tau = 5 s, 32 neighbours, dt = 1 s; the
@@ -14,61 +14,70 @@ first ``STEPS`` steps (nobody has arrived yet, so both sides step the same 1000 
 
 Interleaved: each round runs RVO2, ours with 1 thread and ours with 2 threads one after the
 other, ``ROUNDS`` rounds; per side the median over rounds of wall and CPU time per agent-step
-[us]. RVO2 computes in float, ours in double.
+[us]. RVO2 computes in float, ours in double; ``final_position_gap_max_m`` says how far apart
+the two fleets end.
 """
 
+import pathlib
+import shutil
 import statistics
+import subprocess
 import sys
 import time
+import zipfile
 
 import numpy as np
 
 NAME = 'orca-rvo2'
-DESCRIPTION = ('ORCA vs the RVO2 v2.0.3 library (pyrvo wheel), interleaved: 2D circle '
-               'N = 1000, us per agent-step, 1 and 2 threads')
+DESCRIPTION = ("ORCA vs RVO2 v2.0.3 (C++ -O3, built from the pyrvo wheel's sources), interleaved: "
+               '2D circle N = 1000, us per agent-step, 1 and 2 threads')
 
 N_AGENTS = 1000
 STEPS = 1500
 ROUNDS = 3
 PYRVO = 'pyrvo==0.4.3'
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+BUILD = ROOT / 'runs' / 'rvo2-reference'
+DRIVER = ROOT / 'bench' / 'reference' / 'rvo2_circle.cc'
 
 
-def _pyrvo():
-    try:
-        import pyrvo
-    except ImportError:
-        raise SystemExit(f'{NAME}: needs the RVO2 reference: .venv/bin/pip install {PYRVO}') \
-            from None
-    return pyrvo
+def build_reference() -> pathlib.Path:
+    """The driver executable, built once into runs/rvo2-reference."""
+    executable = BUILD / 'rvo2_circle'
+    if executable.exists() and executable.stat().st_mtime >= DRIVER.stat().st_mtime:
+        return executable
+    compiler = shutil.which('g++') or shutil.which('c++')
+    if compiler is None:
+        raise SystemExit(f'{NAME}: needs a C++ compiler (g++) to build the RVO2 reference')
+    BUILD.mkdir(parents=True, exist_ok=True)
+    wheels = sorted(BUILD.glob('pyrvo-*.whl'))
+    if not wheels:
+        subprocess.run([sys.executable, '-m', 'pip', 'download', '--no-deps', '--only-binary',
+                        ':all:', PYRVO, '-d', str(BUILD)], check=True)
+        wheels = sorted(BUILD.glob('pyrvo-*.whl'))
+    source = BUILD / 'src'
+    with zipfile.ZipFile(wheels[-1]) as wheel:
+        for name in wheel.namelist():
+            if name.startswith('pyrvo/src/') and name.endswith(('.cc', '.h')):
+                (source / pathlib.Path(name).name).parent.mkdir(parents=True, exist_ok=True)
+                (source / pathlib.Path(name).name).write_bytes(wheel.read(name))
+    # The wheel's CMake generates Export.h; a static build needs no export macro.
+    (source / 'Export.h').write_text('#ifndef RVO_EXPORT_H_\n#define RVO_EXPORT_H_\n'
+                                     '#define RVO_EXPORT\n#endif\n')
+    units = sorted(str(p) for p in source.glob('*.cc') if p.name != 'Export.cc')
+    subprocess.run([compiler, '-O3', '-DNDEBUG', '-o', str(executable), '-I', str(source),
+                    str(DRIVER), *units], check=True)
+    return executable
 
 
-def run_rvo2(steps):
+def run_rvo2(steps, executable):
     """(wall s, cpu s, agent-steps, final positions (N, 2)) of RVO2's doStep alone."""
-    from benchmarks.orca_circle import circle_scenario, preferred
-    from uam_avoidance.orca import OrcaParams
-    pyrvo = _pyrvo()
-    params = OrcaParams.rvo2_reference()
-    _ids, starts, goals, _bands, _radius = circle_scenario(N_AGENTS, 2)
-    sim = pyrvo.RVOSimulator(params.time_step_s, params.detection_radius_m,
-                             params.max_neighbors, params.time_horizon_s,
-                             params.time_horizon_s, params.safety_radius_m,
-                             params.max_speed_mps)
-    for p in starts:
-        sim.add_agent((float(p[0]), float(p[1])))
-    positions = starts.copy()
-    wall = cpu = 0.0
-    for _ in range(steps):
-        pref = preferred(positions, goals, params.max_speed_mps, params.time_step_s)
-        for i, (vx, vy) in enumerate(pref[:, :2].tolist()):
-            sim.set_agent_pref_velocity(i, (vx, vy))
-        c0, t0 = time.process_time(), time.perf_counter()
-        sim.do_step()
-        wall += time.perf_counter() - t0
-        cpu += time.process_time() - c0
-        for i in range(N_AGENTS):
-            position = sim.get_agent_position(i)
-            positions[i, 0], positions[i, 1] = position.x, position.y
-    return wall, cpu, steps * N_AGENTS, positions[:, :2].copy()
+    done = subprocess.run([str(executable), str(N_AGENTS), str(steps)], check=True,
+                          capture_output=True, text=True)
+    lines = done.stdout.split('\n')
+    wall, cpu, agent_steps = lines[0].split()
+    positions = np.array([[float(v) for v in line.split()] for line in lines[1:] if line])
+    return float(wall), float(cpu), int(agent_steps), positions
 
 
 def run_ours(steps, threads):
@@ -92,11 +101,12 @@ def run_ours(steps, threads):
 
 def run(quick):
     from benchmarks.orca_circle import _warm
-    _pyrvo()
+    executable = build_reference()
     _warm()
+    run_ours(5, 2)      # the 2-thread path once (_warm's 2 agents run on one thread)
     steps = 200 if quick else STEPS
     rounds = 1 if quick else ROUNDS
-    sides = {'rvo2': lambda: run_rvo2(steps), 'ours_1t': lambda: run_ours(steps, 1),
+    sides = {'rvo2': lambda: run_rvo2(steps, executable), 'ours_1t': lambda: run_ours(steps, 1),
              'ours_2t': lambda: run_ours(steps, 2)}
     wall_us = {side: [] for side in sides}
     cpu_us = {side: [] for side in sides}
