@@ -25,7 +25,7 @@ The TLS transport uses ``cert.pem``, ``key.pem`` and ``identity_ca.cert.pem`` of
 
 Ports (TLS back end): TCP has no multicast discovery, so every participant is told where the
 others listen. Each process of a run listens on its own TCP port on the loopback address (free
-ports chosen by the kernel when the run is prepared), and process k dials processes 0..k-1: one
+ports below the ephemeral range, picked when the run is prepared), and process k dials processes 0..k-1: one
 connection per pair (Fast DDS 2.14 drops both when two participants dial each other). The map is
 written to ``<run>/dds/secure_run.json``. Only the processes named when the run is prepared take
 part; ``python -m uam_tools.security exec RUN NAME -- CMD`` starts one of them by hand.
@@ -490,22 +490,37 @@ def tls_profile(template: pathlib.Path, enclave_dir: pathlib.Path, port: int,
     return ET.tostring(tree.getroot(), encoding='utf-8', xml_declaration=True) + b'\n'
 
 
+# Listening ports come from below the kernel's ephemeral range (32768-60999 by default, which
+# also holds the domain reservations): an outgoing connection of any process - Fast DDS's own
+# TCP clients included - takes its local port from that range and could take ours between our
+# check and the participant's bind.
+LISTEN_PORT_RANGE = (20000, 32768)
+
+
 def free_tcp_ports(count: int, address: str = LOOPBACK) -> list[int]:
-    """``count`` distinct TCP ports free on ``address`` now (the kernel's choice).
+    """``count`` distinct TCP ports in ``LISTEN_PORT_RANGE`` free on ``address`` now.
 
     They are released before the processes bind them; a process that takes one in between
     makes that participant fail to listen (Fast DDS logs it), not join someone else's run.
     """
-    sockets = []
-    try:
-        for _ in range(count):
-            sock = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-            sock.bind((address, 0))
-            sockets.append(sock)
-        return [sock.getsockname()[1] for sock in sockets]
-    finally:
-        for sock in sockets:
-            sock.close()
+    import random
+    chooser = random.SystemRandom()
+    ports: list[int] = []
+    for _attempt in range(1000):
+        if len(ports) == count:
+            break
+        port = chooser.randrange(*LISTEN_PORT_RANGE)
+        if port in ports:
+            continue
+        with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+            try:
+                sock.bind((address, port))
+            except OSError:
+                continue
+        ports.append(port)
+    if len(ports) < count:
+        raise RuntimeError(f'no {count} free TCP ports in {LISTEN_PORT_RANGE} on {address}')
+    return ports
 
 
 def prepare_secure_run(run_dir: str | os.PathLike, names: list[str], *,
