@@ -25,10 +25,11 @@ The TLS transport uses ``cert.pem``, ``key.pem`` and ``identity_ca.cert.pem`` of
 
 Ports (TLS back end): TCP has no multicast discovery, so every participant is told where the
 others listen. Each process of a run listens on its own TCP port on the loopback address (free
-ports below the ephemeral range, picked when the run is prepared), and process k dials processes 0..k-1: one
-connection per pair (Fast DDS 2.14 drops both when two participants dial each other). The map is
-written to ``<run>/dds/secure_run.json``. Only the processes named when the run is prepared take
-part; ``python -m uam_tools.security exec RUN NAME -- CMD`` starts one of them by hand.
+ports below the ephemeral range, picked when the run is prepared), and process k dials
+processes 0..k-1: one connection per pair (Fast DDS 2.14 drops both when two participants dial
+each other). The map is written to ``<run>/dds/secure_run.json``. Only the processes named when
+the run is prepared take part; ``python -m uam_tools.security exec RUN NAME -- CMD`` starts one
+of them by hand.
 
 The launcher's side::
 
