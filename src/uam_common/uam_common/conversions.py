@@ -138,12 +138,10 @@ def flight_plans_to_msg(time_s, ids, origins, destinations, departure_s, arrived
 
 
 def flight_plans_from_msg(msg):
-    """FlightPlanArrays of a FlightPlans; raises ValueError when the array lengths disagree."""
+    """FlightPlanArrays of a FlightPlans (``validation.check_flight_plans`` checks the lengths
+    first; here a mismatch raises numpy's ValueError).
+    """
     n = len(msg.aircraft_ids)
-    if not (len(msg.origins) == len(msg.destinations) == 3 * n == 3 * len(msg.departure_times_s)):
-        raise ValueError(f'{n} aircraft_ids, {len(msg.origins)} origins values, '
-                         f'{len(msg.destinations)} destinations values, '
-                         f'{len(msg.departure_times_s)} departure_times_s')
     return FlightPlanArrays(
         ids=np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
         origins=np.frombuffer(msg.origins, dtype=np.float64).reshape(n, 3),

@@ -45,6 +45,7 @@ import json
 import mmap
 import os
 import pathlib
+import random
 import re
 import socket
 import sys
@@ -504,7 +505,6 @@ def free_tcp_ports(count: int, address: str = LOOPBACK) -> list[int]:
     They are released before the processes bind them; a process that takes one in between
     makes that participant fail to listen (Fast DDS logs it), not join someone else's run.
     """
-    import random
     chooser = random.SystemRandom()
     ports: list[int] = []
     for _attempt in range(1000):
