@@ -278,8 +278,10 @@ def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
     domain = int(ros_env['ROS_DOMAIN_ID'])
     with traffic_steps(domain) as steps:
         # Long enough for guidance to be back well before the end (the run goes on without it),
-        # even when this watcher lags behind the simulator.
-        launcher = start(ros_env, tmp_path, '--timeout', '300',
+        # even when this watcher lags behind the simulator. plus_2d is over capacity, so how
+        # long its last flights take depends on every plan: the run may go on past the
+        # scenario's 2 700 s (it stops when the last flight arrives) so that all can.
+        launcher = start(ros_env, tmp_path, '--timeout', '300', '--duration', '3600',
                          scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
         wait_step(steps, 300, output)        # guidance has planned the first flights
@@ -309,8 +311,10 @@ def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path)
     from uam_tools.recording import read_decoded, recording_info
     domain = int(ros_env['ROS_DOMAIN_ID'])
     with traffic_steps(domain) as steps:
-        launcher = start(ros_env, tmp_path, '--timeout', '200',
-                         scenario=ROOT / 'config' / 'scenarios' / 'plus_2d_over_capacity.yaml')
+        # A run that outlasts the restart many times over: lock-step does not wait for the
+        # recorder, and a short scenario can end before the new recorder has subscribed.
+        launcher = start(ros_env, tmp_path, '--timeout', '300',
+                         scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
         wait_step(steps, 150, output)        # after the recorder's first flushes
         os.kill(child_pid(launcher.pid, 'uam_tools/recorder'), signal.SIGKILL)

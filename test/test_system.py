@@ -4,6 +4,7 @@ Every test starts the launcher as a user would (``uam run``): recorder, guidance
 user's, or none), two avoidance host processes and the simulator, each its own OS process.
 """
 
+import json
 import pathlib
 import re
 import subprocess
@@ -286,10 +287,13 @@ def test_closing_a_region_through_the_service(ros_env, tmp_path):
 @pytest.mark.parametrize('scenario,args', [
     ('uniform_od_20.yaml', ['--strategy', 'guidance', '--agents-per-node', '1']),
     ('plus_3d_100.yaml', ['--strategy', 'guidance', '--duration', '400', '--hosts', '3']),
+    ('test/scenarios/default_keep_airborne.yaml', ['--strategy', 'guidance']),
 ])
 def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenario, args):
-    """One rclpy Node per aircraft, and a 3D band with three hosts: still the batch result."""
-    path = ROOT / 'config' / 'scenarios' / scenario
+    """One rclpy Node per aircraft, a 3D band with three hosts, flights added during the run
+    (closed-loop demand): still the batch result.
+    """
+    path = ROOT / scenario if '/' in scenario else ROOT / 'config' / 'scenarios' / scenario
     command = [sys.executable, '-m', 'uam_tools.cli', 'run', str(path), '--out', str(tmp_path),
                '--timeout', '250', *args]
     done = subprocess.run(command, env=ros_env, capture_output=True, text=True, timeout=300)
@@ -306,6 +310,12 @@ def test_other_hostings_and_3d_equal_the_batch_runner(ros_env, tmp_path, scenari
     np.testing.assert_allclose(d_pos, r_pos, rtol=0, atol=1e-6)
     if 'plus_3d' in scenario:
         assert np.ptp(r_pos[:, 2]) > 20.0, 'a 3D run must use the altitude band'
+    if 'keep_airborne' in scenario:       # refills flew, beyond the drawn schedule
+        from uam_sim.demand import generate_flights
+        from uam_sim.scenario import load_scenario
+        drawn = len(generate_flights(load_scenario(path)))
+        summary = json.loads((tmp_path / 'summary.json').read_text())
+        assert summary['flights_scheduled'] > drawn + 8, (summary['flights_scheduled'], drawn)
 
 
 def test_ctrl_c_stops_every_process_and_keeps_a_complete_recording(ros_env, tmp_path):

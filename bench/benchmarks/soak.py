@@ -3,10 +3,11 @@
 2 000 aircraft on the city airspace (``city_scale.city_scenario`` scaled to 2 000: two layers,
 tubes, guidance with incremental replans and everyone every 60 s), in real time at
 Δt = 1 s with 2 avoidance hosts, every process a real OS process over DDS as ``uam run``
-starts them. The fleet starts airborne and the departure rate is set to keep it about that
-size: rate = N / expected trip time, the expected trip time being the mean straight-line
-distance of the drawn trips over 0.5 v_max. The airborne fleet is reported: a system that falls
-behind (deadline misses) slows its aircraft, and the fleet then grows.
+starts them. The fleet starts airborne and is held at its size by the closed-loop demand
+(``demand.keep_airborne``): whenever fewer than N aircraft are airborne or waiting to depart,
+the simulator adds flights at once, drawn like the city's own (layer 0, layer 1, climbs and
+descents in the city's proportions); the city's open-loop stream is dropped. The airborne fleet
+is reported (mean and minimum over the second half).
 
 Figures: deadline misses, step latency (p50, p99, max), the airborne fleet (mean and minimum
 over the second half), and per role the RSS at the end and its slope [MB/h] (a least-squares
@@ -34,26 +35,16 @@ DESCRIPTION = ('1 h real-time distributed run at 2 000 aircraft (--quick: 2 min)
 
 N_AIRCRAFT = 2000
 HOSTS = 2
-# Mean trip speed as a share of v_max, for the departure rate: detours, climbs and the dense
-# flows of the city make trips slower than a straight line at v_max (0.8 let the fleet grow
-# from 2 000 to 5 000 in 15 minutes).
-EFFECTIVE_SPEED_SHARE = 0.5
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
 def steady_scenario(n_aircraft: int, duration_s: int) -> dict:
-    """city_scenario with the rate streams set to keep about n_aircraft airborne."""
-    from uam_sim.demand import generate_flights
-    from uam_sim.scenario import scenario_from_dict
-
+    """city_scenario at n_aircraft, the fleet held at its size by refills instead of a rate."""
     data = city_scenario(n_aircraft, 'guidance', duration_s)
-    flights = generate_flights(scenario_from_dict(data, source='<soak>'))
-    trip_m = float(np.mean(np.linalg.norm(flights.destinations - flights.origins, axis=1)))
-    trip_s = trip_m / (EFFECTIVE_SPEED_SHARE * data['aircraft']['max_speed_mps'])
-    rates = [s for s in data['demand']['inflow'] if 'rate_per_s' in s]
-    total = sum(s['rate_per_s'] for s in rates)
-    for stream in rates:
-        stream['rate_per_s'] = stream['rate_per_s'] / total * n_aircraft / trip_s
+    inflow = data['demand']['inflow']
+    data['demand']['inflow'] = [s for s in inflow if 'rate_per_s' not in s]
+    data['demand']['keep_airborne'] = {
+        'aircraft': n_aircraft, 'streams': [s['name'] for s in data['demand']['inflow']]}
     data['stop_when_all_arrived'] = False
     return data
 

@@ -224,3 +224,73 @@ def test_completion_window_counts_arrivals_of_the_plateau_without_stopping_early
     assert run.metrics['sim_time_s'] == 240.0                  # ran its whole duration
     assert run.metrics['trips_completed_in_window'] == expected > 0
     assert run.metrics['window_trip_completion_rate_per_s'] == pytest.approx(expected / 140.0)
+
+
+
+def keep_airborne_scenario(aircraft, strategy='baseline', rate_per_s=0.08, **keep):
+    """SMALL over 400 s with a closed-loop demand of ``aircraft`` besides its streams."""
+    demand = copy.deepcopy(SMALL['demand'])
+    for stream in demand['inflow']:
+        stream['rate_per_s'] = rate_per_s
+    return small(strategy=strategy, duration_s=400.0,
+                 demand={**demand, 'keep_airborne': {'aircraft': aircraft, **keep}})
+
+
+def run_counting_the_fleet(scenario):
+    """(simulation after the run, airborne + waiting aircraft after each step's departures)."""
+    sim = Simulation(scenario)
+    controller = InProcessController(scenario, sim.airspace)
+    fleet = []
+    while not sim.done:
+        traffic = sim.begin_step()
+        fleet.append(len(traffic.ids) + len(sim._waiting))
+        if len(traffic.spawned):
+            controller.on_spawn(traffic.spawned, sim.flights.origins[traffic.spawned],
+                                sim.flights.destinations[traffic.spawned])
+        commands, _ = controller.commands(traffic)
+        controller.on_arrivals(sim.end_step(traffic.ids, commands))
+    return sim, np.array(fleet)
+
+
+@pytest.mark.parametrize('strategy', ['baseline', 'guidance'])
+def test_keep_airborne_alone_holds_the_fleet_at_its_size(strategy):
+    scenario = keep_airborne_scenario(12, strategy, rate_per_s=0.0)
+    sim, fleet = run_counting_the_fleet(scenario)
+    assert np.all(fleet == 12), fleet
+    assert sim.step_index == scenario.n_steps          # the fleet never runs dry
+    assert sim.n_arrived > 12 and len(sim.flights) == 12 + sim.n_arrived
+    # Every refill is a trip of one of the streams: inside the airspace, a stream's index.
+    assert np.all(sim.airspace.is_inside(sim.flights.origins))
+    assert np.all(sim.airspace.is_inside(sim.flights.destinations))
+    assert set(sim.flights.stream.tolist()) <= set(range(4))
+    assert len(set(sim.flights.stream.tolist())) == 4   # equal weights: every stream drawn
+    trips = np.linalg.norm(sim.flights.destinations - sim.flights.origins, axis=1)
+    assert trips.min() > sim.scenario.aircraft.arrival_radius_m
+
+
+def test_keep_airborne_tops_up_the_scheduled_demand_and_leaves_it_unchanged():
+    plain = Simulation(small(duration_s=400.0))
+    sim, fleet = run_counting_the_fleet(keep_airborne_scenario(6, streams=['R13_R7']))
+    scheduled = len(plain.flights)
+    np.testing.assert_array_equal(sim.flights.origins[:scheduled], plain.flights.origins)
+    np.testing.assert_array_equal(sim.flights.departure_s[:scheduled],
+                                  plain.flights.departure_s)
+    assert np.all(fleet >= 6)
+    refills = sim.flights.stream[scheduled:]
+    assert len(refills) > 0 and set(refills.tolist()) == {0}   # only the named stream
+    again, _ = run_counting_the_fleet(keep_airborne_scenario(6, streams=['R13_R7']))
+    np.testing.assert_array_equal(again.flights.origins, sim.flights.origins)   # same seed
+
+
+def test_keep_airborne_errors_name_the_key():
+    from uam_sim.scenario import estimate_run_cost, ScenarioError
+    with pytest.raises(ScenarioError, match=r'demand\.keep_airborne\.streams: expected names '
+                       r'of demand\.inflow streams .*got \'nowhere\''):
+        keep_airborne_scenario(5, streams=['nowhere'])
+    with pytest.raises(ScenarioError, match=r'demand\.keep_airborne\.aircraft'):
+        keep_airborne_scenario(0)
+    with pytest.raises(ScenarioError, match=r'demand\.keep_airborne\.aircrafts'):
+        keep_airborne_scenario(5, aircrafts=3)
+    # The cost estimate counts the fleet for the whole run.
+    cost = estimate_run_cost(keep_airborne_scenario(500, rate_per_s=0.0))
+    assert cost.aircraft_steps >= 500 * 400

@@ -15,6 +15,12 @@ resampled (up to 100 times) until they are at least min_spawn_separation_m apart
 simultaneous departures do not start inside each other's safety discs; destinations are
 resampled until at least ``min_trip_m`` from the origin.
 
+Closed loop (``demand.keep_airborne``): ``Refills`` draws the flights the simulator adds, at
+the step they depart, whenever fewer than the given number of aircraft are airborne or waiting
+to depart: a stream is picked with probability proportional to its expected flights (equal
+weights when none expects any), then origin and destination as above; refills departing
+together are min_spawn_separation_m apart.
+
 Aircraft ids are 0..F-1 in order of departure time (ties: streams in file order, then explicit
 flights in listed order). Everything draws from ``numpy.random.default_rng(seed)`` children, so
 the same seed gives the same schedule bit for bit.
@@ -26,7 +32,7 @@ import math
 import numpy as np
 
 from uam_common.airspace import Airspace
-from uam_sim.scenario import Endpoint, Scenario
+from uam_sim.scenario import Endpoint, expected_departures, Scenario
 
 _TRIES = 100
 
@@ -242,3 +248,57 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     return FlightTable(ids=np.arange(n, dtype=np.int64), origins=origins,
                        destinations=destinations, departure_s=departures, stream=streams,
                        stream_names=tuple(s.name for s in demand.inflow))
+
+
+class Refills:
+    """The closed-loop demand's flights (``scenario.demand.keep_airborne``), drawn on request.
+
+    Args:
+        scenario: the validated scenario (its demand has ``keep_airborne``).
+        airspace: its Airspace.
+        seed: overrides scenario.seed. Refills draw from their own child of the seed, so the
+            scheduled flights are the same with and without them.
+    """
+
+    def __init__(self, scenario: Scenario, airspace: Airspace, seed: int | None = None):
+        keep = scenario.demand.keep_airborne
+        if keep is None:
+            raise ValueError('Refills: the scenario has no demand.keep_airborne')
+        self.aircraft = keep.aircraft
+        self.streams = np.array(keep.streams, dtype=np.int64)
+        specs = [scenario.demand.inflow[i] for i in keep.streams]
+        weights = np.array([expected_departures(spec, scenario.duration_s) for spec in specs])
+        self.weights = (weights / weights.sum() if weights.sum() > 0
+                        else np.full(len(specs), 1.0 / len(specs)))
+        self.min_trip_m = [max(spec.min_trip_m, 1e-6) for spec in specs]
+        self.samplers = [(_EndpointSampler(spec.origin, airspace, scenario.dim),
+                          _EndpointSampler(spec.destination, airspace, scenario.dim))
+                         for spec in specs]
+        self.separation_m = scenario.demand.min_spawn_separation_m
+        seed = scenario.seed if seed is None else int(seed)
+        self.rng = np.random.default_rng(np.random.SeedSequence(seed).spawn(3)[2])
+
+    def deficit(self, airborne_or_waiting: int) -> int:
+        """How many refills bring the fleet back to its size."""
+        return max(0, self.aircraft - int(airborne_or_waiting))
+
+    def draw(self, count: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(origins (k, 3) [m], destinations (k, 3) [m], stream indices (k,)) of k refills."""
+        origins = np.zeros((count, 3))
+        destinations = np.zeros((count, 3))
+        picks = self.rng.choice(len(self.samplers), size=count, p=self.weights)
+        recent = _RecentOrigins(self.separation_m)
+        for i, pick in enumerate(picks):
+            origin_sampler, destination_sampler = self.samplers[pick]
+            for _ in range(_TRIES):
+                origin = origin_sampler.sample(self.rng)
+                if self.separation_m <= 0 or recent.clear_of(origin):
+                    break
+            for _ in range(_TRIES):
+                destination = destination_sampler.sample(self.rng)
+                if np.linalg.norm(destination - origin) >= self.min_trip_m[pick]:
+                    break
+            origins[i] = origin
+            destinations[i] = destination
+            recent.add(i, origin)
+        return origins, destinations, self.streams[picks]

@@ -30,6 +30,10 @@ Schema (units in the key names; defaults in brackets):
       min_spawn_separation_m: [2 r_s]   # simultaneous spawns are sampled this far apart
       departure_clearance_m: [2 r_s]    # a due flight waits while an aircraft is this close
                                         # to its origin (0 = depart regardless)
+      keep_airborne:                # [none] closed-loop demand: whenever fewer than
+        aircraft: N                 # N aircraft are airborne or waiting to depart, new flights
+        streams: [names]            # depart at once, drawn from these streams' endpoints
+                                    # [all], weighted by their expected flights (demand.py)
       inflow:                       # streams of flights (demand.py)
         - name: str
           origin / destination: {region: id | regions: [ids] | regions: all | point_m: [x,y,z],
@@ -161,6 +165,15 @@ class DemandSpec:
     flights: tuple[FlightSpec, ...] = ()
     min_spawn_separation_m: float = 100.0
     departure_clearance_m: float = 100.0
+    keep_airborne: 'KeepAirborne | None' = None
+
+
+@dataclass(frozen=True)
+class KeepAirborne:
+    """Closed-loop demand: refill flights keep ``aircraft`` airborne (or waiting to depart)."""
+
+    aircraft: int
+    streams: tuple[int, ...]          # indices into DemandSpec.inflow to draw endpoints from
 
 
 @dataclass(frozen=True)
@@ -654,11 +667,33 @@ def _demand(node: _Node, airspace: Airspace, dim: int, duration_s: float, r_s: f
         flights.append(FlightSpec(origin, destination, departure))
     separation = node.get('min_spawn_separation_m', 'float', 2.0 * r_s, minimum=0.0)
     clearance = node.get('departure_clearance_m', 'float', 2.0 * r_s, minimum=0.0)
+    keep_node = node.sub('keep_airborne')
+    keep = (_keep_airborne(keep_node, inflow) if node.value.get('keep_airborne') is not None
+            else None)
     node.finish()
     if not inflow and not flights:
         node.fail('inflow', 'at least one inflow stream or explicit flight', show_got=False)
     return DemandSpec(inflow=inflow, flights=tuple(flights), min_spawn_separation_m=separation,
-                      departure_clearance_m=clearance)
+                      departure_clearance_m=clearance, keep_airborne=keep)
+
+
+def _keep_airborne(node: '_Node', inflow: tuple[InflowSpec, ...]) -> KeepAirborne:
+    aircraft = node.get('aircraft', 'int', minimum=1, maximum=10 ** 6)
+    names = [stream.name for stream in inflow]
+    if not names:
+        node.fail('streams', 'inflow streams to draw the refill flights from (demand.inflow '
+                  'is empty)', show_got=False)
+    chosen = node.get('streams', 'list', list(names))
+    if not chosen:
+        node.fail('streams', 'at least one stream name', chosen)
+    indices = []
+    for name in chosen:
+        if name not in names:
+            node.fail('streams', f'names of demand.inflow streams ({", ".join(names)})',
+                      name)
+        indices.append(names.index(name))
+    node.finish()
+    return KeepAirborne(aircraft=aircraft, streams=tuple(indices))
 
 
 def planner_parameter_names(method: str) -> tuple[str, ...]:
@@ -801,7 +836,7 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     return scenario
 
 
-def _expected_departures(spec: InflowSpec, duration_s: float) -> float:
+def expected_departures(spec: InflowSpec, duration_s: float) -> float:
     """Mean number of flights a stream departs within [0, duration_s]."""
     if spec.count is not None:
         t0, t1 = spec.departure_window_s
@@ -836,7 +871,7 @@ def estimate_run_cost(scenario: Scenario, airspace: Airspace | None = None) -> R
         extent = _trip_extent_m(spec.origin, spec.destination, airspace)
         distance = max(spec.min_trip_m, diameter if extent is None else extent[0])
         trip_steps = min(float(steps), 2.0 * distance / speed / scenario.dt_s + 1.0)
-        expected = _expected_departures(spec, scenario.duration_s)
+        expected = expected_departures(spec, scenario.duration_s)
         flights += expected
         aircraft_steps += expected * trip_steps
     for flight in scenario.demand.flights:
@@ -844,6 +879,13 @@ def estimate_run_cost(scenario: Scenario, airspace: Airspace | None = None) -> R
             distance = float(np.linalg.norm(np.subtract(flight.destination_m, flight.origin_m)))
             flights += 1.0
             aircraft_steps += min(float(steps), 2.0 * distance / speed / scenario.dt_s + 1.0)
+    keep = scenario.demand.keep_airborne
+    if keep is not None:
+        # The refills hold the fleet at its size for the whole run: about one flight per
+        # mean trip per aircraft kept airborne.
+        trip_steps = 2.0 * diameter / 3.0 / speed / scenario.dt_s + 1.0
+        aircraft_steps = max(aircraft_steps, keep.aircraft * float(steps))
+        flights = max(flights, keep.aircraft * (1.0 + float(steps) / trip_steps))
     trip = aircraft_steps / flights if flights else 0.0
     return RunCost(steps=steps, flights=flights, trip_steps=trip, aircraft_steps=aircraft_steps)
 

@@ -30,7 +30,7 @@ import numpy as np
 
 from uam_avoidance.agents import AvoidanceAgents
 from uam_common.airspace import Airspace
-from uam_sim.demand import FlightTable, generate_flights
+from uam_sim.demand import FlightTable, generate_flights, Refills
 from uam_sim.kinematics import track_velocity
 from uam_sim.metrics import MetricsRecorder
 from uam_sim.scenario import Scenario, STRATEGIES, with_overrides
@@ -166,6 +166,9 @@ class Simulation:
         self._submitted: list[int] = []   # submitted flights not yet due
         self._waiting: list[int] = []     # due but held on the ground (origin not clear)
         self.activation_time_s = np.full(n, np.nan)
+        # Closed-loop demand: flights added at the step they depart (demand.keep_airborne).
+        self.refills = (Refills(scenario, self.airspace, self.seed)
+                        if scenario.demand.keep_airborne is not None else None)
         self._traffic: Traffic | None = None
         self._arrived_last: np.ndarray = np.zeros(0, dtype=np.int64)
         self.metrics = MetricsRecorder(
@@ -211,6 +214,12 @@ class Simulation:
         submitted_due = [i for i in self._submitted if departures[i] <= t]
         self._submitted = [i for i in self._submitted if departures[i] > t]
         due = self._waiting + list(range(first, last)) + submitted_due
+        if self.refills is not None:
+            count = self.refills.deficit(int(np.count_nonzero(self.status == ACTIVE)) + len(due))
+            if count:
+                origins, destinations, streams = self.refills.draw(count)
+                due += self._append_flights(origins, destinations, self.time_s,
+                                            streams).tolist()
         if not due:
             return np.zeros(0, dtype=np.int64)
         clearance = self.scenario.demand.departure_clearance_m
@@ -252,23 +261,35 @@ class Simulation:
             if not bool(self.airspace.is_inside(point[None, :])[0]):
                 raise ValueError(f'{name} {point.tolist()} is outside the airspace')
         departure = max(self.time_s, float(departure_s) if departure_s is not None else 0.0)
-        new_id = len(self.flights)
+        (new_id,) = self._append_flights(points['origin'][None, :],
+                                         points['destination'][None, :], departure,
+                                         np.array([-1]))
+        self._submitted.append(int(new_id))
+        return int(new_id)
+
+    def _append_flights(self, origins: np.ndarray, destinations: np.ndarray,
+                        departure_s: float, streams: np.ndarray) -> np.ndarray:
+        """Add k scheduled flights (rows of (k, 3) origins and destinations [m]) departing
+        at departure_s [s]; returns their ids (they continue after the existing flights).
+        """
+        count = len(origins)
         flights = self.flights
+        new_ids = np.arange(len(flights), len(flights) + count, dtype=np.int64)
         self.flights = replace(
-            flights, ids=np.append(flights.ids, new_id),
-            origins=np.vstack([flights.origins, points['origin']]),
-            destinations=np.vstack([flights.destinations, points['destination']]),
-            departure_s=np.append(flights.departure_s, departure),
-            stream=np.append(flights.stream, -1))
-        self.positions = np.vstack([self.positions, points['origin']])
-        self.velocities = np.vstack([self.velocities, np.zeros(3)])
-        self.last_commands = np.vstack([self.last_commands, np.zeros(3)])
-        self.status = np.append(self.status, np.int8(SCHEDULED))
-        self.gain_per_s = np.append(self.gain_per_s, self.scenario.aircraft.control_gain_per_s)
-        self.activation_time_s = np.append(self.activation_time_s, np.nan)
-        self.metrics.add_flights(1)
-        self._submitted.append(new_id)
-        return new_id
+            flights, ids=np.append(flights.ids, new_ids),
+            origins=np.vstack([flights.origins, origins]),
+            destinations=np.vstack([flights.destinations, destinations]),
+            departure_s=np.append(flights.departure_s, np.full(count, departure_s)),
+            stream=np.append(flights.stream, streams))
+        self.positions = np.vstack([self.positions, origins])
+        self.velocities = np.vstack([self.velocities, np.zeros((count, 3))])
+        self.last_commands = np.vstack([self.last_commands, np.zeros((count, 3))])
+        self.status = np.append(self.status, np.full(count, SCHEDULED, dtype=np.int8))
+        self.gain_per_s = np.append(self.gain_per_s,
+                                    np.full(count, self.scenario.aircraft.control_gain_per_s))
+        self.activation_time_s = np.append(self.activation_time_s, np.full(count, np.nan))
+        self.metrics.add_flights(count)
+        return new_ids
 
     def traffic(self, spawned: np.ndarray | None = None) -> Traffic:
         """Step 2: the snapshot of the active aircraft, sorted by id."""

@@ -430,7 +430,10 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     if recorded and (group.outages or group.stalls):
         try:
             from uam_tools import outages
-            outages.annotate(info, run_dir, args.hosts)
+            summary_path = run_dir / 'summary.json'
+            final_step = (json.loads(summary_path.read_text()).get('steps')
+                          if summary_path.is_file() else None)
+            outages.annotate(info, run_dir, args.hosts, final_step)
         except Exception as error:      # the faults' steps are extra: never lose the run
             info['fault_analysis_error'] = f'{type(error).__name__}: {error}'
     write_launcher_json(run_dir, info)

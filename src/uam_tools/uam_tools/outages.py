@@ -53,11 +53,12 @@ class Heard:
                 out.append(step)
         return out
 
-    def unrecorded(self) -> list[int]:
-        """Steps (counted from 0) up to the last recorded one whose traffic is not recorded."""
-        if not self.traffic_ns:
-            return []
-        return sorted(set(range(max(self.traffic_ns) + 1)) - set(self.traffic_ns))
+    def unrecorded(self, final_step: int | None = None) -> list[int]:
+        """Steps (counted from 0) whose traffic is not recorded: up to ``final_step`` (the
+        simulator's last), or up to the last recorded one when that is not known.
+        """
+        last = max(self.traffic_ns, default=-1) if final_step is None else int(final_step)
+        return sorted(set(range(last + 1)) - set(self.traffic_ns))
 
 
 def _process_of(topic: str, msg, host_count: int) -> str | None:
@@ -106,12 +107,15 @@ def _window(heard: Heard, process: str, fault_ns: int, back_from_ns: int) -> dic
             'steps': len(steps)}
 
 
-def _recorder_gap(heard: Heard, died_ns: int, restarted_ns: int | None) -> dict:
-    """The steps a recorder outage left out of the bag: the first gap after it died."""
+def _recorder_gap(heard: Heard, died_ns: int, restarted_ns: int | None,
+                  final_step: int | None = None) -> dict:
+    """The steps a recorder outage left out of the bag: the first gap after it died (up to
+    ``final_step`` when the run ended before the restarted recorder heard any traffic).
+    """
     out = _window(heard, 'recorder', died_ns, restarted_ns or heard.end_ns + 1)
     before = [s for s, t in heard.traffic_ns.items() if t < died_ns]
     last_before = max(before) if before else -1
-    gap = [s for s in heard.unrecorded() if s > last_before]
+    gap = [s for s in heard.unrecorded(final_step) if s > last_before]
     run = gap[:1]
     for step in gap[1:]:
         if step != run[-1] + 1:
@@ -122,15 +126,19 @@ def _recorder_gap(heard: Heard, died_ns: int, restarted_ns: int | None) -> dict:
     return out
 
 
-def annotate(info: dict, path, host_count: int) -> dict:
+def annotate(info: dict, path, host_count: int, final_step: int | None = None) -> dict:
     """Add what the recording says to every outage and stall of ``info`` (the launcher's
     record); returns ``info``.
+
+    Args:
+        final_step: the simulator's last step (its summary's ``steps``), so that steps lost
+            at the end of the run count; None: up to the last recorded step.
     """
     heard = read_heard(path, host_count)
     for outage in info.get('outages', []):
         restarted = outage.get('restarted_unix_ns')
         if outage['process'] == 'recorder':
-            outage.update(_recorder_gap(heard, outage['died_unix_ns'], restarted))
+            outage.update(_recorder_gap(heard, outage['died_unix_ns'], restarted, final_step))
         else:
             outage.update(_window(heard, outage['process'], outage['died_unix_ns'],
                                   restarted or heard.end_ns + 1))
