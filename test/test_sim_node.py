@@ -170,3 +170,27 @@ def test_lost_traffic_and_commands_are_sent_again_and_answered_from_the_cache(
     assert summary['deadline_misses'] == 0
     assert host.computed == sorted(set(host.computed))       # never recomputed
     assert_equals_batch(sim, short_scenario)
+
+
+def test_region_outlines_go_out_at_their_own_period_the_aircraft_every_step(
+        context, short_scenario):
+    from visualization_msgs.msg import MarkerArray
+    sim = make_sim(context, short_scenario, markers_period_s=1.0, region_markers_period_s=10.0)
+    host = FakeHost(load_scenario(short_scenario), context)
+    watcher = Node('markers_watcher', context=context)
+    received = []        # (time [s], marker namespaces)
+    watcher.create_subscription(
+        MarkerArray, contract.MARKERS.name,
+        lambda m: received.append((m.markers[0].header.stamp.sec,
+                                   [marker.ns for marker in m.markers])),
+        contract.MARKERS.qos)
+    run(context, sim, host, watcher)
+    assert len(received) > 30
+    assert all(names[0] == 'aircraft' for _t, names in received)
+    # The first message carries the outlines, then every 10 simulated seconds; in between the
+    # aircraft alone, so the outlines (15 times the aircraft's cost at city scale) go out a
+    # tenth as often.
+    assert received[0][1] == ['aircraft', 'regions']
+    later = [t for t, names in received[1:] if 'regions' in names]
+    assert len(later) >= 3 and set(np.diff(later).tolist()) == {10}, later
+    assert len(later) <= len(received) // 10 + 1

@@ -213,8 +213,14 @@ class GuidanceNode(Node):
             traffic.time_s, self.published_revision,
             traffic.step if valid_from_step is None else valid_from_step, self.method, paths,
             result.failures, result.plan_ms, result.cost_s, result.status_version))
-        for aircraft_id, reason in sorted(result.failures.items()):
-            self.get_logger().warning(f'aircraft {aircraft_id}: {reason}')
+        if result.failures:
+            # One line per replan (the Paths message carries every reason): a boundary case
+            # can fail for the same aircraft at every replan.
+            reasons = [reason for _id, reason in sorted(result.failures.items())]
+            self.get_logger().warning(
+                f'revision {self.published_revision}: {len(reasons)} aircraft could not be '
+                f'planned: ' + '; '.join(reasons[:3])
+                + (f'; and {len(reasons) - 3} more' if len(reasons) > 3 else ''))
 
     def publish_airspace(self):
         self.airspace_pub.publish(airspace_to_msg(self.airspace, self.last_time_s))

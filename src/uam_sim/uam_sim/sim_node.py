@@ -109,6 +109,10 @@ PARAMETERS = specs_of({
                                'least every step); settable while running', 0.0, 1e6, True),
     'markers_period_s': (1.0, 'publish /uam/markers every this many simulated seconds; 0 = no '
                               'markers; settable while running', 0.0, 1e6, True),
+    'region_markers_period_s': (10.0, 'include the region outlines (coloured by accumulation) '
+                                      'in /uam/markers every this many simulated seconds, and '
+                                      'whenever a closure changes; settable while running',
+                                0.0, 1e6, True),
     'output_dir': ('', 'write summary.json and timeseries.npz here at the end (empty = no)'),
     'progress_period_s': (5.0, 'log a progress line every this many wall seconds; settable '
                                'while running', 0.0, 1e6, True),
@@ -151,6 +155,7 @@ class SimNode(Node):
         self.reporter = RejectionReporter(self)
         self.others_rejected = validation.ReportedRejections()   # from /diagnostics
         self._region_points = None      # the regions' outlines for /uam/markers (static)
+        self._regions_closed_sent = None   # closed regions of the outlines last sent
         self.unverified = {}            # node -> (announcement, wall time first seen)
 
         self.clock_pub = contract.publisher(self, contract.CLOCK_TOPIC)
@@ -526,7 +531,11 @@ class SimNode(Node):
             self.metrics_pub.publish(self.metrics_msg(traffic))
         if self.p['markers_period_s'] > 0 and self._due(self.p['markers_period_s']) and \
                 len(traffic.ids):
-            self.markers_pub.publish(self.markers_msg(traffic))
+            closed = self.closed_regions.tobytes()
+            with_regions = closed != self._regions_closed_sent or \
+                self._due(max(self.p['region_markers_period_s'], self.p['markers_period_s']))
+            self._regions_closed_sent = closed
+            self.markers_pub.publish(self.markers_msg(traffic, with_regions))
         now = time.monotonic()
         if now - self.last_progress >= self.p['progress_period_s']:
             self.last_progress = now
@@ -599,8 +608,12 @@ class SimNode(Node):
             self._region_points = points
         return self._region_points
 
-    def markers_msg(self, traffic):
-        """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red."""
+    def markers_msg(self, traffic, with_regions=True):
+        """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red
+        (``with_regions``: at 10 000 aircraft over 3 000 regions the outlines, 36 000 coloured
+        points, cost 15 times the aircraft to serialise, so they go out less often and last
+        until the next).
+        """
         stamp = time_msg(traffic.time_s)
         lifetime = Duration(sec=int(max(1, 2 * self.p['markers_period_s'])))
         aircraft = Marker(ns='aircraft', id=0, type=Marker.SPHERE_LIST, action=Marker.ADD)
@@ -611,6 +624,8 @@ class SimNode(Node):
         aircraft.color = ColorRGBA(r=0.1, g=0.4, b=1.0, a=0.9)
         aircraft.lifetime = lifetime
         aircraft.points = [Point(x=x, y=y, z=z) for x, y, z in traffic.positions.tolist()]
+        if not with_regions:
+            return MarkerArray(markers=[aircraft])
         airspace = self.sim.airspace
         valid = traffic.region_ids[traffic.region_ids >= 0]
         accumulation = np.bincount(valid, minlength=airspace.n_regions)
@@ -620,7 +635,8 @@ class SimNode(Node):
         regions.header.stamp, regions.header.frame_id = stamp, contract.FRAME_ID
         regions.scale.x = 8.0
         regions.pose.orientation.w = 1.0
-        regions.lifetime = lifetime
+        regions.lifetime = Duration(sec=int(max(
+            1, 2 * max(self.p['region_markers_period_s'], self.p['markers_period_s']))))
         regions.points = self.region_outline_points()
         colours = [ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if closed
                    else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8)
