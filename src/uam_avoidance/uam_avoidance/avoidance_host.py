@@ -177,11 +177,12 @@ class AgentGroup(Node):
         except validation.Rejected as rejection:
             self.reporter.reject(contract.PATHS.name, rejection)
             return
-        for aircraft_id, (waypoints, _regions) in paths.paths.items():
-            if self.select(aircraft_id) and aircraft_id not in self.done:
-                # A fresh target index (waypoint 1): the agent advances it past every waypoint
-                # already behind it at its next command, so a restarted host fast-forwards.
-                self.agents.set_path(aircraft_id, np.array(waypoints), paths.revision)
+        ids = np.fromiter(paths.paths, dtype=np.int64, count=len(paths.paths))
+        own = [a for a in ids[np.asarray(self.select(ids), dtype=bool)].tolist()
+               if a not in self.done]
+        # A fresh target index (waypoint 1): the agent advances it past every waypoint already
+        # behind it at its next command, so a restarted host fast-forwards.
+        self.agents.set_paths(own, [paths.paths[a][0] for a in own], paths.revision)
         if paths.revision > self.paths_revision:
             self.paths_revision = paths.revision
             self.on_change()
