@@ -335,10 +335,6 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
     _finite_time(msg.header.stamp, 'header.stamp')
     ids = np.fromiter((p.aircraft_id for p in msg.paths), dtype=np.int64, count=len(msg.paths))
     _unique(ids, 'paths[].aircraft_id')
-    # One pass over the paths for their lengths, then every waypoint and region id checked at
-    # once (a replan of 10 000 aircraft: 0.2 s per receiver path by path); a path at fault is
-    # looked for only when the whole is.
-    waypoints, regions = [], []
     for aircraft_id, path in zip(ids.tolist(), msg.paths):
         what = f'path of aircraft {aircraft_id}'
         if len(path.waypoints) % 3:
@@ -348,25 +344,24 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
         if count < 2:
             raise Rejected(TOO_FEW_WAYPOINTS, f'{what}: {count} waypoint(s), at least 2 needed')
         _length(f'{what}: region_ids', path.region_ids, count - 2)
-        waypoints.append(np.frombuffer(path.waypoints, dtype=np.float64).reshape(-1, 3))
-        regions.append(np.frombuffer(path.region_ids, dtype=np.int32))
     _length('failure_reasons', msg.failure_reasons, len(msg.failed_ids))
-    if waypoints:
+    paths = paths_from_msg(msg)
+    if paths:
+        # Every waypoint and region id at once (a replan of 10 000 aircraft took 0.2 s per
+        # receiver path by path); the path at fault is looked for only when the whole is.
         try:
-            limits.check_positions(np.concatenate(waypoints), 'waypoints')
+            limits.check_positions(np.concatenate([w for w, _r in paths.values()]), 'waypoints')
         except Rejected:
-            for aircraft_id, points in zip(ids.tolist(), waypoints):
-                limits.check_positions(points, f'waypoints of aircraft {aircraft_id}')
+            for aircraft_id, (waypoints, _regions) in paths.items():
+                limits.check_positions(waypoints, f'waypoints of aircraft {aircraft_id}')
             raise
-        every = np.concatenate(regions)
+        every = np.concatenate([r for _w, r in paths.values()])
         if ((every < -1) | (every >= limits.n_regions)).any():
-            for aircraft_id, region_ids in zip(ids.tolist(), regions):
-                if ((region_ids < -1) | (region_ids >= limits.n_regions)).any():
+            for aircraft_id, (_waypoints, regions) in paths.items():
+                if ((regions < -1) | (regions >= limits.n_regions)).any():
                     raise Rejected(UNKNOWN_ID, f'path of aircraft {aircraft_id}: region ids '
-                                               f'{region_ids.tolist()[:8]} outside '
+                                               f'{regions.tolist()[:8]} outside '
                                                f'-1..{limits.n_regions - 1}')
-    paths = {aircraft_id: (points, region_ids.astype(np.int64))
-             for aircraft_id, points, region_ids in zip(ids.tolist(), waypoints, regions)}
     for name in ('plan_ms', 'cost_s'):
         if not math.isfinite(float(getattr(msg, name))):
             raise Rejected(NON_FINITE, f'{name} = {getattr(msg, name)!r}')
