@@ -128,6 +128,22 @@ def wait_step(steps, step, output, timeout_s=120):
                          + output.text[-5000:])
 
 
+def wait_flushed_traffic(run_dir, output, timeout_s=60):
+    """Until the recorder's first file holds some /uam/traffic (it flushes every second)."""
+    from uam_tools.recording import read_decoded
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        for path in sorted(run_dir.glob('*.mcap'))[:1]:
+            try:
+                if next(iter(read_decoded(path, topics=['/uam/traffic'],
+                                          allow_incomplete=True)), None) is not None:
+                    return
+            except Exception:       # a file being written: try again
+                pass
+        time.sleep(0.2)
+    raise AssertionError('no /uam/traffic on disk after 60 s:\n' + output.text[-3000:])
+
+
 def finish(launcher, output, timeout_s=240):
     try:
         launcher.wait(timeout=timeout_s)
@@ -316,7 +332,8 @@ def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path)
         launcher = start(ros_env, tmp_path, '--timeout', '300',
                          scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
         output = Output(launcher)
-        wait_step(steps, 150, output)        # after the recorder's first flushes
+        wait_step(steps, 150, output)
+        wait_flushed_traffic(tmp_path, output)   # plus_2d's first steps take milliseconds
         os.kill(child_pid(launcher.pid, 'uam_tools/recorder'), signal.SIGKILL)
         killed_ns = time.time_ns()
         code = finish(launcher, output)

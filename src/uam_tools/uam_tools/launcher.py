@@ -408,8 +408,19 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
             signal.signal(sig, handler)
     codes = group.returncodes()
     wall_s = time.monotonic() - started
+    # A user's guidance node (--guidance-cmd) that ignores SIGINT at the end is killed and
+    # named, but a finished run stands: its result does not depend on how that node stops.
+    external_killed = (external and outcome == 'done'
+                       and codes.get('guidance') in (-signal.SIGTERM, -signal.SIGKILL)
+                       and any('guidance' in e['processes'].split(', ')
+                               for e in group.escalations))
+    if external_killed:
+        print(f'uam run: warning: the external guidance did not exit on SIGINT and was '
+              f'{describe_exit(codes["guidance"])}; the finished run stands', file=sys.stderr,
+              flush=True)
     failed = [name for name, code in codes.items()
-              if code not in (0, -2, 130) or (name == 'sim' and code != 0)]
+              if (code not in (0, -2, 130) or (name == 'sim' and code != 0))
+              and not (name == 'guidance' and external_killed)]
     if outcome == 'failed':
         dead = [o for o in group.outages if o.get('restarted_s') is None]
         for o in dead[-1:]:
