@@ -61,6 +61,7 @@ def main():
     signal.signal(signal.SIGTERM, lambda *_: rclpy.try_shutdown())
     rclpy.init(args=ros_args)
     node = Intruder(args.host_count)
+    print('intruder: ready', flush=True)    # the test starts the run only after this line
     deadline = time.monotonic() + args.timeout
     try:
         while rclpy.ok() and time.monotonic() < deadline:

@@ -272,7 +272,10 @@ def test_guidance_killed_mid_run_agents_fly_their_paths_then_a_new_one_replans(
     again. No deadline miss; the trips end.
     """
     from uam_tools.recording import read_decoded
-    path = scenario_variant(tmp_path, duration_s=900.0, demand_end_s=700.0)
+    # The run may go on past 900 s until the last flight departed and arrived (it stops
+    # then): how long the last departures wait at a busy origin depends on every plan, and
+    # one CI run still had 10 of 241 on the ground at 900 s.
+    path = scenario_variant(tmp_path, duration_s=1500.0, demand_end_s=700.0)
     nodes = Nodes(ros_env, tmp_path / 'run', path, hosts=2, record=True,
                   sim={'progress_period_s': 0.05})
     try:

@@ -369,17 +369,26 @@ def test_plain_tcp_intruder_profile_works_against_a_plain_tcp_talker(tmp_path, r
 
 
 # -- the whole system, with an attacker ---------------------------------------------------------
+ATTACK_DURATION_S = 200.0     # long enough for the intruder to match the run's endpoints
+
+
 def system_run(tmp_path, env, secure, name):
     sys.path.insert(0, str(ROOT / 'bench'))
     from benchmarks._secure_system import run_system
     return run_system(SCENARIO, tmp_path / name, env, secure, hosts=2, record=False,
-                      timeout_s=400, extra_args=('--duration', '80'))
+                      timeout_s=400, extra_args=('--duration', str(ATTACK_DURATION_S)))
 
 
 def start_intruder(env, report):
-    return subprocess.Popen([sys.executable, str(ROOT / 'test' / 'intruder.py'), '--report',
+    """The intruder, once it is up (its node made): a lock-step run is over in seconds, and an
+    intruder still importing rclpy when it ends sees nothing.
+    """
+    proc = subprocess.Popen([sys.executable, str(ROOT / 'test' / 'intruder.py'), '--report',
                              str(report), '--timeout', '600', '--host-count', '2'], env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    first = proc.stdout.readline()
+    assert 'intruder: ready' in first, first + (proc.stdout.read() if proc.poll() else '')
+    return proc
 
 
 def trajectories(run_dir):
@@ -392,7 +401,8 @@ def trajectories(run_dir):
 @needs_tls
 def test_an_attacker_commands_a_plain_run_but_not_a_secured_one(tmp_path, ros_env):
     from uam_sim import batch
-    reference = batch.run(str(SCENARIO), out_dir=None, duration_s=80.0, progress=False)
+    reference = batch.run(str(SCENARIO), out_dir=None, duration_s=ATTACK_DURATION_S,
+                          progress=False)
     ref_ids, ref_pos = (reference.timeseries['traj_id'], reference.timeseries['traj_pos'])
     order = np.lexsort((ref_ids, reference.timeseries['traj_step']))
     ref_ids, ref_pos = ref_ids[order], np.asarray(ref_pos)[order]
