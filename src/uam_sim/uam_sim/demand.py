@@ -175,6 +175,24 @@ class _RecentOrigins:
         return True
 
 
+def _draw_trip(samplers, rng: np.random.Generator, recent: '_RecentOrigins',
+               separate: bool, min_trip_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """One flight's (origin, destination) [m]: the origin resampled (up to _TRIES times)
+    while closer than the separation to a recent origin (``separate``), the destination while
+    closer than min_trip_m to the origin.
+    """
+    origin_sampler, destination_sampler = samplers
+    for _ in range(_TRIES):
+        origin = origin_sampler.sample(rng)
+        if not separate or recent.clear_of(origin):
+            break
+    for _ in range(_TRIES):
+        destination = destination_sampler.sample(rng)
+        if np.linalg.norm(destination - origin) >= max(min_trip_m, 1e-6):
+            break
+    return origin, destination
+
+
 def generate_flights(scenario: Scenario, seed: int | None = None,
                      airspace: Airspace | None = None) -> FlightTable:
     """Draw the flight schedule of a scenario.
@@ -232,16 +250,9 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
             destinations[i] = flight.destination_m
             recent.add(i, origins[i])
             continue
-        stream = demand.inflow[index]
-        origin_sampler, destination_sampler = samplers[index]
-        for _ in range(_TRIES):
-            origin = origin_sampler.sample(rng)
-            if separation <= 0 or first == i or recent.clear_of(origin):
-                break
-        for _ in range(_TRIES):
-            destination = destination_sampler.sample(rng)
-            if np.linalg.norm(destination - origin) >= max(stream.min_trip_m, 1e-6):
-                break
+        origin, destination = _draw_trip(samplers[index], rng, recent,
+                                         separation > 0 and first < i,
+                                         demand.inflow[index].min_trip_m)
         origins[i] = origin
         destinations[i] = destination
         recent.add(i, origin)
@@ -270,7 +281,7 @@ class Refills:
         weights = np.array([expected_departures(spec, scenario.duration_s) for spec in specs])
         self.weights = (weights / weights.sum() if weights.sum() > 0
                         else np.full(len(specs), 1.0 / len(specs)))
-        self.min_trip_m = [max(spec.min_trip_m, 1e-6) for spec in specs]
+        self.min_trip_m = [spec.min_trip_m for spec in specs]
         self.samplers = [(_EndpointSampler(spec.origin, airspace, scenario.dim),
                           _EndpointSampler(spec.destination, airspace, scenario.dim))
                          for spec in specs]
@@ -289,15 +300,8 @@ class Refills:
         picks = self.rng.choice(len(self.samplers), size=count, p=self.weights)
         recent = _RecentOrigins(self.separation_m)
         for i, pick in enumerate(picks):
-            origin_sampler, destination_sampler = self.samplers[pick]
-            for _ in range(_TRIES):
-                origin = origin_sampler.sample(self.rng)
-                if self.separation_m <= 0 or recent.clear_of(origin):
-                    break
-            for _ in range(_TRIES):
-                destination = destination_sampler.sample(self.rng)
-                if np.linalg.norm(destination - origin) >= self.min_trip_m[pick]:
-                    break
+            origin, destination = _draw_trip(self.samplers[pick], self.rng, recent,
+                                             self.separation_m > 0, self.min_trip_m[pick])
             origins[i] = origin
             destinations[i] = destination
             recent.add(i, origin)
