@@ -38,6 +38,13 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from uam_sim import energy
+from uam_sim.growing import GrowingArrays
+
+# The scalar per-step series and their types.
+_SERIES_DTYPES = {'time_s': np.float64, 'active': np.int64, 'los_pairs': np.int64,
+                  'arrivals': np.int64, 'waiting': np.int64, 'circle_accumulation': np.int64,
+                  'circle_distance_m': np.float64, 'circle_exits': np.int64,
+                  'circle_entries': np.int64}
 
 
 class MetricsRecorder:
@@ -80,23 +87,22 @@ class MetricsRecorder:
         self.circle_radius_m = float(circle_radius_m)
         self.energy_model = energy_model
         self.record_trajectories = record_trajectories
-        self.min_separation_m = np.full(self.n_flights, np.inf)
-        self.flown_m = np.zeros(self.n_flights)
-        self.flight_s = np.zeros(self.n_flights)
-        self.energy_kwh = np.zeros(self.n_flights)
-        self.arrival_time_s = np.full(self.n_flights, np.nan)
-        self.nn_distance_sum_m = np.zeros(self.n_flights)
-        self.nn_samples = np.zeros(self.n_flights, dtype=np.int64)
-        self.energy_kwh_by_model = np.zeros((len(energy.MODELS), self.n_flights))
-        self.waiting_s = np.zeros(self.n_flights)
+        # Per-flight figures, one row per flight id (views of growing buffers: add_flights).
+        self._flight_rows = GrowingArrays()
+        for name, array, axis in self._flight_columns(self.n_flights):
+            self._flight_rows.add(name, array, axis)
+        self._take_flight_rows({name: self._flight_rows.view(name)
+                                for name in self._flight_rows.names})
         self.steps = 0
         self.los_pair_steps = 0
         self.los_events = 0
         self.excluded_agent_steps = 0
         self._los_pairs_prev = np.zeros(0, dtype=np.int64)
-        self._series: dict[str, list] = {key: [] for key in (
-            'time_s', 'active', 'los_pairs', 'arrivals', 'waiting', 'circle_accumulation',
-            'circle_distance_m', 'circle_exits', 'circle_entries', 'region_accumulation')}
+        # Per-step series, one row per step, in growing buffers (no Python object per value).
+        self._series = GrowingArrays()
+        for key, dtype in _SERIES_DTYPES.items():
+            self._series.add(key, np.zeros(0, dtype=dtype))
+        self._series.add('region_accumulation', np.zeros((0, self.n_regions), dtype=np.int32))
         self._traj_step: list[np.ndarray] = []
         self._traj_id: list[np.ndarray] = []
         self._traj_pos: list[np.ndarray] = []
@@ -105,16 +111,32 @@ class MetricsRecorder:
         """Room for ``count`` more flights (submitted during the run), ids continuing on."""
         count = int(count)
         self.n_flights += count
-        self.min_separation_m = np.concatenate([self.min_separation_m, np.full(count, np.inf)])
-        self.flown_m = np.concatenate([self.flown_m, np.zeros(count)])
-        self.flight_s = np.concatenate([self.flight_s, np.zeros(count)])
-        self.energy_kwh = np.concatenate([self.energy_kwh, np.zeros(count)])
-        self.arrival_time_s = np.concatenate([self.arrival_time_s, np.full(count, np.nan)])
-        self.nn_distance_sum_m = np.concatenate([self.nn_distance_sum_m, np.zeros(count)])
-        self.nn_samples = np.concatenate([self.nn_samples, np.zeros(count, dtype=np.int64)])
-        self.energy_kwh_by_model = np.concatenate(
-            [self.energy_kwh_by_model, np.zeros((len(energy.MODELS), count))], axis=1)
-        self.waiting_s = np.concatenate([self.waiting_s, np.zeros(count)])
+        self._take_flight_rows(self._flight_rows.append(
+            **{name: array for name, array, _axis in self._flight_columns(count)}))
+
+    def _take_flight_rows(self, views: dict[str, np.ndarray]) -> None:
+        """Point the per-flight figures at the current views of their buffers."""
+        self.min_separation_m = views['min_separation_m']
+        self.flown_m = views['flown_m']
+        self.flight_s = views['flight_s']
+        self.arrival_time_s = views['arrival_time_s']
+        self.nn_distance_sum_m = views['nn_distance_sum_m']
+        self.nn_samples = views['nn_samples']
+        self.energy_kwh_by_model = views['energy_kwh_by_model']
+        self.waiting_s = views['waiting_s']
+        self.energy_kwh = self.energy_kwh_by_model[energy.MODELS.index(self.energy_model)]
+
+    @staticmethod
+    def _flight_columns(count: int) -> list[tuple[str, np.ndarray, int]]:
+        """(name, the initial value of ``count`` new flights, growing axis) per figure."""
+        return [('min_separation_m', np.full(count, np.inf), 0),
+                ('flown_m', np.zeros(count), 0),
+                ('flight_s', np.zeros(count), 0),
+                ('arrival_time_s', np.full(count, np.nan), 0),
+                ('nn_distance_sum_m', np.zeros(count), 0),
+                ('nn_samples', np.zeros(count, dtype=np.int64), 0),
+                ('energy_kwh_by_model', np.zeros((len(energy.MODELS), count)), 1),
+                ('waiting_s', np.zeros(count), 0)]
 
     def update(self, time_s: float, ids: np.ndarray, positions: np.ndarray,
                new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids=(),
@@ -189,17 +211,13 @@ class MetricsRecorder:
         inside_next = self._inside_circle(new_positions) & ~arrived
         region_ids = np.asarray(region_ids, dtype=np.int64)
         counts = np.bincount(region_ids[region_ids >= 0], minlength=self.n_regions)
-        series = self._series
-        series['time_s'].append(time_s)
-        series['active'].append(n)
-        series['los_pairs'].append(n_los)
-        series['arrivals'].append(int(arrived.sum()))
-        series['waiting'].append(len(waiting))
-        series['circle_accumulation'].append(int(inside.sum()))
-        series['circle_distance_m'].append(float(step_m[inside].sum()))
-        series['circle_exits'].append(int(np.count_nonzero(inside & ~inside_next)))
-        series['circle_entries'].append(int(np.count_nonzero(~inside & inside_next)))
-        series['region_accumulation'].append(counts[:self.n_regions].astype(np.int32))
+        self._series.append(
+            time_s=[time_s], active=[n], los_pairs=[n_los], arrivals=[int(arrived.sum())],
+            waiting=[len(waiting)], circle_accumulation=[int(inside.sum())],
+            circle_distance_m=[float(step_m[inside].sum())],
+            circle_exits=[int(np.count_nonzero(inside & ~inside_next))],
+            circle_entries=[int(np.count_nonzero(~inside & inside_next))],
+            region_accumulation=counts[None, :self.n_regions])
         if self.record_trajectories:
             self._traj_step.append(np.full(n, self.steps - 1, dtype=np.int32))
             self._traj_id.append(ids.astype(np.int32))
@@ -278,11 +296,8 @@ class MetricsRecorder:
         arrivals), per-flight figures, and trajectories as flat rows (traj_step, traj_id,
         traj_pos [m]).
         """
-        series = self._series
-        out = {key: np.asarray(series[key]) for key in series if key != 'region_accumulation'}
-        out['region_accumulation'] = (np.vstack(series['region_accumulation'])
-                                      if series['region_accumulation']
-                                      else np.zeros((0, self.n_regions), dtype=np.int32))
+        out = {key: self._series.view(key).copy()
+               for key in (*_SERIES_DTYPES, 'region_accumulation')}
         out['flight_min_separation_m'] = self.min_separation_m.copy()
         out['flight_flown_m'] = self.flown_m.copy()
         out['flight_time_s'] = self.flight_s.copy()

@@ -31,11 +31,14 @@ import numpy as np
 from uam_avoidance.agents import AvoidanceAgents
 from uam_common.airspace import Airspace
 from uam_sim.demand import FlightTable, generate_flights, Refills
+from uam_sim.growing import GrowingArrays
 from uam_sim.kinematics import track_velocity
 from uam_sim.metrics import MetricsRecorder
 from uam_sim.scenario import Scenario, STRATEGIES, with_overrides
 
 SCHEDULED, ACTIVE, ARRIVED = 0, 1, 2
+# The FlightTable columns that grow with the flights (stream_names does not).
+_FLIGHT_COLUMNS = ('ids', 'origins', 'destinations', 'departure_s', 'stream')
 
 
 @dataclass(frozen=True)
@@ -154,18 +157,19 @@ class Simulation:
         self.flights = flights if flights is not None else generate_flights(
             scenario, airspace=self.airspace)
         n = len(self.flights)
-        self.positions = self.flights.origins.copy()
-        self.velocities = np.zeros((n, 3))
-        self.last_commands = np.zeros((n, 3))
-        self.status = np.full(n, SCHEDULED, dtype=np.int8)
-        self.gain_per_s = np.full(n, scenario.aircraft.control_gain_per_s)
+        # One row per flight id, in buffers that grow with the flights added during the run.
+        self._rows = GrowingArrays()
+        for name in _FLIGHT_COLUMNS:
+            self._rows.add(name, getattr(self.flights, name))
+        for name, array in self._state_columns(self.flights.origins).items():
+            self._rows.add(name, array)
+        self._take_rows({name: self._rows.view(name) for name in self._rows.names})
         self.step_index = 0
         self.command_misses = 0
         self._next_departure = 0          # flights are sorted by departure time
         self._n_table = n                 # rows of the drawn table; later rows were submitted
         self._submitted: list[int] = []   # submitted flights not yet due
         self._waiting: list[int] = []     # due but held on the ground (origin not clear)
-        self.activation_time_s = np.full(n, np.nan)
         # Closed-loop demand: flights added at the step they depart (demand.keep_airborne).
         self.refills = (Refills(scenario, self.airspace, self.seed)
                         if scenario.demand.keep_airborne is not None else None)
@@ -273,23 +277,34 @@ class Simulation:
         at departure_s [s]; returns their ids (they continue after the existing flights).
         """
         count = len(origins)
-        flights = self.flights
-        new_ids = np.arange(len(flights), len(flights) + count, dtype=np.int64)
-        self.flights = replace(
-            flights, ids=np.append(flights.ids, new_ids),
-            origins=np.vstack([flights.origins, origins]),
-            destinations=np.vstack([flights.destinations, destinations]),
-            departure_s=np.append(flights.departure_s, np.full(count, departure_s)),
-            stream=np.append(flights.stream, streams))
-        self.positions = np.vstack([self.positions, origins])
-        self.velocities = np.vstack([self.velocities, np.zeros((count, 3))])
-        self.last_commands = np.vstack([self.last_commands, np.zeros((count, 3))])
-        self.status = np.append(self.status, np.full(count, SCHEDULED, dtype=np.int8))
-        self.gain_per_s = np.append(self.gain_per_s,
-                                    np.full(count, self.scenario.aircraft.control_gain_per_s))
-        self.activation_time_s = np.append(self.activation_time_s, np.full(count, np.nan))
+        new_ids = np.arange(len(self.flights), len(self.flights) + count, dtype=np.int64)
+        self._take_rows(self._rows.append(
+            ids=new_ids, origins=origins, destinations=destinations,
+            departure_s=np.full(count, departure_s), stream=streams,
+            **self._state_columns(origins)))
         self.metrics.add_flights(count)
         return new_ids
+
+    def _take_rows(self, views: dict[str, np.ndarray]) -> None:
+        """Point the flight table and the state at the current views of the row buffers."""
+        self.flights = replace(self.flights, ids=views['ids'], origins=views['origins'],
+                               destinations=views['destinations'],
+                               departure_s=views['departure_s'], stream=views['stream'])
+        self.positions = views['positions']
+        self.velocities = views['velocities']
+        self.last_commands = views['last_commands']
+        self.status = views['status']
+        self.gain_per_s = views['gain_per_s']
+        self.activation_time_s = views['activation_time_s']
+
+    def _state_columns(self, origins: np.ndarray) -> dict[str, np.ndarray]:
+        """The state of flights not yet departed, one row per origin (k, 3) [m]."""
+        count = len(origins)
+        return {'positions': origins, 'velocities': np.zeros((count, 3)),
+                'last_commands': np.zeros((count, 3)),
+                'status': np.full(count, SCHEDULED, dtype=np.int8),
+                'gain_per_s': np.full(count, self.scenario.aircraft.control_gain_per_s),
+                'activation_time_s': np.full(count, np.nan)}
 
     def traffic(self, spawned: np.ndarray | None = None) -> Traffic:
         """Step 2: the snapshot of the active aircraft, sorted by id."""
