@@ -194,3 +194,31 @@ def test_region_outlines_go_out_at_their_own_period_the_aircraft_every_step(
     later = [t for t, names in received[1:] if 'regions' in names]
     assert len(later) >= 3 and set(np.diff(later).tolist()) == {10}, later
     assert len(later) <= len(received) // 10 + 1
+
+
+def test_waiting_for_the_end_of_the_run_adds_nothing_per_callback(context):
+    """The simulator's main loop (``spin_until_done``) must not grow with the callbacks it runs:
+    rclpy's own spin_until_future_complete adds a callback to the future per executed callback
+    (ros2/rclpy#1371), a linear RSS growth over a long run.
+    """
+    from rclpy.task import Future
+
+    from uam_sim.sim_node import spin_until_done
+    node = Node('ticker', context=context)
+    future = Future()
+    ticks = []
+
+    def tick():
+        ticks.append(1)
+        if len(ticks) == 300:
+            # Still waiting after 299 callbacks: nothing may have been registered on it.
+            ticks.append(len(future._callbacks))
+            future.set_result(None)
+
+    node.create_timer(0.001, tick)
+    try:
+        spin_until_done(node, future, SingleThreadedExecutor(context=context))
+    finally:
+        node.destroy_node()
+    assert future.done()
+    assert ticks[-1] == 0, f'{ticks[-1]} callbacks accumulated on the future in 299 ticks'

@@ -42,7 +42,7 @@ import numpy as np
 import rclpy
 from rclpy.clock import Clock as RosClock
 from rclpy.clock import ClockType
-from rclpy.executors import ExternalShutdownException
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
@@ -700,6 +700,23 @@ def _fqn(namespace, name):
     return f'{namespace.rstrip("/")}/{name}'
 
 
+def spin_until_done(node, future, executor=None):
+    """Execute the node's callbacks until ``future`` is done (or the context shuts down).
+
+    Not ``rclpy.spin_until_future_complete``: in this rclpy (Jazzy 7.1) its loop adds one
+    wake-up callback to the future per callback it executes (ros2/rclpy#1371, fixed upstream by
+    #1374), so a run of an hour - 50 scheduler ticks per second plus every message - grew the
+    simulator by about 77 MB. ``spin_once`` adds nothing to the future.
+    """
+    executor = executor or SingleThreadedExecutor(context=node.context)
+    executor.add_node(node)
+    try:
+        while node.context.ok() and not future.done():
+            executor.spin_once(timeout_sec=0.5)
+    finally:
+        executor.remove_node(node)
+
+
 def main(args=None):
     """Run the simulator until its run is complete; 0 also on SIGINT/SIGTERM, 2 on bad input."""
     rclpy.init(args=args)
@@ -707,7 +724,7 @@ def main(args=None):
     status = 0
     try:
         node = SimNode()
-        rclpy.spin_until_future_complete(node, node.finished)
+        spin_until_done(node, node.finished)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except ValueError as exc:
