@@ -67,11 +67,14 @@ def _qos_matches(info, qos):
 
 def test_live_topics_services_and_qos_equal_the_contract(running):
     system, probe = running
-    names = {t.name for t in contract.TOPICS}
+    # The run is a broadcast one: the split's topics have no publisher in it.
+    names = {t.name for t in contract.TOPICS if t not in contract.SPLIT_ONLY_TOPICS}
     assert system.spin_until(lambda: names <= dict(probe.get_topic_names_and_types()).keys(),
                              60), 'contract topics missing from the graph'
     topics = dict(probe.get_topic_names_and_types())
     for topic in contract.TOPICS:
+        if topic in contract.SPLIT_ONLY_TOPICS:
+            continue
         assert topics[topic.name] == [topic.type_name], topic.name
         publishers = probe.get_publishers_info_by_topic(topic.name)
         assert publishers, f'{topic.name}: no publisher'

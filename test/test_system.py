@@ -81,6 +81,33 @@ def test_lockstep_run_equals_batch_runner(lockstep_runs, strategy):
     assert summary['deadline_misses'] == 0
 
 
+def test_traffic_split_into_sectors_equals_the_broadcast_run(lockstep_runs, tmp_path):
+    """Each host takes only its sector's traffic and halo, commands the aircraft in its
+    sector and passes agents on at the border (/uam/handover): the same trajectories, bit for
+    bit, as the broadcast run, with aircraft handed over in both directions.
+    """
+    with domain_env() as env:
+        done = launch(env, tmp_path, '--strategy', 'guidance', '--hosts', '2',
+                      '--traffic-split', 'sectors')
+    assert 'recording vs simulator summary: identical' in done.stdout
+    broadcast, _done = lockstep_runs['guidance']
+    s_steps, s_ids, s_pos = sorted_trajectories(np.load(tmp_path / 'timeseries.npz'))
+    b_steps, b_ids, b_pos = sorted_trajectories(np.load(broadcast / 'timeseries.npz'))
+    np.testing.assert_array_equal(s_steps, b_steps)
+    np.testing.assert_array_equal(s_ids, b_ids)
+    np.testing.assert_array_equal(s_pos, b_pos)
+    handovers = recorded(tmp_path, '/uam/handover')
+    summary = json.loads((tmp_path / 'summary.json').read_text())
+    # one hand-over per host and step (most of them empty; again for a step sent again)
+    assert len({(m.host_index, m.step) for m in handovers}) == 2 * summary['steps'], (
+        len(handovers), summary['steps'])
+    moved = {(m.host_index, a.aircraft_id) for m in handovers for a in m.agents}
+    assert len(moved) > 10 and {h for h, _a in moved} == {0, 1}, moved
+    commanders = {m.sender for m in recorded(tmp_path, '/uam/commands')}
+    assert len(commanders) == 2
+    assert summary['deadline_misses'] == 0 and summary['rejected_total'] == 0
+
+
 def test_guidance_changes_the_trajectories(lockstep_runs):
     """Guard against a vacuous equality: the guided run really followed guidance's paths."""
     base = sorted_trajectories(np.load(lockstep_runs['baseline'][0] / 'timeseries.npz'))

@@ -14,6 +14,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/FlightPlan.msg"
   "msg/FlightPlans.msg"
   "msg/GuidanceStatus.msg"
+  "msg/Handover.msg"
   "msg/Layer.msg"
   "msg/Metrics.msg"
   "msg/Participant.msg"

@@ -39,7 +39,7 @@ from uam_avoidance.agents import AvoidanceAgents
 from uam_avoidance.orca import OrcaParams
 from uam_common import contract, validation
 from uam_common.airspace import Airspace, AirspaceConfig
-from uam_common.conversions import apply_airspace_status, commands_to_msg
+from uam_common.conversions import apply_airspace_status, commands_to_msg, handover_to_msg
 from uam_common.parameters import (
     airspace_config_from_parameters,
     airspace_specs,
@@ -52,6 +52,7 @@ from uam_common.parameters import (
 )
 from uam_common.participants import Announcer, ROLE_AVOIDANCE
 from uam_common.rejections import RejectionReporter
+from uam_common.sectors import SECTORS, Sectors, TRAFFIC_SPLITS
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -86,9 +87,13 @@ class AgentGroup(Node):
     """
 
     def __init__(self, name, namespace, select, settings, guidance_sync, reporter, context=None,
-                 on_change=None):
+                 on_change=None, split=None):
         super().__init__(name, namespace=namespace, context=context)
         self.select = select
+        # With the traffic split into sectors: (Sectors, host index). The group then owns the
+        # aircraft in its sector at each step, takes its sector's traffic, and passes agents on
+        # to the next owner on /uam/handover (docs/distributed.md, "Spatial split").
+        self.split = split
         self.sender = self.get_fully_qualified_name()
         self.guidance_sync = guidance_sync
         self.reporter = reporter
@@ -110,15 +115,23 @@ class AgentGroup(Node):
         self.done = set()               # hosted ids that arrived (never hosted again)
         self.paths_revision = -1
         self.acks = {}                  # step -> (paths revision, airspace status version)
-        self.sequence = validation.TrafficSequence()
+        self.sequence = validation.TrafficSequence(partial=split is not None)
         self.pending = None             # the traffic waiting to be computed (the latest only)
         self.answered = None            # (step, VelocityCommands) computed last
         self.steps_done = 0
         self.joining = False            # the first step we compute is not the run's first
         self.guidance_alive = False     # guidance's status publisher alive (liveliness)
         self.guidance_seen = False
+        self.guidance_paths = {}        # split: id -> (waypoints, revision), every aircraft's
+        self.handovers = {}             # split: step -> {host index: {id: (waypoints, revision)}}
+        self.handed_over = None         # split: (step, Handover) published last
         self.publisher = contract.publisher(self, contract.COMMANDS)
-        self.traffic_sub = contract.subscription(self, contract.TRAFFIC, self.on_traffic)
+        traffic_topic = contract.TRAFFIC
+        if split is not None:
+            traffic_topic = contract.sector_traffic(split[1])
+            self.handover_pub = contract.publisher(self, contract.HANDOVER)
+            contract.subscription(self, contract.HANDOVER, self.on_handover)
+        self.traffic_sub = contract.subscription(self, traffic_topic, self.on_traffic)
         self.plans_sub = contract.subscription(self, contract.FLIGHT_PLANS, self.on_plans)
         self.paths_sub = contract.subscription(self, contract.PATHS, self.on_paths)
         contract.subscription(self, contract.AIRSPACE, self.on_airspace)
@@ -178,8 +191,17 @@ class AgentGroup(Node):
             self.reporter.reject(contract.PATHS.name, rejection)
             return
         ids = np.fromiter(paths.paths, dtype=np.int64, count=len(paths.paths))
-        own = [a for a in ids[np.asarray(self.select(ids), dtype=bool)].tolist()
-               if a not in self.done]
+        if self.split is not None:
+            # Every aircraft's path is kept: it may enter the sector later. The agents held now
+            # (the sector's aircraft) take theirs at once, as with the broadcast.
+            for aircraft_id in ids.tolist():
+                if aircraft_id not in self.done:
+                    self.guidance_paths[aircraft_id] = (paths.paths[aircraft_id][0],
+                                                        paths.revision)
+            own = [a for a in ids.tolist() if self.agents.has(a)]
+        else:
+            own = [a for a in ids[np.asarray(self.select(ids), dtype=bool)].tolist()
+                   if a not in self.done]
         # A fresh target index (waypoint 1): the agent advances it past every waypoint already
         # behind it at its next command, so a restarted host fast-forwards.
         self.agents.set_paths(own, [paths.paths[a][0] for a in own], paths.revision)
@@ -203,6 +225,19 @@ class AgentGroup(Node):
             self.reporter.reject(contract.GUIDANCE_STATUS.name, rejection)
             return
         self.acks[step] = ack
+        self.try_process()
+
+    def on_handover(self, msg):
+        try:
+            handover = validation.check_handover(msg, self.limits, self.split[0].count)
+        except validation.Rejected as rejection:
+            self.reporter.reject(contract.HANDOVER.name, rejection)
+            return
+        if handover.host_index == self.split[1]:
+            return                      # our own, as DDS delivers it to us too
+        if self.sequence.step is not None and handover.step < self.sequence.step:
+            return                      # of a step we have passed (a re-send)
+        self.handovers.setdefault(handover.step, {})[handover.host_index] = handover.agents
         self.try_process()
 
     def on_liveliness(self, info):
@@ -241,6 +276,8 @@ class AgentGroup(Node):
             return
         if kind == validation.REPEAT:
             # The simulator sent the step again: its commands (or ours) were late or lost.
+            if self.handed_over is not None and self.handed_over[0] == traffic.step:
+                self.handover_pub.publish(self.handed_over[1])
             if self.answered is not None and self.answered[0] == traffic.step:
                 self._publish(self.answered[1])
             return
@@ -257,6 +294,16 @@ class AgentGroup(Node):
             ack = self.acks.get(traffic.step)
             if ack is None or self.paths_revision < ack[0] or self.airspace_version < ack[1]:
                 return False
+        if self.split is not None:
+            received = self.handovers.get(traffic.step, {})
+            if len(received) < self.split[0].count - 1:
+                return False        # another host's hand-over of this step is on its way
+            handed = set().union(*[set(agents) for agents in received.values()])
+            for aircraft_id in own_ids.tolist():
+                if not (self.agents.has(aircraft_id) or aircraft_id in handed
+                        or aircraft_id in self.guidance_paths or aircraft_id in self.plans):
+                    return False
+            return True
         for aircraft_id in own_ids:
             if not self.agents.has(int(aircraft_id)) and int(aircraft_id) not in self.plans:
                 return False        # its flight plan is still on its way
@@ -266,12 +313,58 @@ class AgentGroup(Node):
         traffic = self.pending
         if traffic is None:
             return
-        own = np.asarray(self.select(traffic.ids), dtype=bool)
-        own_ids = traffic.ids[own]
+        if self.split is not None:
+            own = self.split[0].sector_of(traffic.positions) == self.split[1]
+            own_ids = traffic.ids[own]
+            self.hand_over(traffic, own_ids)
+        else:
+            own = np.asarray(self.select(traffic.ids), dtype=bool)
+            own_ids = traffic.ids[own]
         if not self._ready(traffic, own_ids):
             return
         self.pending = None
         self.compute(traffic, own_ids)
+
+    def hand_over(self, traffic, own_ids):
+        """Split: once per step, pass on every agent whose aircraft left the sector (its
+        remaining path from the waypoint before its target, so the new owner's target is the
+        same waypoint) and forget it; publish the (possibly empty) Handover.
+        """
+        if self.handed_over is not None and self.handed_over[0] == traffic.step:
+            return
+        present = set(own_ids.tolist())
+        leaving = {}
+        for aircraft_id in self.agents.ids.tolist():
+            if aircraft_id in present:
+                continue
+            path = self.agents.path(aircraft_id)
+            leaving[aircraft_id] = (path[self.agents.target_index(aircraft_id) - 1:],
+                                    self.agents.revision(aircraft_id))
+            self.agents.remove(aircraft_id)
+        sectors, index = self.split
+        msg = handover_to_msg(traffic.step, traffic.time_s, index, sectors.count, leaving)
+        self.handed_over = (traffic.step, msg)
+        self.handover_pub.publish(msg)
+
+    def take_over(self, traffic, own_ids):
+        """Split: an agent for every aircraft of the sector that has none - the hand-over of
+        this step from its previous owner (unless guidance has a newer path for it since), else
+        its guidance path, else its direct route.
+        """
+        received = self.handovers.get(traffic.step, {})
+        handed = {}
+        for agents in received.values():
+            handed.update(agents)
+        for aircraft_id in own_ids.tolist():
+            if self.agents.has(aircraft_id):
+                continue
+            guided = self.guidance_paths.get(aircraft_id)
+            if aircraft_id in handed and (guided is None or guided[1] <= handed[aircraft_id][1]):
+                self.agents.set_path(aircraft_id, *handed[aircraft_id])
+            elif guided is not None:
+                self.agents.set_path(aircraft_id, *guided)
+        for step in [s for s in self.handovers if s <= traffic.step]:
+            del self.handovers[step]
 
     def fast_forward(self, traffic, own_ids):
         """Joining a run: each aircraft's path (from the latched /uam/paths, or its direct
@@ -295,15 +388,25 @@ class AgentGroup(Node):
             f'{self.paths_revision} ({moved} fast-forwarded), the others on their direct routes')
 
     def compute(self, traffic, own_ids):
+        if self.split is not None:
+            self.take_over(traffic, own_ids)
         if self.joining:
             self.joining = False
             self.fast_forward(traffic, own_ids)
         present = {int(i) for i in own_ids}
-        for aircraft_id in self.flying - present:    # arrived: it left the traffic
-            if self.agents.has(aircraft_id):
-                self.agents.remove(aircraft_id)
-            self.plans.pop(aircraft_id, None)
-            self.done.add(aircraft_id)
+        if self.split is not None:
+            # Aircraft leave the sector without arriving: only the reported arrivals are done.
+            arrived = (traffic.arrived_ids.tolist() if traffic.arrived_ids is not None else [])
+            for aircraft_id in arrived:
+                self.plans.pop(aircraft_id, None)
+                self.guidance_paths.pop(aircraft_id, None)
+                self.done.add(aircraft_id)
+        else:
+            for aircraft_id in self.flying - present:    # arrived: it left the traffic
+                if self.agents.has(aircraft_id):
+                    self.agents.remove(aircraft_id)
+                self.plans.pop(aircraft_id, None)
+                self.done.add(aircraft_id)
         self.flying = present
         for aircraft_id in own_ids:
             aircraft_id = int(aircraft_id)
@@ -360,6 +463,13 @@ PARAMETERS = specs_of({
     'guidance_sync': (True, 'lock-step: wait for guidance to acknowledge each step '
                             '(/uam/guidance_status); false for a guidance node that does not '
                             'publish it, or for the baseline'),
+    'traffic_split': ('broadcast', "'broadcast': take /uam/traffic and serve the aircraft with "
+                                   "id % host_count == host_index; 'sectors': take "
+                                   '/uam/traffic/sector_<host_index> and serve the aircraft in '
+                                   'sector host_index (uam_common.sectors), passing agents on '
+                                   'at sector borders (/uam/handover)', None, None, False,
+                      lambda v: None if v in TRAFFIC_SPLITS else
+                      f"expected one of {', '.join(TRAFFIC_SPLITS)}, got {v!r}"),
     'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
                             'matched (its latched paths then reach the agents before step 0)'),
 })
@@ -407,6 +517,14 @@ class AvoidanceHost(Node):
         self.sync = bool(get('guidance_sync'))
         self.expect_paths = bool(get('expect_paths'))
         self.per_aircraft = int(get('agents_per_node')) == 1
+        self.split = None
+        if get('traffic_split') == SECTORS:
+            if self.per_aircraft:
+                raise SystemExit("avoidance_host: traffic_split 'sectors' needs "
+                                 'agents_per_node 0 (one Node per host)')
+            self.split = (Sectors.of_airspace(Airspace(self.settings['airspace']), self.count,
+                                              self.settings['orca'].detection_radius_m),
+                          self.index)
         self.reporter = RejectionReporter(self)
         self.announcer = Announcer(self, ROLE_AVOIDANCE)
         self.groups = {}
@@ -422,7 +540,7 @@ class AvoidanceHost(Node):
             group = AgentGroup(f'avoidance_host_{self.index}', '/uam/avoidance',
                                lambda ids: ids % self.count == self.index, self.settings,
                                self.sync, self.reporter, context=context,
-                               on_change=self.announce)
+                               on_change=self.announce, split=self.split)
             self.groups['all'] = group
             executor.add_node(group)
         self.ready_timer = self.create_timer(
@@ -447,7 +565,9 @@ class AvoidanceHost(Node):
         groups = list(self.groups.values())
         self.announcer.announce(
             ready=self.ready, host_index=self.index, host_count=self.count,
-            command_senders=[g.sender for g in groups], traffic_subscriptions=len(groups),
+            command_senders=[g.sender for g in groups],
+            # Split: the sector topic is subscribed, which the simulator checks itself.
+            traffic_subscriptions=0 if self.split is not None else len(groups),
             paths_revision=max([0] + [max(g.paths_revision, 0) for g in groups]))
 
     def on_plans(self, msg):

@@ -426,6 +426,63 @@ def test_traffic_sequence_new_repeat_stale_future_missing():
     assert seq.admit(_traffic(9 + v.MAX_STEP_GAP + 1000, [4]), 2.0) == v.NEW  # was stopped 1.6 s
 
 
+def test_a_sectors_traffic_may_gain_and_lose_aircraft_at_its_borders():
+    seq = v.TrafficSequence(partial=True)
+    assert seq.admit(_traffic(5, [1, 2, 3]), 0.0) == v.NEW
+    assert seq.admit(_traffic(6, [1, 3, 7]), 0.1) == v.NEW      # 2 left, 7 came in
+    assert seq.admit(_traffic(7, [3], arrived=[9]), 0.2) == v.NEW   # an arrival elsewhere
+    with pytest.raises(v.Rejected, match=v.STALE_STEP):
+        seq.admit(_traffic(6, [1, 3, 7]), 0.3)
+    with pytest.raises(v.Rejected, match=v.CONFLICT):
+        seq.admit(_traffic(7, [3, 4]), 0.3)
+
+
+def _handover(agents, step=4, host_index=1, host_count=2):
+    from uam_common.conversions import handover_to_msg
+    return handover_to_msg(step, float(step), host_index, host_count, agents)
+
+
+def test_handover_checks_the_sender_and_every_path():
+    path = np.array([[0.0, 0.0, 500.0], [300.0, 0.0, 500.0], [600.0, 10.0, 500.0]])
+    checked = v.check_handover(_handover({7: (path, 3), 2: (path[1:], 0)}), LIMITS, 2)
+    assert checked.step == 4 and checked.host_index == 1
+    assert sorted(checked.agents) == [2, 7]
+    np.testing.assert_array_equal(checked.agents[7][0], path)
+    assert checked.agents[7][1] == 3 and checked.agents[2][1] == 0
+    with pytest.raises(v.Rejected, match=v.BAD_VALUE):
+        v.check_handover(_handover({7: (path, 3)}, host_count=3), LIMITS, 2)
+    with pytest.raises(v.Rejected, match=v.BAD_VALUE):
+        v.check_handover(_handover({7: (path, 3)}, host_index=2), LIMITS, 2)
+    nan = path.copy()
+    nan[1, 0] = float('nan')
+    with pytest.raises(v.Rejected, match=v.NON_FINITE):
+        v.check_handover(_handover({7: (nan, 3)}), LIMITS, 2)
+    single = _handover({7: (path[:2], 3)})
+    single.agents[0].waypoints = array.array('d', path[0].tolist())
+    single.agents[0].region_ids = array.array('i', [])
+    with pytest.raises(v.Rejected, match=v.TOO_FEW_WAYPOINTS):
+        v.check_handover(single, LIMITS, 2)
+    far = path + [1e7, 0.0, 0.0]
+    with pytest.raises(v.Rejected):
+        v.check_handover(_handover({7: (far, 3)}), LIMITS, 2)
+
+
+def test_command_owners_by_sector_take_the_owner_of_each_aircrafts_position():
+    owners = v.CommandOwners()
+    _announce(owners, '/h0', 0, 2, ['/uam/avoidance/h0'])
+    _announce(owners, '/h1', 1, 2, ['/uam/avoidance/h1'])
+    live = {'/uam/avoidance/h0', '/uam/avoidance/h1'}
+    west = {3: 0, 4: 0, 5: 1}
+
+    def host_of(ids):
+        return np.array([west.get(int(i), -1) for i in ids])
+    assert owners.check('/uam/avoidance/h0', np.array([3, 4]), live, host_of=host_of)
+    with pytest.raises(v.Rejected, match=v.NOT_OWNER):
+        owners.check('/uam/avoidance/h0', np.array([3, 5]), live, host_of=host_of)
+    with pytest.raises(v.Rejected, match=v.NOT_OWNER):       # not in the open step
+        owners.check('/uam/avoidance/h1', np.array([8]), live, host_of=host_of)
+
+
 def _announce(owners, node, index, count, senders, incarnation=1):
     return owners.announce(Participant(node=node, role=Participant.ROLE_AVOIDANCE,
                                        incarnation=incarnation, host_index=index,

@@ -104,6 +104,9 @@ FLIGHT_PLANS = Topic('/uam/flight_plans', 'uam_interfaces/msg/FlightPlans', LATC
                      'every flight not yet arrived: id, origin, destination, departure time')
 TRAFFIC = Topic('/uam/traffic', 'uam_interfaces/msg/Traffic', STREAM, 'sim',
                 'per step: every active aircraft id, position, velocity, region')
+HANDOVER = Topic('/uam/handover', 'uam_interfaces/msg/Handover', ALL_SAMPLES, 'avoidance',
+                 'with the traffic split into sectors: per step and host, the agents that left '
+                 'its sector (their remaining paths)')
 PATHS = Topic('/uam/paths', 'uam_interfaces/msg/FlightPaths', LATCHED, 'guidance',
               'every current path (snapshot per replan): waypoints, region ids, revision')
 GUIDANCE_STATUS = Topic('/uam/guidance_status', 'uam_interfaces/msg/GuidanceStatus',
@@ -120,8 +123,20 @@ METRICS = Topic('/uam/metrics', 'uam_interfaces/msg/Metrics', STREAM, 'sim', 'li
 MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', BEST_EFFORT_VIEW, 'sim',
                 'aircraft, regions coloured by accumulation, closed regions (RViz/Foxglove)')
 
+# Published only when the traffic is split into sectors (``traffic_split: sectors``).
+SPLIT_ONLY_TOPICS = (HANDOVER,)
+
 TOPICS = (CLOCK_TOPIC, SCENARIO, AIRSPACE, FLIGHT_PLANS, TRAFFIC, PATHS, GUIDANCE_STATUS,
-          COMMANDS, METRICS, MARKERS, PARTICIPANTS, DIAGNOSTICS)
+          COMMANDS, HANDOVER, METRICS, MARKERS, PARTICIPANTS, DIAGNOSTICS)
+
+
+def sector_traffic(sector):
+    """The traffic topic of one sector when the traffic is split (``uam_common.sectors``):
+    ``/uam/traffic/sector_<k>``, the sector's aircraft and its halo, as /uam/traffic otherwise.
+    Not recorded: /uam/traffic still carries the whole fleet.
+    """
+    return Topic(f'{TRAFFIC.name}/sector_{int(sector)}', TRAFFIC.type_name, TRAFFIC.qos, 'sim',
+                 f'per step: the aircraft of sector {int(sector)} and its halo')
 
 
 

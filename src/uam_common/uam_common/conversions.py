@@ -17,6 +17,7 @@ from uam_interfaces.msg import (
     FlightPath,
     FlightPaths,
     FlightPlans,
+    Handover,
     Traffic,
     VelocityCommands,
 )
@@ -180,13 +181,37 @@ def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None
 
 def paths_from_msg(msg):
     """Returns {aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,) int64)}."""
+    return paths_from_list(msg.paths)
+
+
+def paths_from_list(path_msgs):
+    """``paths_from_msg`` of a list of FlightPath messages."""
     out = {}
-    for path in msg.paths:
+    for path in path_msgs:
         waypoints = np.frombuffer(path.waypoints, dtype=np.float64).reshape(-1, 3)
         out[int(path.aircraft_id)] = (waypoints,
                                       np.frombuffer(path.region_ids, dtype=np.int32)
                                       .astype(np.int64))
     return out
+
+
+def handover_to_msg(step, time_s, host_index, host_count, agents):
+    """uam_interfaces/Handover of {aircraft_id: (waypoints (m, 3) [m], revision)}: each agent's
+    remaining path, its target at waypoint 1 (region ids -1: agents read none).
+    """
+    msg = Handover()
+    msg.header.frame_id = FRAME_ID
+    msg.header.stamp = time_msg(time_s)
+    msg.step = int(step)
+    msg.host_index = int(host_index)
+    msg.host_count = int(host_count)
+    for aircraft_id in sorted(agents):
+        waypoints, revision = agents[aircraft_id]
+        path = FlightPath(aircraft_id=int(aircraft_id), revision=int(revision))
+        path.waypoints = _f64(waypoints)
+        path.region_ids = _i32(np.full(len(waypoints) - 2, -1))
+        msg.agents.append(path)
+    return msg
 
 
 def airspace_to_msg(airspace, time_s=0.0):

@@ -48,7 +48,7 @@ from uam_common.conversions import (
     commands_from_msg,
     flight_plans_from_msg,
     FlightPlanArrays,
-    paths_from_msg,
+    paths_from_list,
     traffic_from_msg,
     TrafficArrays,
 )
@@ -333,9 +333,22 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
     per failed id. A snapshot with any bad path is rejected whole (its sender is broken).
     """
     _finite_time(msg.header.stamp, 'header.stamp')
-    ids = np.fromiter((p.aircraft_id for p in msg.paths), dtype=np.int64, count=len(msg.paths))
+    _length('failure_reasons', msg.failure_reasons, len(msg.failed_ids))
+    paths = _checked_paths(msg.paths, limits)
+    for name in ('plan_ms', 'cost_s'):
+        if not math.isfinite(float(getattr(msg, name))):
+            raise Rejected(NON_FINITE, f'{name} = {getattr(msg, name)!r}')
+    return PathsArrays(revision=int(msg.revision), valid_from_step=int(msg.valid_from_step),
+                       paths=paths)
+
+
+def _checked_paths(path_msgs, limits: Limits) -> dict:
+    """{aircraft_id: (waypoints (m, 3), region_ids)} of FlightPath messages, checked as
+    ``check_paths`` says.
+    """
+    ids = np.fromiter((p.aircraft_id for p in path_msgs), dtype=np.int64, count=len(path_msgs))
     _unique(ids, 'paths[].aircraft_id')
-    for aircraft_id, path in zip(ids.tolist(), msg.paths):
+    for aircraft_id, path in zip(ids.tolist(), path_msgs):
         what = f'path of aircraft {aircraft_id}'
         if len(path.waypoints) % 3:
             raise Rejected(LENGTH_MISMATCH, f'{what}: {len(path.waypoints)} waypoint values, '
@@ -344,8 +357,7 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
         if count < 2:
             raise Rejected(TOO_FEW_WAYPOINTS, f'{what}: {count} waypoint(s), at least 2 needed')
         _length(f'{what}: region_ids', path.region_ids, count - 2)
-    _length('failure_reasons', msg.failure_reasons, len(msg.failed_ids))
-    paths = paths_from_msg(msg)
+    paths = paths_from_list(path_msgs)
     if paths:
         # Every waypoint and region id at once (a replan of 10 000 aircraft took 0.2 s per
         # receiver path by path); the path at fault is looked for only when the whole is.
@@ -362,11 +374,32 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
                     raise Rejected(UNKNOWN_ID, f'path of aircraft {aircraft_id}: region ids '
                                                f'{regions.tolist()[:8]} outside '
                                                f'-1..{limits.n_regions - 1}')
-    for name in ('plan_ms', 'cost_s'):
-        if not math.isfinite(float(getattr(msg, name))):
-            raise Rejected(NON_FINITE, f'{name} = {getattr(msg, name)!r}')
-    return PathsArrays(revision=int(msg.revision), valid_from_step=int(msg.valid_from_step),
-                       paths=paths)
+    return paths
+
+
+@dataclasses.dataclass(frozen=True)
+class HandoverArrays:
+    """A validated Handover message: ``agents`` is {aircraft_id: (waypoints (m, 3) [m],
+    revision)}.
+    """
+
+    step: int
+    host_index: int
+    agents: dict
+
+
+def check_handover(msg, limits: Limits, host_count: int) -> HandoverArrays:
+    """Check a Handover: the sender is one of the run's ``host_count`` hosts, the run's host
+    count, a finite stamp, and every path as ``check_paths`` checks them.
+    """
+    _finite_time(msg.header.stamp, 'header.stamp')
+    if int(msg.host_count) != int(host_count) or not 0 <= int(msg.host_index) < host_count:
+        raise Rejected(BAD_VALUE, f'host {msg.host_index} of {msg.host_count}; this run has '
+                                  f'{host_count} hosts')
+    paths = _checked_paths(msg.agents, limits)
+    revisions = {int(p.aircraft_id): int(p.revision) for p in msg.agents}
+    return HandoverArrays(step=int(msg.step), host_index=int(msg.host_index),
+                          agents={a: (w, revisions[a]) for a, (w, _r) in paths.items()})
 
 
 def check_guidance_status(msg):
@@ -509,10 +542,14 @@ class TrafficSequence:
         max_step_gap: steps a receiver may have missed (lost messages) without suspicion.
         max_steps_per_wall_s: further steps allowed per wall second since the latest message
             (a receiver that was stopped sees a large jump).
+        partial: the stream is one sector's part of the traffic (``uam_common.sectors``):
+            aircraft come and go across its borders, so the next step is not checked for
+            aircraft left out or arrivals of aircraft it did not hold.
     """
 
     def __init__(self, max_step_gap: int = MAX_STEP_GAP,
-                 max_steps_per_wall_s: float = MAX_STEPS_PER_WALL_S):
+                 max_steps_per_wall_s: float = MAX_STEPS_PER_WALL_S, partial: bool = False):
+        self.partial = bool(partial)
         self.max_step_gap = int(max_step_gap)
         self.max_steps_per_wall_s = float(max_steps_per_wall_s)
         self.step: int | None = None
@@ -552,7 +589,7 @@ class TrafficSequence:
             if step - self.step > allowed:
                 raise Rejected(FUTURE_STEP, f'step {step} after step {self.step}: more than '
                                             f'{allowed:.0f} steps ahead')
-            if step == self.step + 1:
+            if step == self.step + 1 and not self.partial:
                 arrived = (traffic.arrived_ids if traffic.arrived_ids is not None
                            else np.zeros(0, dtype=np.int64))
                 missing = np.setdiff1d(np.setdiff1d(self.ids, traffic.ids), arrived)
@@ -664,7 +701,7 @@ class CommandOwners:
         return changed
 
     def check(self, sender: str, ids: np.ndarray, publishing_nodes,
-              publisher_node: str | None = None) -> Owner:
+              publisher_node: str | None = None, host_of=None) -> Owner:
         """Raise Rejected unless ``sender`` may command every aircraft of ``ids``.
 
         Args:
@@ -674,6 +711,9 @@ class CommandOwners:
                 on the commands topic.
             publisher_node: the node that published this very message, when the middleware
                 says (None when it does not).
+            host_of: with the traffic split into sectors, a function of the (M,) ids giving
+                the host that owns each at the commands' step (its sector); by default host
+                i owns the ids with id % host_count == i.
 
         Returns:
             The owning host.
@@ -690,7 +730,8 @@ class CommandOwners:
             raise Rejected(UNKNOWN_SENDER, f'{sender!r} is not a command sender any host '
                                            'announced')
         ids = np.asarray(ids, dtype=np.int64)
-        foreign = ids[ids % owner.host_count != owner.host_index]
+        hosts = ids % owner.host_count if host_of is None else np.asarray(host_of(ids))
+        foreign = ids[hosts != owner.host_index]
         agent = _AGENT_NAME.match(sender)
         if agent is not None:
             foreign = np.union1d(foreign, ids[ids != int(agent.group(1))])
@@ -778,6 +819,8 @@ def check_message(topic: str, msg, limits: Limits, airspace=None) -> Rejected | 
         '/uam/paths': lambda: check_paths(msg, limits),
         '/uam/guidance_status': lambda: check_guidance_status(msg),
         '/uam/participants': lambda: check_participant(msg),
+        # the recorder does not know the host count: the message's own, checked for the rest
+        '/uam/handover': lambda: check_handover(msg, limits, max(1, int(msg.host_count))),
     }
     if airspace is not None:
         checks['/uam/airspace'] = lambda: check_airspace(msg, airspace)

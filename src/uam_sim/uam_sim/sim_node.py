@@ -50,7 +50,7 @@ from std_msgs.msg import ColorRGBA, String
 from visualization_msgs.msg import Marker, MarkerArray
 import yaml
 
-from uam_common import contract, validation
+from uam_common import contract, sectors, validation
 from uam_common.conversions import (
     flight_plans_to_msg,
     rejections_from_diagnostics,
@@ -91,6 +91,12 @@ PARAMETERS = specs_of({
                         0.0, 1e6, True),
     'host_count': (0, 'avoidance hosts to wait for before step 0 (host_index 0..host_count-1); '
                       'their announced host_count must match; 0 = none awaited', 0, 10000),
+    'traffic_split': (sectors.BROADCAST, "'broadcast': every host takes /uam/traffic; "
+                                         "'sectors': host i takes /uam/traffic/sector_<i>, its "
+                                         'sector and halo (uam_common.sectors), and commands the '
+                                         'aircraft in its sector', None, None, False,
+                      lambda v: None if v in sectors.TRAFFIC_SPLITS else
+                      f"expected one of {', '.join(sectors.TRAFFIC_SPLITS)}, got {v!r}"),
     'expect_guidance': (False, 'wait for guidance before step 0: its announcement as ready, or '
                                '(a guidance that does not announce itself) its first paths'),
     'expect_recorder': (False, 'wait for a ready recorder before step 0'),
@@ -162,6 +168,17 @@ class SimNode(Node):
         self.scenario_pub = contract.publisher(self, contract.SCENARIO)
         self.plans_pub = contract.publisher(self, contract.FLIGHT_PLANS)
         self.traffic_pub = contract.publisher(self, contract.TRAFFIC)
+        self.sectors = None
+        self.sector_pubs = []
+        self.sector_msgs = []           # this step's sector messages, sent again as they were
+        if self.p['traffic_split'] == sectors.SECTORS:
+            if int(self.p['host_count']) < 1:
+                raise ValueError("traffic_split 'sectors' needs host_count >= 1")
+            self.sectors = sectors.Sectors.of_airspace(
+                self.sim.airspace, int(self.p['host_count']),
+                self.scenario.aircraft.orca.detection_radius_m)
+            self.sector_pubs = [contract.publisher(self, contract.sector_traffic(k))
+                                for k in range(self.sectors.count)]
         self.metrics_pub = contract.publisher(self, contract.METRICS)
         self.markers_pub = contract.publisher(self, contract.MARKERS)
         self.commands_sub = contract.subscription(self, contract.COMMANDS, self.on_commands)
@@ -348,13 +365,25 @@ class SimNode(Node):
             commands = validation.check_commands(msg, self.limits)
             self._refresh_command_publishers(commands.sender)
             self.owners.check(commands.sender, commands.ids, self.command_publishers,
-                              self._publisher_node(info))
+                              self._publisher_node(info),
+                              host_of=None if self.sectors is None else self._sector_of_ids)
             actions = self.scheduler.commands(commands.step, commands.ids, commands.velocities,
                                               commands.excluded, time.monotonic())
         except validation.Rejected as rejection:
             self.reporter.reject(contract.COMMANDS.name, rejection)
             return
         self.carry_out(actions)
+
+    def _sector_of_ids(self, ids):
+        """The sector (= owning host) of each aircraft at the open step; -1 for aircraft not in
+        it (their commands are refused as another host's).
+        """
+        ids = np.asarray(ids, dtype=np.int64)
+        if self.traffic is None or not len(self.traffic.ids):
+            return np.full(ids.shape, -1, dtype=np.int64)
+        row = np.minimum(np.searchsorted(self.traffic.ids, ids), len(self.traffic.ids) - 1)
+        known = self.traffic.ids[row] == ids
+        return np.where(known, self.sectors.sector_of(self.traffic.positions[row]), -1)
 
     # -- the clock -------------------------------------------------------------------------------
     def on_tick(self):
@@ -373,12 +402,16 @@ class SimNode(Node):
         have_traffic = self.traffic_pub.get_subscription_count()
         have_commands = self.commands_sub.get_publisher_count()
         waited = now - self.waiting_since
-        if not self.readiness.complete(have_traffic, have_commands):
+        unmatched_sectors = [k for k, pub in enumerate(self.sector_pubs)
+                             if pub.get_subscription_count() < 1]
+        if not self.readiness.complete(have_traffic, have_commands) or unmatched_sectors:
             if waited < self.p['start_timeout_s']:
                 if now - self.waiting_logged >= 10.0:
                     self.waiting_logged = now
                     self.get_logger().info(f'waiting {waited:.0f} s for: '
-                                           f'{self._waiting_for(have_traffic, have_commands)}')
+                                           f'{self._waiting_for(have_traffic, have_commands)}'
+                                           + (f', subscribers of sectors {unmatched_sectors}'
+                                              if unmatched_sectors else ''))
                 return
             self.get_logger().error(
                 f'starting after {waited:.0f} s without: '
@@ -477,7 +510,20 @@ class SimNode(Node):
             traffic.step, traffic.time_s, self.sim.dt_s, traffic.ids, traffic.positions,
             traffic.velocities, traffic.region_ids, arrived, self.sim.positions[arrived])
         self.traffic_pub.publish(self.traffic_msg)
+        self.publish_sectors(traffic, arrived)
         self.carry_out(self.scheduler.open(traffic.step, traffic.ids, time.monotonic()))
+
+    def publish_sectors(self, traffic, arrived):
+        """With the traffic split: each sector's aircraft and halo on its own topic."""
+        self.sector_msgs = []
+        for sector, pub in enumerate(self.sector_pubs):
+            rows = self.sectors.rows_for(sector, traffic.positions)
+            msg = traffic_to_msg(
+                traffic.step, traffic.time_s, self.sim.dt_s, traffic.ids[rows],
+                traffic.positions[rows], traffic.velocities[rows], traffic.region_ids[rows],
+                arrived, self.sim.positions[arrived])
+            self.sector_msgs.append(msg)
+            pub.publish(msg)
 
     def carry_out(self, actions):
         for action in actions:
@@ -492,6 +538,8 @@ class SimNode(Node):
                 f'step {action.step}: commands of {len(action.missing)} aircraft late (e.g. '
                 f'{action.missing[:5].tolist()}); traffic sent again (attempt {action.attempt})')
         self.traffic_pub.publish(self.traffic_msg)
+        for pub, msg in zip(self.sector_pubs, self.sector_msgs):
+            pub.publish(msg)
 
     def integrate(self, action):
         traffic = self.traffic

@@ -64,6 +64,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
                 **airspace}
     host = {'use_sim_time': True, 'dim': int(scenario.dim), 'host_count': int(args.hosts),
             'agents_per_node': int(args.agents_per_node),
+            'traffic_split': args.traffic_split,
             'guidance_sync': bool(args.guidance_sync),
             'expect_paths': bool(scenario.uses_guidance or args.guidance_cmd),
             'waypoint_capture_radius_m': float(aircraft.waypoint_capture_radius_m),
@@ -80,6 +81,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
     sim = {'scenario': scenario_path, 'mode': args.mode, 'rate': float(args.rate),
            'command_deadline_s': float(args.deadline),
            'host_count': int(args.hosts), 'expect_recorder': not args.no_record,
+           'traffic_split': args.traffic_split,
            'expect_guidance': bool(scenario.uses_guidance or args.guidance_cmd),
            'plan_lookahead_s': lookahead_s,
            'closures_via_service': bool(scenario.uses_guidance and scenario.closures),
@@ -117,6 +119,11 @@ def build_parser():
     parser.add_argument('--hosts', type=int, default=2, help='avoidance host processes (2)')
     parser.add_argument('--agents-per-node', type=int, default=0, choices=(0, 1),
                         help='0: all agents of a host behind one Node; 1: one Node per aircraft')
+    parser.add_argument('--traffic-split', choices=('broadcast', 'sectors'), default='broadcast',
+                        help="broadcast: every host takes the whole traffic and serves the ids "
+                        "id %% hosts == i (default); sectors: host i takes only sector i's "
+                        'traffic and halo and serves the aircraft in it, passing agents on at '
+                        'sector borders (docs/distributed.md, "Spatial split")')
     parser.add_argument('--mode', choices=('lockstep', 'realtime'), default='lockstep')
     parser.add_argument('--rate', type=float, default=1.0,
                         help='realtime mode: simulated seconds per wall second')
@@ -276,6 +283,10 @@ def main(argv=None):
         return 2
     if args.hosts < 1:
         print('uam run: --hosts must be at least 1', file=sys.stderr)
+        return 2
+    if args.traffic_split == 'sectors' and args.agents_per_node == 1:
+        print('uam run: --traffic-split sectors needs --agents-per-node 0 (agents are passed '
+              'on between hosts, not between per-aircraft Nodes)', file=sys.stderr)
         return 2
     process_names = (['recorder', 'guidance'] + [f'avoid{i}' for i in range(args.hosts)]
                      + ['sim', 'live_view'])
