@@ -10,8 +10,13 @@ processes' CPU times are read whenever the simulator reports its progress, and t
 between the first and the last report is divided by the steps between them (start-up and the
 first plan do not count). In real time a step is 1 s of wall clock, so CPU per step is also the
 share of a core each process needs.
+
+``CITY_TRAFFIC_SPLIT=sectors`` runs every configuration with ``--traffic-split sectors`` (each
+host takes its sector's traffic and halo instead of the whole fleet; docs/distributed.md,
+"Spatial split"); the records say which (``traffic_split``).
 """
 
+import os
 import sys
 
 from benchmarks._system import run_system, warm_up
@@ -37,6 +42,11 @@ def traffic_bytes(n_aircraft: int) -> int:
 
 
 def run(quick):
+    split = os.environ.get('CITY_TRAFFIC_SPLIT', 'broadcast')
+    if split not in ('broadcast', 'sectors'):
+        raise SystemExit(f"{NAME}: CITY_TRAFFIC_SPLIT={split!r}: expected 'broadcast' or "
+                         "'sectors'")
+    split_args = ('--traffic-split', split)
     warm_up()
     n = 2000 if quick else 10_000
     records = []
@@ -45,10 +55,12 @@ def run(quick):
     for hosts in ([2] if quick else [1, 4]):
         steps = 20 if quick else 40
         print(f'{NAME}: lock-step {n} aircraft, {hosts} host(s)', file=sys.stderr)
-        summary, rss = run_system(n, 'guidance', steps, hosts, 'lockstep', ('--deadline', '300'),
+        summary, rss = run_system(n, 'guidance', steps, hosts, 'lockstep',
+                                  ('--deadline', '300', *split_args),
                                   scenario_data=city_scenario(n, 'guidance', steps))
         records.append({
-            'n_aircraft': n, 'mode': 'lockstep', 'hosts': hosts, 'steps': summary['steps'],
+            'n_aircraft': n, 'mode': 'lockstep', 'hosts': hosts, 'traffic_split': split,
+            'steps': summary['steps'],
             'steps_per_s': summary['steps_per_wall_s'],
             'steady_steps_per_s': summary.get('steady_steps_per_s', float('nan')),
             'step_p50_ms': summary['step_latency_p50_ms'],
@@ -61,16 +73,19 @@ def run(quick):
     for hosts, steps in runs:
         print(f'{NAME}: real time {n} aircraft, {hosts} hosts, {steps} s', file=sys.stderr)
         cpu = {}
-        summary, rss = run_system(n, 'guidance', steps, hosts, 'realtime', ('--rate', '1'),
+        summary, rss = run_system(n, 'guidance', steps, hosts, 'realtime',
+                                  ('--rate', '1', *split_args),
                                   scenario_data=city_scenario(n, 'guidance', steps), cpu=cpu)
         records.append({
-            'n_aircraft': n, 'mode': 'realtime', 'hosts': hosts, 'steps': summary['steps'],
+            'n_aircraft': n, 'mode': 'realtime', 'hosts': hosts, 'traffic_split': split,
+            'steps': summary['steps'],
             'step_p50_ms': summary['step_latency_p50_ms'],
             'step_p99_ms': summary['step_latency_p99_ms'],
             'step_max_ms': summary['step_latency_max_ms'],
             'deadline_misses': summary['deadline_misses'],
             # the cost model: what each host receives and spends per step
-            'traffic_bytes_per_host_step': size,
+            # (split: a sector's share, tabulated in docs/distributed.md, "Spatial split")
+            'traffic_bytes_per_host_step': size if split == 'broadcast' else None,
             **{f'cpu_ms_per_step_{role}': 1e3 * sum(v) / len(v)
                for role, v in sorted(cpu.items())},
             **{f'rss_mb_{role}': round(mb, 1) for role, mb in rss.items()}})
