@@ -81,16 +81,18 @@ def test_lockstep_run_equals_batch_runner(lockstep_runs, strategy):
     assert summary['deadline_misses'] == 0
 
 
-def test_traffic_split_into_sectors_equals_the_broadcast_run(lockstep_runs, tmp_path):
+@pytest.mark.parametrize('strategy', ['baseline', 'guidance'])
+def test_traffic_split_into_sectors_equals_the_broadcast_run(lockstep_runs, tmp_path, strategy):
     """Each host takes only its sector's traffic and halo, commands the aircraft in its
     sector and passes agents on at the border (/uam/handover): the same trajectories, bit for
-    bit, as the broadcast run, with aircraft handed over in both directions.
+    bit, as the broadcast run, with aircraft handed over in both directions. Baseline: the
+    agents fly their direct routes, from flight plans every host keeps.
     """
     with domain_env() as env:
-        done = launch(env, tmp_path, '--strategy', 'guidance', '--hosts', '2',
+        done = launch(env, tmp_path, '--strategy', strategy, '--hosts', '2',
                       '--traffic-split', 'sectors')
     assert 'recording vs simulator summary: identical' in done.stdout
-    broadcast, _done = lockstep_runs['guidance']
+    broadcast, _done = lockstep_runs[strategy]
     s_steps, s_ids, s_pos = sorted_trajectories(np.load(tmp_path / 'timeseries.npz'))
     b_steps, b_ids, b_pos = sorted_trajectories(np.load(broadcast / 'timeseries.npz'))
     np.testing.assert_array_equal(s_steps, b_steps)

@@ -178,7 +178,10 @@ class AgentGroup(Node):
             return
         # Copies, once per flight (a plan never changes): a row view would keep the whole
         # message's array alive for as long as the flight.
-        for k in np.flatnonzero(self.select(plans.ids)).tolist():
+        # Split: any flight may enter the sector, so every plan is kept (until it arrives).
+        mine = (np.ones(len(plans.ids), dtype=bool) if self.split is not None
+                else self.select(plans.ids))
+        for k in np.flatnonzero(mine).tolist():
             aircraft_id = int(plans.ids[k])
             if aircraft_id not in self.plans and aircraft_id not in self.done:
                 self.plans[aircraft_id] = (plans.origins[k].copy(), plans.destinations[k].copy())
