@@ -753,8 +753,10 @@ def spin_until_done(node, future, executor=None):
 
     Not ``rclpy.spin_until_future_complete``: in this rclpy (Jazzy 7.1) its loop adds one
     wake-up callback to the future per callback it executes (ros2/rclpy#1371, fixed upstream by
-    #1374), so a run of an hour - 50 scheduler ticks per second plus every message - grew the
-    simulator by about 77 MB. ``spin_once`` adds nothing to the future.
+    #1374), so the simulator grew with every scheduler tick (50 per second) and message: +77 MB/h
+    in the 1 h soak at 2 000 aircraft, +15 MB/h with this loop, which is its own record of the
+    run (docs/reliability.md).
+    ``spin_once`` adds nothing to the future.
     """
     executor = executor or SingleThreadedExecutor(context=node.context)
     executor.add_node(node)
