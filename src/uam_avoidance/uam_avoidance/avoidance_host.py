@@ -52,7 +52,13 @@ from uam_common.parameters import (
 )
 from uam_common.participants import Announcer, ROLE_AVOIDANCE
 from uam_common.rejections import RejectionReporter
-from uam_common.sectors import SECTORS, Sectors, TRAFFIC_SPLITS
+from uam_common.sectors import (
+    BROADCAST,
+    check_traffic_split,
+    SECTORS,
+    Sectors,
+    TRAFFIC_SPLIT_DESCRIPTION,
+)
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -298,10 +304,9 @@ class AgentGroup(Node):
             if ack is None or self.paths_revision < ack[0] or self.airspace_version < ack[1]:
                 return False
         if self.split is not None:
-            received = self.handovers.get(traffic.step, {})
-            if len(received) < self.split[0].count - 1:
+            if len(self.handovers.get(traffic.step, {})) < self.split[0].count - 1:
                 return False        # another host's hand-over of this step is on its way
-            handed = set().union(*[set(agents) for agents in received.values()])
+            handed = self._handed(traffic.step)
             for aircraft_id in own_ids.tolist():
                 if not (self.agents.has(aircraft_id) or aircraft_id in handed
                         or aircraft_id in self.guidance_paths or aircraft_id in self.plans):
@@ -349,15 +354,19 @@ class AgentGroup(Node):
         self.handed_over = (traffic.step, msg)
         self.handover_pub.publish(msg)
 
+    def _handed(self, step):
+        """{aircraft id: (waypoints, revision)} handed over to anyone at ``step``."""
+        handed = {}
+        for agents in self.handovers.get(step, {}).values():
+            handed.update(agents)
+        return handed
+
     def take_over(self, traffic, own_ids):
         """Split: an agent for every aircraft of the sector that has none - the hand-over of
         this step from its previous owner (unless guidance has a newer path for it since), else
         its guidance path, else its direct route.
         """
-        received = self.handovers.get(traffic.step, {})
-        handed = {}
-        for agents in received.values():
-            handed.update(agents)
+        handed = self._handed(traffic.step)
         for aircraft_id in own_ids.tolist():
             if self.agents.has(aircraft_id):
                 continue
@@ -466,13 +475,8 @@ PARAMETERS = specs_of({
     'guidance_sync': (True, 'lock-step: wait for guidance to acknowledge each step '
                             '(/uam/guidance_status); false for a guidance node that does not '
                             'publish it, or for the baseline'),
-    'traffic_split': ('broadcast', "'broadcast': take /uam/traffic and serve the aircraft with "
-                                   "id % host_count == host_index; 'sectors': take "
-                                   '/uam/traffic/sector_<host_index> and serve the aircraft in '
-                                   'sector host_index (uam_common.sectors), passing agents on '
-                                   'at sector borders (/uam/handover)', None, None, False,
-                      lambda v: None if v in TRAFFIC_SPLITS else
-                      f"expected one of {', '.join(TRAFFIC_SPLITS)}, got {v!r}"),
+    'traffic_split': (BROADCAST, TRAFFIC_SPLIT_DESCRIPTION, None, None, False,
+                      check_traffic_split),
     'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
                             'matched (its latched paths then reach the agents before step 0)'),
 })

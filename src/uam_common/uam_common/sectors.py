@@ -26,6 +26,17 @@ HALO_MARGIN_M = 1.0
 BROADCAST = 'broadcast'
 SECTORS = 'sectors'
 TRAFFIC_SPLITS = (BROADCAST, SECTORS)
+TRAFFIC_SPLIT_DESCRIPTION = (
+    "'broadcast': every host takes /uam/traffic and serves the aircraft with id % host_count "
+    "== host_index; 'sectors': host i takes /uam/traffic/sector_<i> (its sector and halo) and "
+    'serves the aircraft in sector i, passing agents on at the borders (/uam/handover)')
+
+
+def check_traffic_split(value: str) -> str | None:
+    """None if ``value`` names a traffic split, else what was expected (a parameter check)."""
+    if value in TRAFFIC_SPLITS:
+        return None
+    return f"expected one of {', '.join(TRAFFIC_SPLITS)}, got {value!r}"
 
 
 class Sectors:

@@ -91,12 +91,8 @@ PARAMETERS = specs_of({
                         0.0, 1e6, True),
     'host_count': (0, 'avoidance hosts to wait for before step 0 (host_index 0..host_count-1); '
                       'their announced host_count must match; 0 = none awaited', 0, 10000),
-    'traffic_split': (sectors.BROADCAST, "'broadcast': every host takes /uam/traffic; "
-                                         "'sectors': host i takes /uam/traffic/sector_<i>, its "
-                                         'sector and halo (uam_common.sectors), and commands the '
-                                         'aircraft in its sector', None, None, False,
-                      lambda v: None if v in sectors.TRAFFIC_SPLITS else
-                      f"expected one of {', '.join(sectors.TRAFFIC_SPLITS)}, got {v!r}"),
+    'traffic_split': (sectors.BROADCAST, sectors.TRAFFIC_SPLIT_DESCRIPTION, None, None, False,
+                      sectors.check_traffic_split),
     'expect_guidance': (False, 'wait for guidance before step 0: its announcement as ready, or '
                                '(a guidance that does not announce itself) its first paths'),
     'expect_recorder': (False, 'wait for a ready recorder before step 0'),
@@ -516,12 +512,13 @@ class SimNode(Node):
     def publish_sectors(self, traffic, arrived):
         """With the traffic split: each sector's aircraft and halo on its own topic."""
         self.sector_msgs = []
+        arrived_positions = self.sim.positions[arrived]
         for sector, pub in enumerate(self.sector_pubs):
             rows = self.sectors.rows_for(sector, traffic.positions)
             msg = traffic_to_msg(
                 traffic.step, traffic.time_s, self.sim.dt_s, traffic.ids[rows],
                 traffic.positions[rows], traffic.velocities[rows], traffic.region_ids[rows],
-                arrived, self.sim.positions[arrived])
+                arrived, arrived_positions)
             self.sector_msgs.append(msg)
             pub.publish(msg)
 
