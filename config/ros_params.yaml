@@ -49,6 +49,7 @@
     agents_per_node: 0
     guidance_sync: true
     expect_paths: true
+    expect_recorder: false
     waypoint_capture_radius_m: 100.0
     arrival_radius_m: 50.0
     control_gain_per_s: 5.0

@@ -48,6 +48,17 @@ def recorded(path, topic):
     return [msg for _topic, _t, msg in read_decoded(path, topics=[topic])]
 
 
+def assert_bag_holds_every_command(run_dir):
+    """Every aircraft-step of the recorded traffic has its recorded command (a lock-step run
+    without deadline misses): the bag misses none of the hosts' first messages either.
+    """
+    def pairs(topic):
+        return {(m.step, int(a)) for m in recorded(run_dir, topic) for a in m.aircraft_ids}
+    traffic, commanded = pairs('/uam/traffic'), pairs('/uam/commands')
+    assert len(traffic) > 1000
+    assert commanded == traffic, sorted(traffic ^ commanded)[:10]
+
+
 @pytest.fixture(scope='module')
 def lockstep_runs(tmp_path_factory):
     """One distributed lock-step run per strategy (shared by the tests below)."""
@@ -77,6 +88,7 @@ def test_lockstep_run_equals_batch_runner(lockstep_runs, strategy):
     for key in ('average_min_separation_m', 'average_travel_speed_mps', 'trips_completed',
                 'energy_per_trip_kwh', 'los_events', 'los_pair_steps'):
         assert from_recording[key] == pytest.approx(reference.metrics[key], rel=1e-9), key
+    assert_bag_holds_every_command(out)
     summary = json.loads((out / 'summary.json').read_text())
     assert summary['deadline_misses'] == 0
 
@@ -107,6 +119,7 @@ def test_traffic_split_into_sectors_equals_the_broadcast_run(lockstep_runs, tmp_
     assert len(moved) > 10 and {h for h, _a in moved} == {0, 1}, moved
     commanders = {m.sender for m in recorded(tmp_path, '/uam/commands')}
     assert len(commanders) == 2
+    assert_bag_holds_every_command(tmp_path)
     assert summary['deadline_misses'] == 0 and summary['rejected_total'] == 0
 
 

@@ -166,13 +166,19 @@ class AgentGroup(Node):
         probe.commands(np.arange(2), np.arange(2), positions,
                        np.array([[5.0, 0.0, 0.0], [-5.0, 0.0, 0.0]]))
 
-    def matched(self, expect_paths=False):
-        """Our subscriptions and publisher see the simulator (and guidance when we wait for its
-        acknowledgements or, ``expect_paths``, for its paths).
+    def matched(self, expect_paths=False, recorder=False):
+        """Our subscriptions and publishers see the simulator (and guidance when we wait for its
+        acknowledgements or, ``expect_paths``, for its paths); split, the hand-overs reach every
+        host (this one included: DDS matches our own subscription). ``recorder``: one more
+        subscription on each publisher, the recorder's, so that the bag holds our first
+        messages too (the count cannot tell whose it is; a bound, not a proof).
         """
+        extra = int(recorder)
         return (self.traffic_sub.get_publisher_count() >= 1
                 and self.plans_sub.get_publisher_count() >= 1
-                and self.publisher.get_subscription_count() >= 1
+                and self.publisher.get_subscription_count() >= 1 + extra
+                and (self.split is None
+                     or self.handover_pub.get_subscription_count() >= self.split[0].count + extra)
                 and (self.status_sub is None or self.status_sub.get_publisher_count() >= 1)
                 and (not expect_paths or self.paths_sub.get_publisher_count() >= 1))
 
@@ -479,6 +485,12 @@ PARAMETERS = specs_of({
                       check_traffic_split),
     'expect_paths': (False, 'announce ready only once a guidance publishing /uam/paths is '
                             'matched (its latched paths then reach the agents before step 0)'),
+    'expect_recorder': (False, 'announce ready only once our publishers are matched with a '
+                               'recorder too (its bag then holds our first commands), or after '
+                               'recorder_wait_s without it'),
+    'recorder_wait_s': (10.0, 'with expect_recorder: announce ready without the recorder after '
+                              'this long (a host restarted while the recorder is down) [s]',
+                        0.0, 3600.0),
 })
 
 # Lower bounds as the scenario schema's (uam_sim.scenario); OrcaParams checks the rest.
@@ -523,6 +535,9 @@ class AvoidanceHost(Node):
         self.context_ = context
         self.sync = bool(get('guidance_sync'))
         self.expect_paths = bool(get('expect_paths'))
+        self.expect_recorder = bool(get('expect_recorder'))
+        self.recorder_wait_s = float(get('recorder_wait_s'))
+        self.matched_since = None       # steady time [s] the groups were matched, recorder aside
         self.per_aircraft = int(get('agents_per_node')) == 1
         self.split = None
         if get('traffic_split') == SECTORS:
@@ -558,15 +573,29 @@ class AvoidanceHost(Node):
             f', guidance_sync={self.sync}, dim={self.settings["dim"]}')
 
     def check_ready(self):
-        """Ready once every agent Node is matched with the simulator (and guidance); with one
-        Node per aircraft, once the flight plans are in and their Nodes exist.
+        """Ready once every agent Node is matched with the simulator (and guidance, the other
+        hosts' hand-overs, the recorder when expected); with one Node per aircraft, once the
+        flight plans are in and their Nodes exist.
         """
         if self.per_aircraft and not self.plans_seen:
             return
-        if all(group.matched(self.expect_paths) for group in self.groups.values()):
-            self.ready = True
-            self.ready_timer.cancel()
-            self.announce()
+        groups = self.groups.values()
+        if not all(group.matched(self.expect_paths) for group in groups):
+            self.matched_since = None
+            return
+        if self.expect_recorder and not all(group.matched(self.expect_paths, recorder=True)
+                                            for group in groups):
+            now = time.monotonic()
+            if self.matched_since is None:
+                self.matched_since = now
+            if now - self.matched_since < self.recorder_wait_s:
+                return
+            self.get_logger().warning(
+                f'no recorder matched after {self.recorder_wait_s:g} s: ready without it (the '
+                f'bag may miss the first commands of this host)')
+        self.ready = True
+        self.ready_timer.cancel()
+        self.announce()
 
     def announce(self):
         groups = list(self.groups.values())

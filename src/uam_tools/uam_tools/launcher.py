@@ -67,6 +67,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
             'traffic_split': args.traffic_split,
             'guidance_sync': bool(args.guidance_sync),
             'expect_paths': bool(scenario.uses_guidance or args.guidance_cmd),
+            'expect_recorder': not args.no_record,
             'waypoint_capture_radius_m': float(aircraft.waypoint_capture_radius_m),
             'arrival_radius_m': float(aircraft.arrival_radius_m),
             'control_gain_per_s': float(aircraft.control_gain_per_s),
