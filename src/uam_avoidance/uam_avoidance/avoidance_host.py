@@ -59,6 +59,7 @@ from uam_common.sectors import (
     Sectors,
     TRAFFIC_SPLIT_DESCRIPTION,
 )
+from uam_common.shutdown import report_if_stuck
 
 ORCA_DESCRIPTIONS = {
     'orca.safety_radius_m': 'safety radius r_s; a loss of separation is a distance < 2 r_s [m]',
@@ -649,6 +650,7 @@ def main(args=None):
         if host is None or host.context.ok():
             raise
     finally:
+        report_if_stuck()
         if host is not None:
             for group in host.groups.values():
                 executor.remove_node(group)

@@ -43,6 +43,7 @@ from uam_common.parameters import (
 )
 from uam_common.participants import Announcer, ROLE_GUIDANCE
 from uam_common.rejections import RejectionReporter
+from uam_common.shutdown import report_if_stuck
 from uam_guidance.manager import GuidanceManager, REPLAN_SCOPES
 from uam_guidance.planner import make_planner, PLANNER_METHODS
 from uam_interfaces.msg import GuidanceStatus
@@ -443,6 +444,7 @@ def main(args=None):
         if node is None or node.context.ok():
             raise
     finally:
+        report_if_stuck()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()

@@ -59,6 +59,7 @@ from uam_common.conversions import (
 )
 from uam_common.parameters import check_unknown_parameters, declare, on_change, specs_of
 from uam_common.rejections import RejectionReporter
+from uam_common.shutdown import report_if_stuck
 from uam_interfaces.msg import Metrics, Participant
 from uam_interfaces.srv import SetRegionClosed
 from uam_sim.scenario import load_scenario
@@ -786,6 +787,7 @@ def main(args=None):
         if node is None or node.context.ok():
             raise
     finally:
+        report_if_stuck()
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
