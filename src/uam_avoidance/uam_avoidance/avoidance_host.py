@@ -91,6 +91,11 @@ class AgentGroup(Node):
     would advance the agents' targets twice); a newer step replaces a pending older one (the
     simulator has moved on); with ``guidance_sync`` a step waits for guidance's acknowledgement
     unless guidance's liveliness is lost, then the agents fly their last paths.
+
+    The host's parameters live on the host's own node (``AvoidanceHost``), which passes them in
+    ``settings``; this Node declares none. It reads no clock either (it works by traffic step),
+    so it keeps ``use_sim_time`` off: with one Node per aircraft, sim time would add a /clock
+    subscription per aircraft.
     """
 
     def __init__(self, name, namespace, select, settings, guidance_sync, reporter, context=None,

@@ -37,9 +37,11 @@ STREAM = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=100,
 CLOCK = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10,
                    reliability=ReliabilityPolicy.RELIABLE,
                    durability=DurabilityPolicy.VOLATILE)
-BEST_EFFORT_VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
-                              reliability=ReliabilityPolicy.RELIABLE,
-                              durability=DurabilityPolicy.VOLATILE)
+# For viewers (RViz, Foxglove, the recorder): reliable so that the bag holds every marker set; a
+# viewer's best-effort subscription matches it too. Keep last 5: a slow viewer sees the newest.
+VIEW = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=5,
+                  reliability=ReliabilityPolicy.RELIABLE,
+                  durability=DurabilityPolicy.VOLATILE)
 ALL_SAMPLES = QoSProfile(history=HistoryPolicy.KEEP_ALL,
                          reliability=ReliabilityPolicy.RELIABLE,
                          durability=DurabilityPolicy.VOLATILE)
@@ -120,7 +122,7 @@ DIAGNOSTICS = Topic('/diagnostics', 'diagnostic_msgs/msg/DiagnosticArray', DIAGN
                     'every node', 'per node: rejected messages per topic and reason (standard '
                     'ROS diagnostics)')
 METRICS = Topic('/uam/metrics', 'uam_interfaces/msg/Metrics', STREAM, 'sim', 'live KPIs')
-MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', BEST_EFFORT_VIEW, 'sim',
+MARKERS = Topic('/uam/markers', 'visualization_msgs/msg/MarkerArray', VIEW, 'sim',
                 'aircraft, regions coloured by accumulation, closed regions (RViz/Foxglove)')
 
 # Published only when the traffic is split into sectors (``traffic_split: sectors``).

@@ -36,7 +36,9 @@ DEFAULT_SCENARIO = 'config/scenarios/default.yaml'
 
 
 def find_default_scenario():
-    """The default scenario: config/ of the source tree, else the installed share/uam_sim."""
+    """The default scenario: config/ under ``UAM_ROOT`` (set by ``./uam``), else under the
+    current directory; else the relative path itself (the scenario loader then names it).
+    """
     root = os.environ.get('UAM_ROOT')
     candidates = [pathlib.Path(root) / DEFAULT_SCENARIO] if root else []
     candidates.append(pathlib.Path.cwd() / DEFAULT_SCENARIO)
