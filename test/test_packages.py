@@ -98,3 +98,36 @@ def test_ros_free_packages_import_no_rclpy(package):
                           timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == 'False', f'importing {package} loads rclpy'
+
+
+def module_imports(package):
+    """{module: modules of the same package it imports}, function-level imports included
+    (``from pkg import mod`` counts as importing ``pkg.mod`` when that is a module).
+    """
+    root = SRC / package
+    modules = {'.'.join(p.relative_to(root).with_suffix('').parts).removesuffix('.__init__'): p
+               for p in (root / package).rglob('*.py')}
+    graph = {name: set() for name in modules}
+    for name, path in modules.items():
+        for node in ast.walk(ast.parse(path.read_text(encoding='utf-8'), filename=str(path))):
+            targets = []
+            if isinstance(node, ast.Import):
+                targets = [alias.name for alias in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                targets = [f'{node.module}.{alias.name}' for alias in node.names] + [node.module]
+            for target in targets:
+                if target in modules and target != name and target != package:
+                    graph[name].add(target)
+    return graph
+
+
+@pytest.mark.parametrize('package', PYTHON_PACKAGES)
+def test_modules_of_a_package_import_each_other_without_a_cycle(package):
+    """A module import cycle, even through an import inside a function, means two modules that
+    are one job or a job in the wrong module.
+    """
+    import networkx as nx
+    graph = nx.DiGraph([(a, b) for a, targets in module_imports(package).items()
+                        for b in targets])
+    cycles = list(nx.simple_cycles(graph))
+    assert not cycles, cycles[:5]

@@ -30,7 +30,7 @@ import pathlib
 
 import numpy as np
 
-from uam_experiments import experiments as ex
+from uam_experiments.stored import load_runs
 
 DERIVED_FILE = 'derived.json'
 NEAR_CRITICAL_SOURCE = ('intersections', 'plus_2d', 'baseline')
@@ -38,7 +38,7 @@ CAPACITY_BAND = '2d'
 
 
 def _stored(out, experiment, name, strategy=None):
-    return ex.load_runs(out, experiment, name, strategy)
+    return load_runs(out, experiment, name, strategy)
 
 
 def critical_outflow(out) -> dict:
@@ -72,7 +72,7 @@ def measured_critical_accumulation(out) -> dict:
     """
     from uam_common.airspace import Airspace, AirspaceConfig
     from uam_experiments.report.common import capacity, pooled_samples
-    runs = [r for r in ex.load_runs(out, 'intersections') if r.name.endswith('_' + CAPACITY_BAND)]
+    runs = [r for r in load_runs(out, 'intersections') if r.name.endswith('_' + CAPACITY_BAND)]
     k, q = pooled_samples(runs, 'density_per_km2', 'flow_per_s_km')
     cap = capacity(k, q) if len(k) else None
     area_km2 = Airspace(AirspaceConfig()).region_area_m2 / 1e6
