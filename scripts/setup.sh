@@ -15,26 +15,14 @@ python="${UAM_PYTHON:-python3}"
 stamps="$venv/.uam-stamps"
 quiet="${UAM_SETUP_QUIET:-0}"
 
-say() { echo "[setup] $*" >&2; }
-note() { [ "$quiet" = 1 ] || say "$@"; }
-die() { echo "[setup] ERROR: $*" >&2; exit 1; }
 # pip's and colcon's output goes to a log; the terminal gets one line per phase with its time.
 setup_log="${UAM_SETUP_LOG:-$root/log/setup.log}"
 setup_started=$SECONDS
-phase() {  # phase NAME COMMAND...: run a phase quietly, report its time, show the log on failure
-  local name=$1 started=$SECONDS status=0
-  shift
-  mkdir -p "$(dirname "$setup_log")"
-  say "$name ..."
-  echo "==== $(date -u +%FT%TZ) $name: $*" >> "$setup_log"
-  "$@" >> "$setup_log" 2>&1 || status=$?
-  if [ "$status" -ne 0 ]; then
-    echo "[setup] $name FAILED after $((SECONDS - started)) s; the end of $setup_log:" >&2
-    tail -n 40 "$setup_log" >&2
-    return "$status"
-  fi
-  say "$name: done in $((SECONDS - started)) s"
-}
+# Found without dirname: the prerequisite checks below must run on a PATH missing anything.
+setup_dir="${BASH_SOURCE[0]%/*}"
+[ "$setup_dir" != "${BASH_SOURCE[0]}" ] || setup_dir=.
+# shellcheck source=scripts/setup_phases.sh
+source "$setup_dir/setup_phases.sh"
 
 # ---- 1. prerequisites: stop at once, naming what is missing and how to get it -------------
 command -v "$python" >/dev/null 2>&1 \

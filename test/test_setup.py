@@ -2,6 +2,7 @@
 
 import os
 import pathlib
+import re
 import shutil
 import subprocess
 import sys
@@ -69,3 +70,32 @@ def test_second_run_with_nothing_changed_builds_nothing():
     assert again.returncode == 0, again.stderr
     assert 'colcon build: up to date' in again.stderr
     assert 'installing' not in again.stderr
+
+
+def run_phase(tmp_path, command):
+    """``phase`` of scripts/setup_phases.sh as setup.sh runs it; returns (result, log text)."""
+    log = tmp_path / 'log' / 'setup.log'
+    phases = ROOT / 'scripts' / 'setup_phases.sh'
+    script = f'set -euo pipefail; setup_log={log}; source {phases}; phase "install demo" {command}'
+
+    done = subprocess.run(['/bin/bash', '-c', script], capture_output=True, text=True, timeout=60)
+    return done, log.read_text() if log.exists() else ''
+
+
+def test_a_phase_prints_one_line_with_its_time_and_keeps_its_output_in_the_log(tmp_path):
+    done, log = run_phase(tmp_path, "sh -c 'echo Collecting numpy; echo Downloading 1 MB >&2'")
+    assert done.returncode == 0, done.stderr
+    lines = done.stderr.splitlines()
+    assert lines[0] == '[setup] install demo ...'
+    assert re.fullmatch(r'\[setup\] install demo: done in \d+ s', lines[1]), lines
+    assert len(lines) == 2 and done.stdout == ''
+    assert 'Collecting numpy' in log and 'Downloading 1 MB' in log
+
+
+def test_a_failing_phase_shows_the_end_of_its_log_and_keeps_its_status(tmp_path):
+    done, log = run_phase(tmp_path, "sh -c 'echo error: no matching distribution; exit 3'")
+    assert done.returncode == 3
+    assert re.search(r'\[setup\] install demo FAILED after \d+ s; the end of .*setup\.log:',
+                     done.stderr), done.stderr
+    assert 'error: no matching distribution' in done.stderr
+    assert 'error: no matching distribution' in log
