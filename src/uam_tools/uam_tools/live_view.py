@@ -131,6 +131,11 @@ def _node_class():
                                                                     to_value=100.0)])
             self.labels = declare('labels', True, ParameterType.PARAMETER_BOOL,
                                   'a text label (id, altitude) per aircraft')
+            # The scenario schema loads the numba kernels its defaults name (seconds): here,
+            # before subscribing, and not in the first /uam/scenario callback, which would hold
+            # every message behind it (the replay waits for our subscriptions).
+            from uam_sim.scenario import scenario_from_dict
+            self.scenario_from_dict = scenario_from_dict
             self.server = foxglove.start_server(name='uam-atm live view', host=host, port=port)
             self.channels = {topic: SceneUpdateChannel(topic) for topic in SCENE_CHANNELS}
             self.metrics_channel = foxglove.Channel(METRICS_CHANNEL, schema=METRICS_SCHEMA)
@@ -171,8 +176,7 @@ def _node_class():
             self.rejected[key] = self.rejected.get(key, 0) + 1
 
         def on_scenario(self, msg):
-            from uam_sim.scenario import scenario_from_dict
-            scenario = scenario_from_dict(yaml.safe_load(msg.data), source='/uam/scenario')
+            scenario = self.scenario_from_dict(yaml.safe_load(msg.data), source='/uam/scenario')
             self.airspace = Airspace(scenario.airspace)
             self.separation_m = 2.0 * float(scenario.aircraft.orca.safety_radius_m)
 
@@ -243,6 +247,9 @@ def main(args=None):
         print(f'live view: cannot start: {error}', file=sys.stderr, flush=True)
         rclpy.try_shutdown()
         return 1
+    except (KeyboardInterrupt, ExternalShutdownException):     # stopped while starting
+        rclpy.try_shutdown()
+        return 0
     try:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):

@@ -95,9 +95,10 @@ def _parser():
                         help='replay only these topics (default: all recorded)')
     parser.add_argument('--start-delay', type=float, default=0.0, metavar='S',
                         help='wait S seconds before the first message (after subscribers)')
-    parser.add_argument('--wait-subscribers', type=float, default=2.0, metavar='S',
+    parser.add_argument('--wait-subscribers', type=float, default=None, metavar='S',
                         help='wait up to S seconds for every topic to have a subscriber '
-                        '(default 2)')
+                        f'(default {WAIT_SUBSCRIBERS_S:g}; with --foxglove '
+                        f'{WAIT_LIVE_VIEW_S:g}, the live view takes seconds to start)')
     parser.add_argument('--progress-period', type=float, default=5.0, metavar='S',
                         help='progress line every S seconds, 0 = none (default 5)')
     parser.add_argument('--foxglove', type=int, nargs='?', const=8765, metavar='PORT',
@@ -108,6 +109,8 @@ def _parser():
 
 # Discovery is symmetric but not simultaneous: time for the other side to match.
 SUBSCRIBER_MATCH_GRACE_S = 0.5
+WAIT_SUBSCRIBERS_S = 2.0
+WAIT_LIVE_VIEW_S = 60.0         # the replay starts as soon as the live view has subscribed
 
 
 def _fail(text):
@@ -125,6 +128,9 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     if not args.rate > 0:
         return _fail(f'--rate must be > 0, got {args.rate}')
+    if args.wait_subscribers is None:
+        args.wait_subscribers = WAIT_LIVE_VIEW_S if args.foxglove is not None \
+            else WAIT_SUBSCRIBERS_S
     if args.start_delay < 0 or args.wait_subscribers < 0:
         return _fail('--start-delay and --wait-subscribers must be >= 0')
     try:
