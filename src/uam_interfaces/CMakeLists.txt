@@ -7,6 +7,22 @@ find_package(builtin_interfaces REQUIRED)
 find_package(geometry_msgs REQUIRED)
 find_package(std_msgs REQUIRED)
 
+# Python nodes (rclpy over rmw_fastrtps_cpp) need only the C, type-description, C type support
+# and Python code. The C++ code (about 45 % of the build's CPU time) is for C++ users (rclcpp,
+# ros2 bag, C++ bridges): generated when rclcpp is installed (a full ROS 2) or with
+# -DUAM_INTERFACES_CPP=ON.
+ament_index_has_resource(_uam_rclcpp_prefix packages rclcpp)
+if(_uam_rclcpp_prefix)
+  set(_uam_cpp_default ON)
+else()
+  set(_uam_cpp_default OFF)
+endif()
+option(UAM_INTERFACES_CPP "Also generate the C++ headers and type supports" ${_uam_cpp_default})
+if(NOT UAM_INTERFACES_CPP)
+  # The message dependencies' exported packages register the C++ generators too: drop them.
+  list(FILTER AMENT_EXTENSIONS_rosidl_generate_idl_interfaces EXCLUDE REGEX "^rosidl_[a-z_]*_cpp:")
+endif()
+
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/Airspace.msg"
   "msg/FlightPath.msg"
