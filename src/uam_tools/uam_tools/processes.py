@@ -110,13 +110,19 @@ _LIBC: Any = None
 
 
 def _parent_death_preexec(sig: int, parent_pid: int) -> Callable[[], None]:
-    """preexec_fn for Popen: the kernel sends ``sig`` to the child when its parent dies."""
+    """preexec_fn for Popen: the kernel sends ``sig`` to the child when its parent dies; the
+    child's SIGINT is the default again (a launcher started in the background of a script runs
+    with SIGINT ignored, which its children would inherit, so stop()'s SIGINT would not reach
+    them).
+    """
     global _LIBC
     if _LIBC is None:
         _LIBC = ctypes.CDLL(None, use_errno=True)      # resolved before any fork
     prctl = _LIBC.prctl
+    set_disposition = _LIBC.signal
 
     def preexec() -> None:
+        set_disposition(signal.SIGINT, 0)      # SIG_DFL
         prctl(PR_SET_PDEATHSIG, sig, 0, 0, 0)
         if os.getppid() != parent_pid:      # the parent died before prctl took effect
             os.kill(os.getpid(), sig)
