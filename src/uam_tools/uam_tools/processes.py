@@ -109,7 +109,7 @@ def process_state(pid: int) -> str | None:
 _LIBC: Any = None
 
 
-def _parent_death_preexec(sig: int, parent_pid: int) -> Callable[[], None]:
+def _child_preexec(sig: int, parent_pid: int) -> Callable[[], None]:
     """preexec_fn for Popen: the kernel sends ``sig`` to the child when its parent dies; the
     child's SIGINT is the default again (a launcher started in the background of a script runs
     with SIGINT ignored, which its children would inherit, so stop()'s SIGINT would not reach
@@ -351,7 +351,7 @@ class ProcessGroup:
             running.log_file.flush()
         proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                                 stdin=subprocess.DEVNULL, env=env, start_new_session=True,
-                                preexec_fn=_parent_death_preexec(signal.SIGTERM, os.getpid()))
+                                preexec_fn=_child_preexec(signal.SIGTERM, os.getpid()))
         running.proc = proc
         running.started = time.monotonic()
         running.handled_exit = False
