@@ -54,6 +54,14 @@ def _imported_names(path, module_name):
 
     ``from a import b`` yields both ``a`` and ``a.b`` (b may be a submodule).
     """
+    st = os.stat(path)
+    return _imported_names_of_version(path, module_name, st.st_mtime_ns, st.st_size)
+
+
+@functools.cache
+def _imported_names_of_version(path, module_name, mtime_ns, size):
+    """``_imported_names`` for one version (mtime, size) of the file: every kernel of a module
+    shares its dependencies' parses, which otherwise cost seconds at import."""
     with open(path, 'rb') as f:
         tree = ast.parse(f.read(), filename=path)
     is_package = os.path.basename(path) == '__init__.py'
@@ -75,7 +83,7 @@ def _imported_names(path, module_name):
                 continue
             names.add(base)
             names.update(f'{base}.{alias.name}' for alias in node.names if alias.name != '*')
-    return names
+    return frozenset(names)
 
 
 def dependency_files(module_name):
