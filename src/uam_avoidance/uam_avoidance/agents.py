@@ -55,9 +55,16 @@ feature). Not covered: entering a closed prism vertically (fences are horizontal
 between two bands (no layer, no fences).
 """
 
+from collections.abc import Sequence
+from typing import cast, TYPE_CHECKING
+
 import numpy as np
+import numpy.typing as npt
 
 from uam_avoidance.orca import orca_batch, OrcaParams
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from uam_common.airspace import Airspace
 
 # Distance kept from a closed cell's boundary [m]; must exceed the lag distance lag * v_max
 # (4 m at the simulator's l = 5 1/s, dt = 1 s) for the guarantee in the module docstring.
@@ -86,7 +93,7 @@ class AvoidanceAgents:
     computes its command from its own state and the neighbour states it received (within r_d).
     """
 
-    def __init__(self, params: OrcaParams, dim: int, airspace=None,
+    def __init__(self, params: OrcaParams, dim: int, airspace: 'Airspace | None' = None,
                  waypoint_capture_radius_m: float = 100.0, arrival_radius_m: float = 50.0,
                  control_gain_per_s: float | None = None):
         """Create an empty host.
@@ -151,8 +158,8 @@ class AvoidanceAgents:
         self._has_next: np.ndarray
         self._capacity = 0
         self._allocate(64)
-        self._cells_version = None
-        self._cells = None
+        self._cells_version: int | None = None
+        self._cells: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None = None
         self.fence_drops = 0                  # agent-steps whose fences ORCA had to drop
         self.last_fence_dropped: list[int] = []   # aircraft ids of the last commands() call
 
@@ -237,7 +244,8 @@ class AvoidanceAgents:
         if not np.isfinite(path).all():
             raise ValueError(f'aircraft {aircraft_id}: waypoints must be finite [m]')
         if self._clip_z:
-            bands = np.asarray(self.airspace.band_of(path), dtype=float).reshape(-1, 2)
+            bands = np.asarray(cast('Airspace', self.airspace).band_of(path),
+                               dtype=float).reshape(-1, 2)
         else:
             bands = np.column_stack([path[:, 2], path[:, 2]])
         self._assign_slot(aircraft_id)
@@ -247,7 +255,8 @@ class AvoidanceAgents:
         self._revision[aircraft_id] = int(revision)
         self._load(aircraft_id)
 
-    def set_paths(self, aircraft_ids, waypoint_lists, revision: int = 0) -> None:
+    def set_paths(self, aircraft_ids: npt.ArrayLike, waypoint_lists: Sequence[npt.ArrayLike],
+                  revision: int = 0) -> None:
         """``set_path`` for many aircraft at once (one band lookup, cache rows in bulk).
 
         Args:
@@ -273,7 +282,8 @@ class AvoidanceAgents:
             bad = next(a for a, p in zip(ids, paths) if not np.isfinite(p).all())
             raise ValueError(f'aircraft {bad}: waypoints must be finite [m]')
         if self._clip_z:
-            flat_bands = np.asarray(self.airspace.band_of(flat), dtype=float).reshape(-1, 2)
+            flat_bands = np.asarray(cast('Airspace', self.airspace).band_of(flat),
+                                    dtype=float).reshape(-1, 2)
         else:
             flat_bands = np.column_stack([flat[:, 2], flat[:, 2]])
         bounds = np.cumsum([len(p) for p in paths])[:-1]
@@ -360,7 +370,7 @@ class AvoidanceAgents:
         behind = (_dot(normal, normal) > 1e-12) & (_dot(offset, normal) > 0.0)
         return has_next & (captured | behind)
 
-    def _preferred(self, aircraft_ids, positions: np.ndarray
+    def _preferred(self, aircraft_ids: Sequence[int] | np.ndarray, positions: np.ndarray
                    ) -> tuple[np.ndarray, np.ndarray]:
         """Advance targets, then (M, 3) preferred velocities [m/s] and (M, 2) z bands [m]."""
         slots = self._slots(np.asarray(aircraft_ids, dtype=np.int64))
@@ -408,13 +418,13 @@ class AvoidanceAgents:
                                              np.asarray(position, dtype=float).reshape(1, 3))
         return preferred[0], (float(z_bands[0, 0]), float(z_bands[0, 1]))
 
-    def _closed_cells(self):
+    def _closed_cells(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
         """Closed cells of the airspace, cached per status_version, or None if none is closed.
 
         Returns (vertices (C, 6, 2) counter-clockwise, triangles repeat their last vertex;
         layer (C,); centre (C, 2) of the bounding circle; radius (C,) [m]).
         """
-        airspace = self.airspace
+        airspace = cast('Airspace', self.airspace)     # only called with an airspace
         version = airspace.status_version
         if version == self._cells_version:
             return self._cells

@@ -17,6 +17,7 @@ round trip per agent.
 import math
 
 import numpy as np
+import numpy.typing as npt
 
 from uam_common.numba_cache import njit_cached
 
@@ -31,7 +32,8 @@ DENSE_CELLS_MIN = 4096
 class Grid:
     """Python view of a built grid (see :func:`build_grid`)."""
 
-    def __init__(self, positions, valid, radius_m, dim):
+    def __init__(self, positions: npt.ArrayLike, valid: npt.ArrayLike, radius_m: float,
+                 dim: int) -> None:
         self.positions = np.ascontiguousarray(positions, dtype=np.float64)
         (self.order, self.sorted_keys, self.origin, self.cell_m,
          self.shape, self.cell_start) = build_grid(
@@ -40,7 +42,8 @@ class Grid:
 
 
 @njit_cached(error_model='numpy')
-def build_grid(positions, valid, radius_m, dim):
+def build_grid(positions: np.ndarray, valid: np.ndarray, radius_m: float, dim: int
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, np.ndarray, np.ndarray]:
     """Sort the valid rows of ``positions`` (N, 3) [m] into grid cells.
 
     Args:
@@ -109,7 +112,7 @@ def build_grid(positions, valid, radius_m, dim):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def cell_index(x, lo, cell, count):
+def cell_index(x: float, lo: float, cell: float, count: int) -> int:
     """Cell index of coordinate x along one axis, clamped into [0, count)."""
     idx = int(math.floor((x - lo) / cell))
     if idx < 0:
@@ -120,7 +123,8 @@ def cell_index(x, lo, cell, count):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def cell_key(point, origin, cell, shape, dim):
+def cell_key(point: np.ndarray, origin: np.ndarray, cell: float, shape: np.ndarray,
+             dim: int) -> int:
     """Cell key (x fastest) of a point [m]."""
     ix = cell_index(point[0], origin[0], cell, shape[0])
     iy = cell_index(point[1], origin[1], cell, shape[1])
@@ -131,7 +135,7 @@ def cell_key(point, origin, cell, shape, dim):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _first_at_least(sorted_keys, key):
+def _first_at_least(sorted_keys: np.ndarray, key: int) -> int:
     """Index of the first entry >= key in the ascending ``sorted_keys`` (its length if none)."""
     lo = 0
     hi = sorted_keys.shape[0]
@@ -145,7 +149,9 @@ def _first_at_least(sorted_keys, key):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def gather_candidates(points, i, order, sorted_keys, origin, cell, shape, cell_start, dim, out):
+def gather_candidates(points: np.ndarray, i: int, order: np.ndarray, sorted_keys: np.ndarray,
+                      origin: np.ndarray, cell: float, shape: np.ndarray,
+                      cell_start: np.ndarray, dim: int, out: np.ndarray) -> int:
     """Write into ``out`` the rows in the cells around point ``points[i]``; return how many.
 
     The rows are a superset of those within the cell side of ``point``; the caller filters by
@@ -185,8 +191,9 @@ def gather_candidates(points, i, order, sorted_keys, origin, cell, shape, cell_s
 
 
 @njit_cached(error_model='numpy')
-def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, cell, shape,
-                  cell_start):
+def _pairs_within(positions: np.ndarray, valid: np.ndarray, radius_m: float, dim: int,
+                  order: np.ndarray, sorted_keys: np.ndarray, origin: np.ndarray, cell: float,
+                  shape: np.ndarray, cell_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     n = positions.shape[0]
     counts = np.zeros(n + 1, dtype=np.int64)
     buf = np.empty(max(order.shape[0], 1), dtype=np.int64)
@@ -231,7 +238,8 @@ def _pairs_within(positions, valid, radius_m, dim, order, sorted_keys, origin, c
     return indptr, indices
 
 
-def neighbours_within(positions, radius_m, dim=3, valid=None):
+def neighbours_within(positions: npt.ArrayLike, radius_m: float, dim: int = 3,
+                      valid: npt.ArrayLike | None = None) -> tuple[np.ndarray, np.ndarray]:
     """All neighbours of every row within ``radius_m`` (grid search).
 
     Args:

@@ -38,8 +38,9 @@ SPEED_SLACK_REL = 1e-12
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _select(a_pos, a, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, sel_d, sel_id,
-            sel_j):
+def _select(a_pos: np.ndarray, a: int, nb_pos: np.ndarray, nb_ids: np.ndarray, cand: np.ndarray,
+            n_cand: int, own_row: int, r_d: float, max_nb: int, dim: int, sel_d: np.ndarray,
+            sel_id: np.ndarray, sel_j: np.ndarray) -> int:
     """Nearest ``max_nb`` candidates to row ``a`` of a_pos within r_d, ordered by
     (distance, id); returns the count.
     """
@@ -79,8 +80,9 @@ def _select(a_pos, a, nb_pos, nb_ids, cand, n_cand, own_row, r_d, max_nb, dim, s
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _line_2d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv_tau, inv_dt,
-             out_p, out_d, row):
+def _line_2d(a_pos: np.ndarray, a_vel: np.ndarray, a: int, nb_pos: np.ndarray, nb_vel: np.ndarray,
+             j: int, own_id: int, nb_id: int, combined_r: float, inv_tau: float, inv_dt: float,
+             out_p: np.ndarray, out_d: np.ndarray, row: int) -> None:
     """ORCA half-plane of agent row ``a`` of (a_pos, a_vel) w.r.t. neighbour row ``j`` of
     (nb_pos, nb_vel), into row ``row``.
     """
@@ -146,8 +148,9 @@ def _line_2d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv_
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _plane_3d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv_tau, inv_dt,
-              out_p, out_n, row):
+def _plane_3d(a_pos: np.ndarray, a_vel: np.ndarray, a: int, nb_pos: np.ndarray, nb_vel: np.ndarray,
+              j: int, own_id: int, nb_id: int, combined_r: float, inv_tau: float, inv_dt: float,
+              out_p: np.ndarray, out_n: np.ndarray, row: int) -> None:
     """ORCA half-space of agent row ``a`` of (a_pos, a_vel) w.r.t. neighbour row ``j`` of
     (nb_pos, nb_vel), into row ``row``.
     """
@@ -235,7 +238,8 @@ def _plane_3d(a_pos, a_vel, a, nb_pos, nb_vel, j, own_id, nb_id, combined_r, inv
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _fence_rows(dim, fence, use_fence, pp, pn, row):
+def _fence_rows(dim: int, fence: np.ndarray, use_fence: bool, pp: np.ndarray, pn: np.ndarray,
+                row: int) -> int:
     """Geofence half-planes n . v_xy <= offset (rows of ``fence``: n_x, n_y, offset; a NaN
     offset marks an unused row) as hard lines / planes from row ``row``; returns the next row.
     """
@@ -265,8 +269,11 @@ def _fence_rows(dim, fence, use_fence, pp, pn, row):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j, n_sel, r_s,
-                      tau, dt, v_max, has_band, z_lo, z_hi, fence, use_fence, pp, pn):
+def build_constraints(dim: int, own_id: int, a_pos: np.ndarray, a_vel: np.ndarray, a: int,
+                      nb_ids: np.ndarray, nb_pos: np.ndarray, nb_vel: np.ndarray,
+                      sel_j: np.ndarray, n_sel: int, r_s: float, tau: float, dt: float,
+                      v_max: float, has_band: bool, z_lo: float, z_hi: float, fence: np.ndarray,
+                      use_fence: bool, pp: np.ndarray, pn: np.ndarray) -> int:
     """ORCA lines (2D) or planes (3D) of agent row ``a`` of (a_pos, a_vel) w.r.t. the selected
     neighbours into pp/pn; returns n_hard.
 
@@ -313,7 +320,7 @@ def build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _clip_speed(out, v_max):
+def _clip_speed(out: np.ndarray, v_max: float) -> None:
     """Pull ``out`` back onto the speed bound when rounding left it outside by more than
     SPEED_SLACK_REL: the programs lose digits when the constraints lie orders of magnitude
     beyond v_max (r_s / dt >> v_max, absurd speeds). Ordinary results are never touched.
@@ -327,8 +334,10 @@ def _clip_speed(out, v_max):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, proj_n, lpt,
-                    ldir, keep, tie):
+def _goal_tie_break(dim: int, pp: np.ndarray, pn: np.ndarray, n_cons: int, n_hard: int,
+                    v_max: float, opt: np.ndarray, result: np.ndarray, proj_p: np.ndarray,
+                    proj_n: np.ndarray, lpt: np.ndarray, ldir: np.ndarray, keep: np.ndarray,
+                    tie: np.ndarray) -> bool:
     """After the fallback: among the velocities whose maximal soft penetration does not exceed
     the fallback's (``result``), the one closest to ``opt``; written into ``result`` when the
     program finds it (else ``result`` stays). Returns True when it replaced ``result``.
@@ -366,10 +375,15 @@ def _goal_tie_break(dim, pp, pn, n_cons, n_hard, v_max, opt, result, proj_p, pro
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def solve_agent(dim, own_id, own_row, a_pos, a_vel, a_pref, a, nb_ids, nb_pos, nb_vel, cand,
-                n_cand, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band, z_lo, z_hi,
-                fence, sel_d, sel_id, sel_j, pp, pn, proj_p, proj_n, opt, result, keep, keep2,
-                lpt, ldir, tie, out, r):
+def solve_agent(dim: int, own_id: int, own_row: int, a_pos: np.ndarray, a_vel: np.ndarray,
+                a_pref: np.ndarray, a: int, nb_ids: np.ndarray, nb_pos: np.ndarray,
+                nb_vel: np.ndarray, cand: np.ndarray, n_cand: int, r_s: float, r_d: float,
+                v_max: float, tau: float, dt: float, max_nb: int, bias: float, tie_break: bool,
+                has_band: bool, z_lo: float, z_hi: float, fence: np.ndarray, sel_d: np.ndarray,
+                sel_id: np.ndarray, sel_j: np.ndarray, pp: np.ndarray, pn: np.ndarray,
+                proj_p: np.ndarray, proj_n: np.ndarray, opt: np.ndarray, result: np.ndarray,
+                keep: np.ndarray, keep2: np.ndarray, lpt: np.ndarray, ldir: np.ndarray,
+                tie: np.ndarray, out: np.ndarray, r: int) -> tuple[bool, int, bool]:
     """Velocity command of agent row ``a`` of (a_pos, a_vel, a_pref) into row ``r`` of
     ``out`` (M, 3) [m/s].
 
@@ -456,8 +470,11 @@ def solve_agent(dim, own_id, own_row, a_pos, a_vel, a_pref, a, nb_ids, nb_pos, n
 
 
 @njit_cached(error_model='numpy')
-def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt,
-              max_nb, bias, tie_break, has_band, z_lo, z_hi, fence):
+def solve_one(dim: int, own_id: int, p: np.ndarray, v: np.ndarray, pref: np.ndarray,
+              nb_ids: np.ndarray, nb_pos: np.ndarray, nb_vel: np.ndarray, r_s: float, r_d: float,
+              v_max: float, tau: float, dt: float, max_nb: int, bias: float, tie_break: bool,
+              has_band: bool, z_lo: float, z_hi: float,
+              fence: np.ndarray) -> tuple[np.ndarray, bool, bool]:
     """Single-agent entry: all given neighbours are candidates.
 
     ``fence`` is (K, 3) (K = 0 for none). Returns (out (3,), feasible, fence_dropped).
@@ -478,9 +495,13 @@ def solve_one(dim, own_id, p, v, pref, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
 
 
 @njit_cached(error_model='numpy')
-def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys, origin, cell,
-                shape, cell_start, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band,
-                bands, has_fences, fences, out, feasible, n_used, fence_dropped):
+def _solve_rows(start: int, stop: int, dim: int, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+                pref: np.ndarray, rows: np.ndarray, order: np.ndarray, sorted_keys: np.ndarray,
+                origin: np.ndarray, cell: float, shape: np.ndarray, cell_start: np.ndarray,
+                r_s: float, r_d: float, v_max: float, tau: float, dt: float, max_nb: int,
+                bias: float, tie_break: bool, has_band: bool, bands: np.ndarray, has_fences: bool,
+                fences: np.ndarray, out: np.ndarray, feasible: np.ndarray, n_used: np.ndarray,
+                fence_dropped: np.ndarray) -> None:
     """solve_agent for rows[start:stop] of the fleet with its own work buffers."""
     k = max_nb + 2 + fences.shape[1]
     m = max(max_nb, 1)
@@ -521,9 +542,11 @@ def _solve_rows(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys,
 
 
 @njit_cached(error_model='numpy')
-def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, tau, dt, max_nb,
-                bias, tie_break, has_band, bands, has_fences, fences, out, feasible, n_used,
-                fence_dropped):
+def solve_batch(dim: int, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray, pref: np.ndarray,
+                neighbour_ok: np.ndarray, rows: np.ndarray, r_s: float, r_d: float, v_max: float,
+                tau: float, dt: float, max_nb: int, bias: float, tie_break: bool, has_band: bool,
+                bands: np.ndarray, has_fences: bool, fences: np.ndarray, out: np.ndarray,
+                feasible: np.ndarray, n_used: np.ndarray, fence_dropped: np.ndarray) -> None:
     """Commands for ``rows`` of the fleet; neighbours among rows with ``neighbour_ok``.
 
     ``fences`` is (N, K, 3) when ``has_fences`` (row i = agent i's geofence rows), else any
@@ -538,9 +561,13 @@ def solve_batch(dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d, v_max, t
 
 
 @njit_cached(parallel=True, error_model='numpy')
-def solve_batch_parallel(n_chunks, dim, ids, pos, vel, pref, neighbour_ok, rows, r_s, r_d,
-                         v_max, tau, dt, max_nb, bias, tie_break, has_band, bands, has_fences,
-                         fences, out, feasible, n_used, fence_dropped):
+def solve_batch_parallel(n_chunks: int, dim: int, ids: np.ndarray, pos: np.ndarray,
+                         vel: np.ndarray, pref: np.ndarray, neighbour_ok: np.ndarray,
+                         rows: np.ndarray, r_s: float, r_d: float, v_max: float, tau: float,
+                         dt: float, max_nb: int, bias: float, tie_break: bool, has_band: bool,
+                         bands: np.ndarray, has_fences: bool, fences: np.ndarray, out: np.ndarray,
+                         feasible: np.ndarray, n_used: np.ndarray,
+                         fence_dropped: np.ndarray) -> None:
     """solve_batch with the rows split into ``n_chunks`` chunks spread over numba's threads.
 
     Every agent's command depends on its inputs only, never on which thread or chunk ran it,
@@ -557,8 +584,10 @@ def solve_batch_parallel(n_chunks, dim, ids, pos, vel, pref, neighbour_ok, rows,
 
 
 @njit_cached(error_model='numpy')
-def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, tau, dt, max_nb,
-                    has_band, z_lo, z_hi, fence):
+def constraints_one(dim: int, own_id: int, p: np.ndarray, v: np.ndarray, nb_ids: np.ndarray,
+                    nb_pos: np.ndarray, nb_vel: np.ndarray, r_s: float, r_d: float, v_max: float,
+                    tau: float, dt: float, max_nb: int, has_band: bool, z_lo: float, z_hi: float,
+                    fence: np.ndarray) -> tuple[np.ndarray, np.ndarray, int]:
     """The constraints solve_one would use (for tests): (points, normals-or-directions, n_hard).
 
     Rows [0, n_hard) are hard (band, then geofence), the rest one per selected neighbour,
@@ -578,7 +607,8 @@ def constraints_one(dim, own_id, p, v, nb_ids, nb_pos, nb_vel, r_s, r_d, v_max, 
 
 
 @njit_cached(error_model='numpy')
-def solve_constraints(dim, pp, pn, n_hard, v_max, opt, tie_break):
+def solve_constraints(dim: int, pp: np.ndarray, pn: np.ndarray, n_hard: int, v_max: float,
+                      opt: np.ndarray, tie_break: bool) -> tuple[np.ndarray, bool]:
     """The programs of solve_agent on given constraints (for tests): (velocity (3,), feasible).
 
     Rows [0, n_hard) of pp/pn are hard; conventions as in orca_lp (2D: point and unit
@@ -610,7 +640,8 @@ def solve_constraints(dim, pp, pn, n_hard, v_max, opt, tie_break):
 
 
 @njit_cached(error_model='numpy')
-def check_rows(pos, vel, pref, has_band, bands):
+def check_rows(pos: np.ndarray, vel: np.ndarray, pref: np.ndarray, has_band: bool,
+               bands: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Row checks of orca_batch: (state_ok, row_ok) (N,) bool. state_ok: finite position and
     velocity (the row is seen as traffic); row_ok: also a finite preferred velocity and, with
     a band, finite z_min <= z_max (the row may get a command).

@@ -17,6 +17,8 @@ the altitude band), exactly as RVO2 treats its obstacle lines.
 
 import math
 
+import numpy as np
+
 from uam_common.numba_cache import njit_cached
 
 # Feasibility tolerance of the reference libraries (parallel-constraint tests of two
@@ -33,14 +35,15 @@ PARALLEL_SPAN_EPS = 1e-12
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def _det(ax, ay, bx, by):
+def _det(ax: float, ay: float, bx: float, by: float) -> float:
     return ax * by - ay * bx
 
 
 # ----------------------------------------------------------------------------------------- 2D
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
+def lp1_2d(lp: np.ndarray, ld: np.ndarray, line_no: int, radius: float, opt: np.ndarray,
+           dir_opt: bool, result: np.ndarray) -> bool:
     """Optimise on line ``line_no`` subject to lines [0, line_no) and the speed circle.
 
     Returns False (result untouched) when the line segment inside the circle is empty.
@@ -89,7 +92,8 @@ def lp1_2d(lp, ld, line_no, radius, opt, dir_opt, result):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
+def lp2_2d(lp: np.ndarray, ld: np.ndarray, n_lines: int, radius: float, opt: np.ndarray,
+           dir_opt: bool, result: np.ndarray) -> int:
     """Closest velocity to ``opt`` (or furthest along it if ``dir_opt``) in all lines and circle.
 
     Returns the number of lines processed: ``n_lines`` on success, else the index of the first
@@ -121,13 +125,15 @@ def lp2_2d(lp, ld, n_lines, radius, opt, dir_opt, result):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def penetration_2d(lp, ld, k, vx, vy):
+def penetration_2d(lp: np.ndarray, ld: np.ndarray, k: int, vx: float, vy: float) -> float:
     """Signed penetration of velocity (vx, vy) into line k [m/s]; <= 0 means satisfied."""
     return _det(ld[k, 0], ld[k, 1], lp[k, 0] - vx, lp[k, 1] - vy)
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_dir):
+def lp3_2d(lp: np.ndarray, ld: np.ndarray, n_lines: int, n_hard: int, begin: int, radius: float,
+           result: np.ndarray, proj_p: np.ndarray, proj_d: np.ndarray,
+           opt_dir: np.ndarray) -> None:
     """Fallback: minimise the maximal penetration of the soft lines [n_hard, n_lines).
 
     Hard lines [0, n_hard) are kept as they are. ``proj_p``/``proj_d`` are work buffers of at
@@ -183,7 +189,8 @@ def lp3_2d(lp, ld, n_lines, n_hard, begin, radius, result, proj_p, proj_d, opt_d
 # ----------------------------------------------------------------------------------------- 3D
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
+def lp1_3d(pp: np.ndarray, pn: np.ndarray, plane_no: int, lpt: np.ndarray, ldir: np.ndarray,
+           radius: float, opt: np.ndarray, dir_opt: bool, result: np.ndarray) -> bool:
     """Optimise on the line (lpt, ldir) subject to planes [0, plane_no) and the speed sphere."""
     dot = lpt[0] * ldir[0] + lpt[1] * ldir[1] + lpt[2] * ldir[2]
     discriminant = dot * dot + radius * radius - (
@@ -228,7 +235,8 @@ def lp1_3d(pp, pn, plane_no, lpt, ldir, radius, opt, dir_opt, result):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
+def lp2_3d(pp: np.ndarray, pn: np.ndarray, plane_no: int, radius: float, opt: np.ndarray,
+           dir_opt: bool, result: np.ndarray, lpt: np.ndarray, ldir: np.ndarray) -> bool:
     """Optimise on plane ``plane_no`` subject to planes [0, plane_no) and the sphere.
 
     ``lpt``/``ldir`` are 3-element work buffers. Returns False when infeasible.
@@ -314,7 +322,9 @@ def lp2_3d(pp, pn, plane_no, radius, opt, dir_opt, result, lpt, ldir):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
+def lp3_3d(pp: np.ndarray, pn: np.ndarray, n_planes: int, radius: float, opt: np.ndarray,
+           dir_opt: bool, result: np.ndarray, lpt: np.ndarray, ldir: np.ndarray,
+           keep: np.ndarray) -> int:
     """Closest velocity to ``opt`` (or furthest along it) in all planes and the sphere.
 
     Returns ``n_planes`` on success, else the index of the first plane that made it infeasible
@@ -346,15 +356,16 @@ def lp3_3d(pp, pn, n_planes, radius, opt, dir_opt, result, lpt, ldir, keep):
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def penetration_3d(pp, pn, k, v):
+def penetration_3d(pp: np.ndarray, pn: np.ndarray, k: int, v: np.ndarray) -> float:
     """Signed penetration of velocity v into plane k [m/s]; <= 0 means satisfied."""
     return (pn[k, 0] * (pp[k, 0] - v[0]) + pn[k, 1] * (pp[k, 1] - v[1])
             + pn[k, 2] * (pp[k, 2] - v[2]))
 
 
 @njit_cached(error_model='numpy', _nrt=False)
-def lp4_3d(pp, pn, n_planes, n_hard, begin, radius, result, proj_p, proj_n, lpt, ldir, keep,
-           keep2):
+def lp4_3d(pp: np.ndarray, pn: np.ndarray, n_planes: int, n_hard: int, begin: int, radius: float,
+           result: np.ndarray, proj_p: np.ndarray, proj_n: np.ndarray, lpt: np.ndarray,
+           ldir: np.ndarray, keep: np.ndarray, keep2: np.ndarray) -> None:
     """Fallback: minimise the maximal penetration of the soft planes [n_hard, n_planes).
 
     Hard planes [0, n_hard) are copied unchanged into every projected program, so they are

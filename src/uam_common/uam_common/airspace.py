@@ -37,6 +37,7 @@ import math
 
 import networkx as nx
 import numpy as np
+import numpy.typing as npt
 
 BOUNDARY_TOL_M = 1e-6
 """Distance tolerance of the point-location tests [m] (ties at edges, vertices and band edges)."""
@@ -112,7 +113,7 @@ class LayerConfig:
     z_min_m: float
     z_max_m: float
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ('z_m', 'z_min_m', 'z_max_m'):
             if not math.isfinite(getattr(self, name)):
                 raise ValueError(f'LayerConfig.{name} must be finite, got {getattr(self, name)!r}')
@@ -142,7 +143,7 @@ class AirspaceConfig:
     critical_accumulation: float | None = None
     max_speed_mps: float = 20.0
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if isinstance(self.rings, bool) or not isinstance(self.rings, (int, np.integer)) \
                 or self.rings < 0:
             raise ValueError(f'AirspaceConfig.rings must be an integer >= 0, got {self.rings!r}')
@@ -412,7 +413,7 @@ class Airspace:
                                version=self._status.version)
         return view
 
-    def _region_ids(self, region_ids, what: str) -> np.ndarray:
+    def _region_ids(self, region_ids: npt.ArrayLike, what: str) -> np.ndarray:
         ids = np.atleast_1d(np.asarray(region_ids))
         if ids.size and (ids.dtype.kind not in 'iu' or ids.min() < 0
                          or ids.max() >= self.n_regions):
@@ -420,14 +421,15 @@ class Airspace:
                              f'got {ids.tolist()}')
         return ids.astype(np.int64)
 
-    def set_region_closed(self, region_ids, closed: bool = True) -> None:
+    def set_region_closed(self, region_ids: npt.ArrayLike, closed: bool = True) -> None:
         """Close (no-fly zone) or reopen whole hexagons; bumps status_version on a change."""
         ids = self._region_ids(region_ids, 'set_region_closed')
         if np.any(self._status.closed_regions[ids] != bool(closed)):
             self._status.closed_regions[ids] = bool(closed)
             self._status.version += 1
 
-    def set_subcells_closed(self, region_id: int, subcells, closed: bool = True) -> None:
+    def set_subcells_closed(self, region_id: int, subcells: npt.ArrayLike,
+                            closed: bool = True) -> None:
         """Close or reopen triangular sub-cells 0..5 of one hexagon; bumps status_version."""
         rid = int(self._region_ids(region_id, 'set_subcells_closed')[0])
         cells = np.atleast_1d(np.asarray(subcells))
@@ -439,7 +441,7 @@ class Airspace:
             self._status.closed_subcells[rid, cells] = bool(closed)
             self._status.version += 1
 
-    def set_critical_accumulation(self, region_ids, value: float) -> None:
+    def set_critical_accumulation(self, region_ids: npt.ArrayLike, value: float) -> None:
         """Set N_cr [aircraft] of regions (capacity); bumps status_version on a change."""
         ids = self._region_ids(region_ids, 'set_critical_accumulation')
         value = float(value)
@@ -478,7 +480,7 @@ class Airspace:
 
     # ------------------------------------------------------------------ point location
     @staticmethod
-    def _as_points(positions) -> np.ndarray:
+    def _as_points(positions: npt.ArrayLike) -> np.ndarray:
         pts = np.asarray(positions, dtype=float)
         if pts.ndim == 1:
             pts = pts.reshape(1, -1)
@@ -486,7 +488,7 @@ class Airspace:
             raise ValueError(f'positions must have shape (N, 3), got {np.shape(positions)}')
         return pts
 
-    def layer_of(self, z_m) -> np.ndarray:
+    def layer_of(self, z_m: npt.ArrayLike) -> np.ndarray:
         """Layer whose band holds each altitude.
 
         Args:
@@ -501,7 +503,7 @@ class Airspace:
         out = np.where(inside.any(axis=1), inside.argmax(axis=1), -1)
         return out.astype(np.int64)
 
-    def band_of(self, positions) -> np.ndarray:
+    def band_of(self, positions: npt.ArrayLike) -> np.ndarray:
         """(N, 2) [z_min, z_max] of the layer each point is in (nearest layer if in none) [m]."""
         pts = self._as_points(positions)
         z = pts[:, 2]
@@ -602,7 +604,7 @@ class Airspace:
             out[rest] = self._nearest_brute_force(xy[rest])
         return out + np.asarray(layer, dtype=np.int64) * self.regions_per_layer
 
-    def region_of(self, positions) -> np.ndarray:
+    def region_of(self, positions: npt.ArrayLike) -> np.ndarray:
         """Region of each point (see the module docstring for the tie rules).
 
         Args:
@@ -713,11 +715,12 @@ class Airspace:
                 return False
         return True
 
-    def is_inside(self, positions) -> np.ndarray:
+    def is_inside(self, positions: npt.ArrayLike) -> np.ndarray:
         """(N,) bool: the point lies in some region of some layer band."""
         return self.region_of(positions) >= 0
 
-    def subcell_of(self, positions, region_ids=None) -> np.ndarray:
+    def subcell_of(self, positions: npt.ArrayLike, region_ids: npt.ArrayLike | None = None
+                   ) -> np.ndarray:
         """Sub-cell 0..5 of each point within its region (-1 outside the airspace).
 
         Args:
@@ -739,7 +742,7 @@ class Airspace:
             out[ok] = np.where(near_centre, 0, s)
         return out
 
-    def is_blocked(self, positions) -> np.ndarray:
+    def is_blocked(self, positions: npt.ArrayLike) -> np.ndarray:
         """(N,) bool: the point lies in a closed region or in a closed sub-cell's interior side.
 
         Points outside the airspace are not blocked (they are outside).
@@ -788,7 +791,8 @@ class Airspace:
         layers = self.region_layer[np.array(regions, dtype=np.int64)]
         return np.array(normals), np.array(offsets), layers
 
-    def segment_cuts_closed(self, starts, ends, margin_m: float = 1e-6) -> np.ndarray:
+    def segment_cuts_closed(self, starts: npt.ArrayLike, ends: npt.ArrayLike,
+                            margin_m: float = 1e-6) -> np.ndarray:
         """Whether each horizontal segment passes through the interior of a closed cell.
 
         Touching a closed cell's boundary (within ``margin_m``) does not count. Cells are prisms

@@ -16,12 +16,14 @@ kernels are compiled without a cache (slower start, never stale).
 """
 
 import ast
+from collections.abc import Callable
 import functools
 import hashlib
 import importlib.util
 import os
 import sys
 import types
+from typing import Any
 
 import numba
 from numba.core import caching
@@ -32,7 +34,7 @@ __all__ = ['njit_cached', 'dependency_files', 'source_fingerprint']
 PROJECT_PACKAGE_PREFIX = 'uam_'
 
 
-def _module_file(name):
+def _module_file(name: str) -> str | None:
     """Source file of module ``name`` or None (not a project module, not found, no source)."""
     if not name.split('.')[0].startswith(PROJECT_PACKAGE_PREFIX):
         return None
@@ -49,7 +51,7 @@ def _module_file(name):
     return os.path.realpath(path)
 
 
-def _imported_names(path, module_name):
+def _imported_names(path: str, module_name: str) -> frozenset[str]:
     """Module names imported anywhere in the source file ``path`` of ``module_name``.
 
     ``from a import b`` yields both ``a`` and ``a.b`` (b may be a submodule).
@@ -59,14 +61,16 @@ def _imported_names(path, module_name):
 
 
 @functools.cache
-def _imported_names_of_version(path, module_name, mtime_ns, size):
+def _imported_names_of_version(path: str, module_name: str, mtime_ns: int, size: int
+                               ) -> frozenset[str]:
     """``_imported_names`` for one version (mtime, size) of the file: every kernel of a module
-    shares its dependencies' parses, which otherwise cost seconds at import."""
+    shares its dependencies' parses, which otherwise cost seconds at import.
+    """
     with open(path, 'rb') as f:
         tree = ast.parse(f.read(), filename=path)
     is_package = os.path.basename(path) == '__init__.py'
     package = module_name if is_package else module_name.rpartition('.')[0]
-    names = set()
+    names: set[str] = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
@@ -86,7 +90,7 @@ def _imported_names_of_version(path, module_name, mtime_ns, size):
     return frozenset(names)
 
 
-def dependency_files(module_name):
+def dependency_files(module_name: str) -> tuple[tuple[str, str], ...]:
     """Source files of ``module_name`` and of every project module it imports, transitively.
 
     Returns:
@@ -118,7 +122,7 @@ def dependency_files(module_name):
 
 
 @functools.cache
-def _fingerprint(files_and_stats):
+def _fingerprint(files_and_stats: tuple[tuple[str, str, tuple[int, int]], ...]) -> str:
     digest = hashlib.sha256()
     for name, path, _ in files_and_stats:
         with open(path, 'rb') as f:
@@ -129,7 +133,7 @@ def _fingerprint(files_and_stats):
     return digest.hexdigest()
 
 
-def source_fingerprint(module_name):
+def source_fingerprint(module_name: str) -> str:
     """sha256 over the sources of ``dependency_files(module_name)`` (hex string)."""
     entries = []
     for name, path in dependency_files(module_name):
@@ -138,20 +142,22 @@ def source_fingerprint(module_name):
     return _fingerprint(tuple(entries))
 
 
-def _caching_class(name):
+def _caching_class(name: str) -> Any:
     return getattr(caching, name, None) or getattr(caching, '_' + name)
 
 
 class _DependencyStampMixin:
     """Cache freshness = fingerprint of the module's and its project imports' sources."""
 
-    def get_source_stamp(self):
+    _uam_module: str       # the kernel's module (set by the Locator of ``_locator``)
+
+    def get_source_stamp(self) -> tuple[str, str]:
         return ('uam-dependency-sources', source_fingerprint(self._uam_module))
 
 
-def _locator(base):
+def _locator(base: Any) -> type[Any]:
     class Locator(_DependencyStampMixin, base):
-        def __init__(self, py_func, py_file):
+        def __init__(self, py_func: Callable[..., Any], py_file: str) -> None:
             super().__init__(py_func, py_file)
             self._uam_module = py_func.__module__
 
@@ -171,7 +177,7 @@ except AttributeError:   # numba's internals moved: compile without a cache
     _DependencyKeyedCache = None  # type: ignore[misc,assignment]
 
 
-def njit_cached(func=None, **options):
+def njit_cached(func: Callable[..., Any] | None = None, **options: Any) -> Any:
     """``numba.njit(cache=True, **options)`` whose cache is keyed by the sources of the module
     and of every project module it imports (module docstring). Use as ``@njit_cached`` or
     ``@njit_cached(parallel=True)``.
@@ -179,7 +185,7 @@ def njit_cached(func=None, **options):
     if options.pop('cache', True) is not True:
         raise ValueError('njit_cached: the cache is always on (use numba.njit without it)')
 
-    def wrap(f):
+    def wrap(f: Callable[..., Any]) -> Any:
         dispatcher = numba.njit(**options)(f)
         if _DependencyKeyedCache is not None:
             # what Dispatcher.enable_caching() does, with the dependency-keyed cache class

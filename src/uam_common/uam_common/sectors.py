@@ -18,7 +18,12 @@ are ordered by (distance, id), not by row).
 numpy in, numpy out; no ROS. Units: metres, ENU.
 """
 
+from typing import TYPE_CHECKING
+
 import numpy as np
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from uam_common.airspace import Airspace
 
 # Added to the detection radius for the halo [m]: a neighbour exactly at r_d stays in.
 HALO_MARGIN_M = 1.0
@@ -79,7 +84,8 @@ class Sectors:
         self.bounds = np.concatenate([[-np.inf], np.asarray(cuts, dtype=float), [np.inf]])
 
     @classmethod
-    def of_airspace(cls, airspace, count: int, detection_radius_m: float) -> 'Sectors':
+    def of_airspace(cls, airspace: 'Airspace', count: int, detection_radius_m: float
+                    ) -> 'Sectors':
         """The sectors of a ``uam_common.airspace.Airspace`` for ``count`` hosts, with a halo of
         the detection radius (plus HALO_MARGIN_M).
         """

@@ -30,18 +30,19 @@ import pathlib
 
 import numpy as np
 
-from uam_experiments.stored import load_runs
+from uam_experiments.stored import load_runs, StoredRun
 
 DERIVED_FILE = 'derived.json'
 NEAR_CRITICAL_SOURCE = ('intersections', 'plus_2d', 'baseline')
 CAPACITY_BAND = '2d'
 
 
-def _stored(out, experiment, name, strategy=None):
+def _stored(out: pathlib.Path, experiment: str, name: str, strategy: str | None = None
+            ) -> list[StoredRun]:
     return load_runs(out, experiment, name, strategy)
 
 
-def critical_outflow(out) -> dict:
+def critical_outflow(out: pathlib.Path) -> dict:
     """The fitted critical point of the "+" 2D baseline runs (see the module docstring).
 
     Returns:
@@ -63,7 +64,7 @@ def critical_outflow(out) -> dict:
             'runs': [f'{experiment}/{name}/{strategy}/seed{r.seed}' for r in runs]}
 
 
-def measured_critical_accumulation(out) -> dict:
+def measured_critical_accumulation(out: pathlib.Path) -> dict:
     """N_cr = our K_cr of the z = 500 m band x the hexagon area (see the module docstring).
 
     Returns:
@@ -83,13 +84,13 @@ def measured_critical_accumulation(out) -> dict:
             'runs': [f'intersections/{r.name}/{r.strategy}/seed{r.seed}' for r in runs]}
 
 
-def derive(out) -> dict:
+def derive(out: pathlib.Path) -> dict:
     """Both derived values from the stored runs under ``out`` (nothing is written)."""
     return {'near_critical': critical_outflow(out),
             'gap': measured_critical_accumulation(out)}
 
 
-def load_or_derive(out) -> dict:
+def load_or_derive(out: pathlib.Path) -> dict:
     """``<out>/derived.json`` if it exists, else ``derive(out)`` written there."""
     path = pathlib.Path(out) / DERIVED_FILE
     if path.is_file():
@@ -100,7 +101,7 @@ def load_or_derive(out) -> dict:
     return values
 
 
-def stored(out) -> dict | None:
+def stored(out: str | pathlib.Path) -> dict | None:
     """``<out>/derived.json`` or None."""
     path = pathlib.Path(out) / DERIVED_FILE
     return json.loads(path.read_text()) if path.is_file() else None

@@ -32,19 +32,25 @@ values are derived and kept in ``<out>/derived.json``, then the near-critical ru
 planner comparison.
 """
 
+from collections.abc import Callable, Sequence
 import contextlib
 import copy
 from dataclasses import asdict, dataclass, field
 import json
 import pathlib
 import time
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 import yaml
 
 # The stored runs are read in uam_experiments.stored; the report modules reach them through here.
 from uam_experiments.stored import load_gap, load_runs, StoredRun  # noqa: F401
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from uam_common.airspace import Airspace
+    from uam_guidance.planner import PlanResult
+    from uam_sim.sweep import Outcome, Pool
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parents[3]
 if not (REPO_ROOT / 'config' / 'scenarios').is_dir():     # an installed copy: use the cwd
@@ -123,7 +129,8 @@ _PROFILE_KEYS = {'name', 'description', 'seeds', 'time_scale', 'duration_cap_s',
 _GAP_KEYS = set(GapSettings.__dataclass_fields__)
 
 
-def _number(source, key, value, minimum=None, exclusive=False, integer=False):
+def _number(source: str, key: str, value: Any, minimum: float | None = None,
+            exclusive: bool = False, integer: bool = False) -> int | float:
     kinds = (int,) if integer else (int, float)
     if isinstance(value, bool) or not isinstance(value, kinds):
         raise ProfileError(f'{source}: {key}: expected {"an integer" if integer else "a number"}'
@@ -380,7 +387,7 @@ def near_critical_scenario(derived_values: dict | None) -> dict:
 DERIVATION_SOURCES = {'near_critical': ('plus_2d',), 'gap': tuple(f'{s}_2d' for s in SHAPES)}
 
 
-def run_specs(profile: Profile, experiments=EXPERIMENTS,
+def run_specs(profile: Profile, experiments: Sequence[str] = EXPERIMENTS,
               derived_values: dict | None = None) -> list[RunSpec]:
     """Every simulation run of the chosen experiments (the gap experiment has none).
 
@@ -393,7 +400,9 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS,
     specs: list[RunSpec] = []
     seeds = profile.seeds
 
-    def add(exp, stem_or_data, strategies, scaled, trajectories_for=None):
+    def add(exp: str, stem_or_data: str | tuple[str, dict] | tuple[str, dict, str],
+            strategies: Sequence[str], scaled: bool, trajectories_for: int | None = None
+            ) -> None:
         if isinstance(stem_or_data, str):
             data, source = _scenario_dict(stem_or_data), str(SCENARIO_DIR /
                                                             f'{stem_or_data}.yaml')
@@ -449,7 +458,7 @@ def run_specs(profile: Profile, experiments=EXPERIMENTS,
     return specs
 
 
-def resolve_experiments(names) -> tuple[str, ...]:
+def resolve_experiments(names: Sequence[str] | None) -> tuple[str, ...]:
     """Experiment names (or aliases) -> the canonical names, in the canonical order."""
     if not names:
         return EXPERIMENTS
@@ -485,7 +494,7 @@ def _estimate_gap_s(settings: GapSettings) -> float:
 
 
 def estimate_s(profile: Profile, specs: list[RunSpec], out: pathlib.Path, jobs: int,
-               experiments=EXPERIMENTS) -> tuple[float, float]:
+               experiments: Sequence[str] = EXPERIMENTS) -> tuple[float, float]:
     """(estimated wall time of what is left [s], of the whole profile [s]) with ``jobs``,
     including the report.
     """
@@ -535,7 +544,8 @@ def gap_path(out: pathlib.Path, n: int) -> pathlib.Path:
     return pathlib.Path(out) / 'runs' / 'gap' / f'n{n}.json'
 
 
-def _random_points(airspace, rng, n, z_m):
+def _random_points(airspace: 'Airspace', rng: np.random.Generator, n: int, z_m: float
+                   ) -> np.ndarray:
     pts: list = []
     extent = airspace.centres[:, :2].max() + airspace.region_radius_m
     while len(pts) < n:
@@ -544,7 +554,8 @@ def _random_points(airspace, rng, n, z_m):
     return np.array(pts[:n])
 
 
-def _od_pairs(airspace, rng, n, min_distance_m, z_m):
+def _od_pairs(airspace: 'Airspace', rng: np.random.Generator, n: int, min_distance_m: float,
+              z_m: float) -> tuple[np.ndarray, np.ndarray]:
     o, d = np.zeros((0, 3)), np.zeros((0, 3))
     while o.shape[0] < n:
         a, b = (_random_points(airspace, rng, 4 * n, z_m) for _ in range(2))
@@ -606,7 +617,8 @@ def gap_size(n: int, settings: GapSettings, critical_accumulation: float | None 
     rng = np.random.default_rng(settings.seed + 1000 * n)
     warm_o, warm_d = _od_pairs(airspace, rng, 3, settings.min_od_distance_m, z_m)
 
-    def predicted(result):            # J of eq. 1 under the 4D prediction (Alg. 2) [s]
+    def predicted(result: 'PlanResult') -> float:
+        # J of eq. 1 under the 4D prediction (Alg. 2) [s]
         return predict_trajectories(airspace, [result.paths[i].waypoints for i in ids]
                                     ).total_cost_s
 
@@ -664,7 +676,7 @@ def write_profile_marker(profile: Profile, out: pathlib.Path) -> None:
     marker.write_text(json.dumps(mine, indent=2) + '\n')
 
 
-def dependency_specs(profile: Profile, experiments) -> list[RunSpec]:
+def dependency_specs(profile: Profile, experiments: Sequence[str]) -> list[RunSpec]:
     """Intersection runs the derived values of the chosen experiments need (derived.py), when
     the intersections are not chosen themselves.
     """
@@ -679,8 +691,9 @@ def dependency_specs(profile: Profile, experiments) -> list[RunSpec]:
     return [s for s in run_specs(profile, ('intersections',)) if (s.name, s.strategy) in wanted]
 
 
-def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPERIMENTS,
-            log=print, pool=None) -> dict:
+def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2,
+            experiments: Sequence[str] = EXPERIMENTS, log: Callable[[str], None] = print,
+            pool: 'Pool | None' = None) -> dict:
     """Run what is not done yet, in two phases (module docstring).
 
     Args:
@@ -708,7 +721,8 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
     failed: dict[str, str] = {}
     count = [0]
 
-    def phase(specs, gap_sizes, pool):
+    def phase(specs: list[RunSpec], gap_sizes: list[tuple[int, float | None]], pool: 'Pool'
+              ) -> None:
         todo = [s for s in specs if not s.done(out)]
         skipped.extend(_key(s) for s in specs if s.done(out))
         # Longest first keeps every worker busy to the end.
@@ -720,7 +734,7 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
             stores[f'gap/n{n}'] = lambda value, n=n: _store_gap(n, out, value)
         total = count[0] + len(tasks)
 
-        def done(outcome):        # in this process, as each run finishes
+        def done(outcome: 'Outcome') -> None:     # in this process, as each run finishes
             count[0] += 1
             error = outcome.error
             if not error:
@@ -738,7 +752,8 @@ def run_all(profile: Profile, out: pathlib.Path, jobs: int = 2, experiments=EXPE
 
         sweep.map_runs(tasks, pool, on_done=done)
 
-    def second_phase_jobs(values):
+    def second_phase_jobs(values: dict | None
+                          ) -> tuple[list[RunSpec], list[tuple[int, float | None]]]:
         specs = run_specs(profile, ('near_critical',), values) \
             if 'near_critical' in experiments else []
         gap_sizes = []

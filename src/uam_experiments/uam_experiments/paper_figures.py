@@ -5,7 +5,9 @@ and returns its path. Geometry comes from ``uam_common.airspace.Airspace`` (hexa
 triangular sub-cells drawn from its vertices, never re-derived here).
 """
 
+from collections.abc import Collection, Iterable, Sequence
 import pathlib
+from typing import Any, TYPE_CHECKING
 
 import matplotlib
 
@@ -13,6 +15,14 @@ matplotlib.use('Agg')
 from matplotlib.collections import LineCollection, PolyCollection  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+import numpy.typing as npt  # noqa: E402
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from matplotlib.artist import Artist
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
+
+    from uam_common.airspace import Airspace
 
 STRATEGY_STYLE = {'baseline': {'color': '#d62728', 'marker': 'o', 'label': 'baseline (ORCA only)'},
                   'guidance': {'color': '#1f77b4', 'marker': 's',
@@ -20,7 +30,7 @@ STRATEGY_STYLE = {'baseline': {'color': '#d62728', 'marker': 'o', 'label': 'base
 DPI = 100
 
 
-def _save(fig, out_path) -> pathlib.Path:
+def _save(fig: 'Figure', out_path: str | pathlib.Path) -> pathlib.Path:
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(out_path, dpi=DPI)
@@ -28,14 +38,16 @@ def _save(fig, out_path) -> pathlib.Path:
     return out_path
 
 
-def layer_offsets(airspace, gap_m: float = 300.0) -> np.ndarray:
+def layer_offsets(airspace: 'Airspace', gap_m: float = 300.0) -> np.ndarray:
     """(L, 2) plan offsets that draw the layers side by side [m]."""
     extent = np.ptp(airspace.centres[:, 0]) + 2 * airspace.region_radius_m
     return np.array([[layer * (extent + gap_m), 0.0] for layer in range(airspace.n_layers)])
 
 
-def draw_regions(ax, airspace, values=None, cmap='YlOrRd', vmin=0.0, vmax=None, labels=True,
-                 edgecolor='0.55', closed=(), layers=None):
+def draw_regions(ax: 'Axes', airspace: 'Airspace', values: npt.ArrayLike | None = None,
+                 cmap: str = 'YlOrRd', vmin: float = 0.0, vmax: float | None = None,
+                 labels: bool = True, edgecolor: str = '0.55', closed: Iterable[int] = (),
+                 layers: Collection[int] | None = None) -> PolyCollection | None:
     """Hexagons of the airspace (layers side by side), filled by ``values`` (R,) when given.
 
     Returns the PolyCollection (for a colour bar) or None.
@@ -90,7 +102,9 @@ def snapshot_means(region_accumulation: np.ndarray, dt_s: float, duration_s: flo
     return times, means
 
 
-def heatmap_rows(airspace, rows, times_s, window_s, out_path, title) -> pathlib.Path:
+def heatmap_rows(airspace: 'Airspace', rows: Sequence[tuple[str, np.ndarray]],
+                 times_s: np.ndarray, window_s: float, out_path: str | pathlib.Path, title: str
+                 ) -> pathlib.Path:
     """Six (or n) snapshots per row of regional accumulation on the hexagons.
 
     Args:
@@ -122,8 +136,9 @@ def heatmap_rows(airspace, rows, times_s, window_s, out_path, title) -> pathlib.
     return _save(fig, out_path)
 
 
-def mfd_panels(panels, out_path, title, xlabel='accumulation N [aircraft]',
-               ylabel='outflow G [aircraft/s]') -> pathlib.Path:
+def mfd_panels(panels: Sequence[tuple[str, dict[str, Any]]],
+               out_path: str | pathlib.Path, title: str, xlabel: str = 'accumulation N [aircraft]',
+               ylabel: str = 'outflow G [aircraft/s]') -> pathlib.Path:
     """Scatter of MFD samples with fitted curves and critical points (triangles).
 
     Args:
@@ -162,8 +177,14 @@ def mfd_panels(panels, out_path, title, xlabel='accumulation N [aircraft]',
     return _save(fig, out_path)
 
 
-def trajectory_panels(airspace, panels, out_path, title, z_range=None, closed_regions=(),
-                      closed_subcells=(), max_tracks=None) -> pathlib.Path:
+def trajectory_panels(airspace: 'Airspace',
+                      panels: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray | None,
+                                             np.ndarray | None]],
+                      out_path: str | pathlib.Path, title: str,
+                      z_range: tuple[float, float] | None = None,
+                      closed_regions: Iterable[int] = (),
+                      closed_subcells: Iterable[tuple[int, int]] = (),
+                      max_tracks: int | None = None) -> pathlib.Path:
     """Trajectories coloured by altitude, origins 'O' and destinations 'X'.
 
     Args:
@@ -229,7 +250,9 @@ def trajectory_panels(airspace, panels, out_path, title, z_range=None, closed_re
     return _save(fig, out_path)
 
 
-def gap_plots(sizes, times_ms, gaps_pct, out_path) -> pathlib.Path:
+def gap_plots(sizes: Sequence[int], times_ms: dict[str, tuple[npt.ArrayLike, npt.ArrayLike]],
+              gaps_pct: dict[str, Sequence[npt.ArrayLike]], out_path: str | pathlib.Path
+              ) -> pathlib.Path:
     """Planner comparison: computational time vs problem size and the cost gap.
 
     Args:
@@ -275,8 +298,10 @@ def gap_plots(sizes, times_ms, gaps_pct, out_path) -> pathlib.Path:
     return _save(fig, out_path)
 
 
-def path_difference(airspace, exact_paths, fast_paths, origins, destinations, out_path,
-                    title) -> pathlib.Path:
+def path_difference(airspace: 'Airspace', exact_paths: Sequence[npt.ArrayLike],
+                    fast_paths: Sequence[npt.ArrayLike], origins: npt.ArrayLike,
+                    destinations: npt.ArrayLike, out_path: str | pathlib.Path, title: str
+                    ) -> pathlib.Path:
     """The optimal and the approximate joint paths side by side; aircraft whose paths differ
     are drawn bold purple.
     """
@@ -304,7 +329,9 @@ def path_difference(airspace, exact_paths, fast_paths, origins, destinations, ou
     return _save(fig, out_path)
 
 
-def no_fly_timeline(time_s, per_region, inside, window, out_path, title) -> pathlib.Path:
+def no_fly_timeline(time_s: npt.ArrayLike, per_region: dict[str, np.ndarray],
+                    inside: npt.ArrayLike, window: tuple[float, float],
+                    out_path: str | pathlib.Path, title: str) -> pathlib.Path:
     """Accumulation of the closed regions over time and the aircraft inside them.
 
     Args:
@@ -328,8 +355,11 @@ def no_fly_timeline(time_s, per_region, inside, window, out_path, title) -> path
     return _save(fig, out_path)
 
 
-def subcell_picture(airspace, closed_subcells, freed_regions, panels, out_path,
-                    title) -> pathlib.Path:
+def subcell_picture(airspace: 'Airspace', closed_subcells: Iterable[tuple[int, int]],
+                    freed_regions: Collection[int],
+                    panels: Sequence[tuple[str, np.ndarray, np.ndarray,
+                                           Iterable[tuple[int, int]], Iterable[int]]],
+                    out_path: str | pathlib.Path, title: str) -> pathlib.Path:
     """Region division with the triangular no-fly zone (red) and the airspace it keeps usable
     compared with closing whole hexagons (green), beside sampled trajectories.
     """
@@ -363,8 +393,11 @@ def subcell_picture(airspace, closed_subcells, freed_regions, panels, out_path,
     return _save(fig, out_path)
 
 
-def animation_gif(airspace, panels, dt_s, out_path, title, frames: int = 60, fps: int = 6,
-                  closures=()) -> pathlib.Path:
+def animation_gif(airspace: 'Airspace',
+                  panels: Sequence[tuple[str, np.ndarray, np.ndarray, np.ndarray]],
+                  dt_s: float, out_path: str | pathlib.Path, title: str, frames: int = 60,
+                  fps: int = 6, closures: Sequence[tuple[Iterable[int], float, float]] = ()
+                  ) -> pathlib.Path:
     """Animated view of runs side by side: aircraft over the hexagons, coloured by altitude.
 
     Args:
@@ -403,8 +436,8 @@ def animation_gif(airspace, panels, dt_s, out_path, title, frames: int = 60, fps
     fig.colorbar(artists[0][2], ax=axes[0].tolist(), label='altitude z [m]', shrink=0.8)
     fig.suptitle(title, fontsize=9)
 
-    def update(k):
-        out = []
+    def update(k: int) -> list['Artist']:
+        out: list[Artist] = []
         t = k * dt_s
         closed_now = any(start <= t < end for _, start, end in closures)
         for ax, panel_title, scatter, patches, by_step in artists:

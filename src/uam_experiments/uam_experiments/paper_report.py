@@ -25,6 +25,7 @@ with the table or section they come from. The agreement rules are in ``report.co
 import math
 import pathlib
 import time
+from typing import Any
 
 from uam_experiments import experiments as ex
 from uam_experiments.report import (
@@ -38,7 +39,13 @@ from uam_experiments.report import (
     render,
     two_layer,
 )
-from uam_experiments.report.common import airspace_of, figures_module, SIZE_FACTOR, STRATEGY_NAMES
+from uam_experiments.report.common import (
+    airspace_of,
+    figures_module,
+    Section,
+    SIZE_FACTOR,
+    STRATEGY_NAMES,
+)
 from uam_experiments.report.paper import PAPER
 
 __all__ = ['build_report', 'PAPER']
@@ -46,7 +53,7 @@ __all__ = ['build_report', 'PAPER']
 SECTIONS = (motivating, intersections, capacity, near_critical, two_layer, no_fly, gap)
 
 
-def _header(profile, timing) -> list[str]:
+def _header(profile: ex.Profile, timing: dict | None) -> list[str]:
     lines = [f'# Reproduction of Weng et al. (2025), section 3 — profile `{profile.name}`', '',
              f'Profile: {profile.description}', '',
              'Every number in the tables below is recomputed from the stored runs under '
@@ -75,7 +82,8 @@ def _header(profile, timing) -> list[str]:
     return lines
 
 
-def _section_lines(section, table_dir, tables, figures) -> list[str]:
+def _section_lines(section: Section, table_dir: pathlib.Path, tables: list[pathlib.Path],
+                   figures: list[pathlib.Path]) -> list[str]:
     lines = [f'## {section.title}', '']
     lines += section.intro + ([''] if section.intro else [])
     for table in section.tables:
@@ -88,7 +96,8 @@ def _section_lines(section, table_dir, tables, figures) -> list[str]:
     return lines + section.text + ([''] if section.text else [])
 
 
-def build_report(out, profile, gif: bool = True, timing: dict | None = None,
+def build_report(out: str | pathlib.Path, profile: ex.Profile, gif: bool = True,
+                 timing: dict | None = None,
                  total_started: float | None = None) -> dict:
     """Draw every figure, write every table and the report from the stored runs in ``out``.
 
@@ -126,11 +135,12 @@ def build_report(out, profile, gif: bool = True, timing: dict | None = None,
     return {'markdown': md_path, 'html': html_path, 'figures': figures, 'tables': tables}
 
 
-def _animation(out, fig_dir):
+def _animation(out: pathlib.Path, fig_dir: pathlib.Path) -> pathlib.Path | None:
     """GIF of the '+' [400, 600] m runs with trajectories, baseline beside proposed."""
     name = 'plus_3d_200'
-    runs = [ex.load_runs(out, 'intersections', name, strategy) for strategy in
-            ('baseline', 'guidance')]
+    # list[list[StoredRun]] here, list[StoredRun] from the next line on
+    runs: list[Any] = [ex.load_runs(out, 'intersections', name, strategy) for strategy in
+                       ('baseline', 'guidance')]
     runs = [group[0] for group in runs if group and len(group[0].series.get('traj_step', ()))]
     if not runs:
         return None

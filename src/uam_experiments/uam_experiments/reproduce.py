@@ -11,13 +11,18 @@ The runs go to local worker processes (``--jobs``) or to a Dask cluster (``--sch
 """
 
 import argparse
+from collections.abc import Sequence
 import contextlib
 import json
 import pathlib
 import sys
 import time
+from typing import TYPE_CHECKING
 
 from uam_experiments import experiments
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from uam_sim.sweep import Pool
 
 DEFAULT_OUT = 'runs/reproduce-{profile}'
 
@@ -26,7 +31,8 @@ def _minutes(seconds: float) -> str:
     return f'{seconds / 60:.1f} min' if seconds >= 90 else f'{seconds:.0f} s'
 
 
-def _run(args, profile, chosen, out, pool):
+def _run(args: argparse.Namespace, profile: experiments.Profile, chosen: tuple[str, ...],
+         out: pathlib.Path, pool: 'Pool | None') -> int | tuple[int, dict | None, float, float]:
     """Estimate, then run what is left on ``pool``: (status, timing, estimate [s], start) or
     an exit status.
     """
@@ -67,7 +73,7 @@ def _run(args, profile, chosen, out, pool):
     return status, timing, left_s, started
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     """Command line; returns the exit status (0 ok, 1 some run failed, 2 bad arguments)."""
     parser = argparse.ArgumentParser(
         prog='uam reproduce', description="Run the experiments of the paper's section 3 "

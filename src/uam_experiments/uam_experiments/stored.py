@@ -6,9 +6,13 @@ scenario.yaml), and the planner-comparison records under ``<out>/runs/gap/``.
 from dataclasses import dataclass
 import json
 import pathlib
+from typing import TYPE_CHECKING
 
 import numpy as np
 import yaml
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from uam_sim.scenario import Scenario
 
 
 @dataclass
@@ -31,7 +35,7 @@ class StoredRun:
                 self._series = {k: data[k] for k in data.files}
         return self._series
 
-    def scenario(self):
+    def scenario(self) -> 'Scenario':
         from uam_sim.scenario import scenario_from_dict
         data = yaml.safe_load((self.run_dir / 'scenario.yaml').read_text())
         return scenario_from_dict(data, source=str(self.run_dir / 'scenario.yaml'))

@@ -43,7 +43,7 @@ _IMPROVE_M = 1e-9
 
 
 @njit_cached(nogil=True, inline='always')
-def _push(heap_f, heap_u, size, f, u):
+def _push(heap_f: np.ndarray, heap_u: np.ndarray, size: int, f: float, u: int) -> int:
     i = size
     while i > 0:
         parent = (i - 1) >> 1
@@ -58,7 +58,7 @@ def _push(heap_f, heap_u, size, f, u):
 
 
 @njit_cached(nogil=True, inline='always')
-def _pop(heap_f, heap_u, size):
+def _pop(heap_f: np.ndarray, heap_u: np.ndarray, size: int) -> int:
     """Remove the least entry (the caller read it at index 0); returns the new size."""
     size -= 1
     if size == 0:
@@ -83,7 +83,7 @@ def _pop(heap_f, heap_u, size):
 
 
 @njit_cached(nogil=True, inline='always')
-def _heuristic(pos, lattice, u, target):
+def _heuristic(pos: np.ndarray, lattice: tuple, u: int, target: int) -> float:
     """Lower bound of the distance from u to the target [m], consistent with the weights.
 
     ``lattice`` = (q, r, layer, hop_m, layer_m, use): with ``use`` and both nodes region nodes,
@@ -105,8 +105,9 @@ def _heuristic(pos, lattice, u, target):
 
 
 @njit_cached(nogil=True)
-def shortest_path(indptr, indices, weights, pos, lattice, source, target, removed, work,
-                  out):
+def shortest_path(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray,
+                  pos: np.ndarray, lattice: tuple, source: int, target: int,
+                  removed: np.ndarray, work: tuple, out: np.ndarray) -> int:
     """The reference Dijkstra's path from source to target avoiding ``removed`` nodes.
 
     Args:
@@ -215,7 +216,7 @@ def shortest_path(indptr, indices, weights, pos, lattice, source, target, remove
 
 
 @njit_cached(nogil=True)
-def make_workspace(n_nodes, n_edges):
+def make_workspace(n_nodes: int, n_edges: int) -> tuple[np.ndarray, ...]:
     """Work arrays of ``shortest_path`` for a graph of this size (one per thread)."""
     return (np.zeros(1, dtype=np.int64), np.zeros(n_nodes), np.zeros(n_nodes, dtype=np.int64),
             np.zeros(n_nodes, dtype=np.int64), np.zeros(n_edges + 2),
@@ -225,7 +226,8 @@ def make_workspace(n_nodes, n_edges):
 
 
 @njit_cached(nogil=True)
-def _is_tube(indptr, indices, edge_tube, u, v):
+def _is_tube(indptr: np.ndarray, indices: np.ndarray, edge_tube: np.ndarray, u: int,
+             v: int) -> bool:
     for e in range(indptr[u], indptr[u + 1]):
         if indices[e] == v:
             return edge_tube[e]
@@ -233,7 +235,7 @@ def _is_tube(indptr, indices, edge_tube, u, v):
 
 
 @njit_cached(nogil=True)
-def _grow_int(arr, needed):
+def _grow_int(arr: np.ndarray, needed: int) -> np.ndarray:
     if needed <= arr.size:
         return arr
     out = np.empty(max(needed, 2 * arr.size), dtype=arr.dtype)
@@ -242,7 +244,7 @@ def _grow_int(arr, needed):
 
 
 @njit_cached(nogil=True)
-def _grow_float(arr, needed):
+def _grow_float(arr: np.ndarray, needed: int) -> np.ndarray:
     if needed <= arr.size:
         return arr
     out = np.empty(max(needed, 2 * arr.size), dtype=arr.dtype)
@@ -251,9 +253,12 @@ def _grow_float(arr, needed):
 
 
 @njit_cached(nogil=True)
-def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_region, blocked,
-                    partial, n_regions, origins, destinations, max_candidates,
-                    allow_blocked_origin, tube_foot_waypoints):
+def candidate_batch(indptr: np.ndarray, indices: np.ndarray, weights: np.ndarray,
+                    edge_tube: np.ndarray, pos: np.ndarray, lattice: tuple,
+                    node_region: np.ndarray, blocked: np.ndarray, partial: np.ndarray,
+                    n_regions: int, origins: np.ndarray, destinations: np.ndarray,
+                    max_candidates: int, allow_blocked_origin: bool,
+                    tube_foot_waypoints: bool) -> tuple[np.ndarray, ...]:
     """Algorithm 1 and the candidate data for many (origin node, destination node) pairs.
 
     Args:
@@ -415,7 +420,7 @@ def candidate_batch(indptr, indices, weights, edge_tube, pos, lattice, node_regi
 
 
 @njit_cached(nogil=True)
-def _grow_bool(arr, needed):
+def _grow_bool(arr: np.ndarray, needed: int) -> np.ndarray:
     if needed <= arr.size:
         return arr
     out = np.empty(max(needed, 2 * arr.size), dtype=arr.dtype)

@@ -124,7 +124,7 @@ class RoutingGraph:
         adjacency: list[list] = [[] for _ in range(n_nodes)]
         tube_edges = set()
 
-        def add(u, v, tube=False):
+        def add(u: int, v: int, tube: bool = False) -> None:
             w = float(np.linalg.norm(self.node_position[u] - self.node_position[v]))
             adjacency[u].append((v, w))
             adjacency[v].append((u, w))
@@ -259,7 +259,7 @@ class CandidateStore:
     _FLAT = {'path_nodes': 'path', 'wp_nodes': 'wp', 'wp_cum_m': 'wp', 'cost_regions': 'cost',
              'cost_dist_m': 'cost'}
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.index: dict[int, int] = {}       # pair key -> pair row
         self.n_pairs = 0
         self.n_cand = 0
@@ -456,7 +456,7 @@ class CandidateCache:
                 zip(bounds[:-1], bounds[1:])))
         return tuple(np.concatenate([part[k] for part in parts]) for k in range(len(parts[0])))
 
-    def lookup(self, origin_nodes, destination_nodes) -> np.ndarray:
+    def lookup(self, origin_nodes: np.ndarray, destination_nodes: np.ndarray) -> np.ndarray:
         """Store rows of the pairs (computing the missing ones), one per given pair.
 
         Args:

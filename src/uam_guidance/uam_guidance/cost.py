@@ -24,9 +24,12 @@ assumption fails: the first and last pass-by regions (half of the leg from the a
 the actual destination), regions crossed through their open sub-cells, and tube ends.
 """
 
+from collections.abc import Sequence
 import math
+from typing import cast
 
 import numpy as np
+import numpy.typing as npt
 
 from uam_common.airspace import Airspace
 from uam_guidance.speed_rule import inverse_sigmoid_speed
@@ -37,7 +40,9 @@ def mean_region_travel_distance_m(airspace: Airspace) -> float:
     return math.sqrt(3.0) * airspace.region_radius_m
 
 
-def pass_by_matrix(region_rows, distance_rows=None) -> tuple[np.ndarray, np.ndarray | None]:
+def pass_by_matrix(region_rows: Sequence[npt.ArrayLike],
+                   distance_rows: Sequence[npt.ArrayLike] | None = None
+                   ) -> tuple[np.ndarray, np.ndarray | None]:
     """Pad per-aircraft region sequences into the matrices of Alg. 3.
 
     Args:
@@ -54,7 +59,9 @@ def pass_by_matrix(region_rows, distance_rows=None) -> tuple[np.ndarray, np.ndar
     for i, r in enumerate(rows):
         regions[i, :r.size] = r
         if distances is not None:
-            d = np.asarray(distance_rows[i], dtype=float).reshape(-1)
+            # distances is not None exactly when distance_rows is not None
+            d = np.asarray(cast('Sequence[npt.ArrayLike]', distance_rows)[i],
+                           dtype=float).reshape(-1)
             if d.size != r.size:
                 raise ValueError(f'pass_by_matrix: row {i} has {r.size} regions but {d.size} '
                                  'distances')

@@ -47,6 +47,7 @@ closure covers and reopens it when no active closure covers it any more; it neve
 or sub-cell that was already closed by someone else when the closure started.
 """
 
+from collections.abc import Iterable
 from concurrent.futures import Future
 from concurrent.futures import TimeoutError as FutureTimeout
 from dataclasses import dataclass
@@ -54,6 +55,7 @@ import math
 import threading
 
 import numpy as np
+import numpy.typing as npt
 
 from uam_common.airspace import Airspace
 from uam_common.numba_cache import njit_cached
@@ -76,7 +78,7 @@ class Closure:
     end_s: float
     subcells: tuple[int, ...] | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not (math.isfinite(self.start_s) and not math.isnan(self.end_s)
                 and self.start_s < self.end_s):
             raise ValueError(f'Closure needs finite start_s < end_s, got start_s={self.start_s!r}'
@@ -107,7 +109,7 @@ _DENSE_IDS = 1 << 22
 class _PassByTable:
     """Per aircraft id: the Alg. 3 pass-by cells of its current path and how far it got."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.regions = np.full((0, 1), -1, dtype=np.int64)    # (ids, M) -1 padded
         self.dist_m = np.zeros((0, 1))
         self.progress = np.zeros(0, dtype=np.int64)          # first pass-by region ahead
@@ -180,7 +182,8 @@ class _PassByTable:
 
 
 @njit_cached
-def _advance(regions, progress, ids, current):
+def _advance(regions: np.ndarray, progress: np.ndarray, ids: np.ndarray,
+             current: np.ndarray) -> None:
     """Progress of each aircraft past the first of its next 4 pass-by regions it is in."""
     width = regions.shape[1]
     for k in range(ids.size):
@@ -197,7 +200,8 @@ def _advance(regions, progress, ids, current):
 
 
 @njit_cached
-def _cell_state(regions, dist, progress, ids, n_regions):
+def _cell_state(regions: np.ndarray, dist: np.ndarray, progress: np.ndarray, ids: np.ndarray,
+                n_regions: int) -> tuple[np.ndarray, np.ndarray]:
     width = regions.shape[1]
     counts = np.zeros((width, n_regions), dtype=np.int64)
     sums = np.zeros((width, n_regions))
@@ -215,7 +219,7 @@ def _cell_state(regions, dist, progress, ids, n_regions):
 class _IdFlags:
     """A set of aircraft ids with vectorised membership (dense flags, a set for odd ids)."""
 
-    def __init__(self):
+    def __init__(self) -> None:
         self.flags = np.zeros(0, dtype=bool)
         self.other: set = set()
 
@@ -291,7 +295,8 @@ class GuidanceManager:
     """
 
     def __init__(self, airspace: Airspace, planner: Planner, replan_period_s: float = 60.0,
-                 replan_on_new_flights: bool = True, closures=(), replan_scope: str = 'all',
+                 replan_on_new_flights: bool = True, closures: Iterable[Closure] = (),
+                 replan_scope: str = 'all',
                  affected_by_new_flights: bool = False, asynchronous: bool = False,
                  keep_tube_commitments: bool = True):
         if not replan_period_s > 0:
@@ -344,7 +349,8 @@ class GuidanceManager:
             planner.warm_up()
 
     # ------------------------------------------------------------------ flights
-    def add_flights(self, ids, origins, destinations) -> None:
+    def add_flights(self, ids: npt.ArrayLike, origins: npt.ArrayLike,
+                    destinations: npt.ArrayLike) -> None:
         """Flights known to guidance (destination per id; origin kept for reference) [m]."""
         ids = np.atleast_1d(np.asarray(ids)).astype(np.int64)
         o = np.asarray(origins, dtype=float).reshape(-1, 3)
@@ -359,7 +365,7 @@ class GuidanceManager:
         if ids.size:
             self._new_flights = True
 
-    def remove_flights(self, ids) -> None:
+    def remove_flights(self, ids: npt.ArrayLike) -> None:
         """Arrived or cancelled flights."""
         ids = np.atleast_1d(np.asarray(ids)).astype(np.int64)
         for fid in ids.tolist():
@@ -404,7 +410,8 @@ class GuidanceManager:
             self._owned.discard((region, sub))
 
     # ------------------------------------------------------------------ update
-    def update(self, time_s: float, active_ids, positions) -> PlanResult | None:
+    def update(self, time_s: float, active_ids: npt.ArrayLike, positions: npt.ArrayLike
+               ) -> PlanResult | None:
         """Apply the schedule and replan if a trigger fired (module docstring).
 
         Args:
@@ -586,7 +593,8 @@ class GuidanceManager:
         out[rows] = (here < 0) | (here != there)
         return out
 
-    def _sharing_cells(self, ids, pos, chosen, bg_rows) -> np.ndarray:
+    def _sharing_cells(self, ids: np.ndarray, pos: np.ndarray, chosen: np.ndarray,
+                       bg_rows: np.ndarray) -> np.ndarray:
         """Background aircraft that share an Alg. 3 cell with the chosen ones' planned paths.
 
         The chosen aircraft's cells are those of a plan of them alone against the background

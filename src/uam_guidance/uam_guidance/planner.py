@@ -23,14 +23,16 @@ the airspace, in a closed region or closed sub-cell, or without an open path bet
 left out of ``paths`` and reported in ``failures`` with its id and the point.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 import time
-from typing import Protocol
+from typing import Any, cast, Protocol
 
 import numpy as np
+import numpy.typing as npt
 
 from uam_common.airspace import Airspace
-from uam_guidance.candidate_paths import CandidateCache, MAX_CANDIDATES
+from uam_guidance.candidate_paths import CandidateCache, CandidatePath, MAX_CANDIDATES
 from uam_guidance.cost import joint_cost, pass_by_matrix
 from uam_guidance.prediction import predict_trajectories
 from uam_guidance.search import (
@@ -94,7 +96,8 @@ class Planner(Protocol):
     supports_background: bool
 
     def plan(self, aircraft_ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
-             time_s: float = 0.0, background=None) -> PlanResult:
+             time_s: float = 0.0, background: tuple[np.ndarray, np.ndarray] | None = None
+             ) -> PlanResult:
         """Plan every aircraft; see the module docstring."""
 
     def use_airspace(self, airspace: Airspace) -> None:
@@ -104,11 +107,12 @@ class Planner(Protocol):
         """Load the kernels before the first real plan."""
 
 
-def _fmt(point) -> str:
+def _fmt(point: npt.ArrayLike) -> str:
     return '(' + ', '.join(f'{v:.1f}' for v in np.asarray(point, dtype=float)) + ')'
 
 
-def _check_arrays(aircraft_ids, origins, destinations):
+def _check_arrays(aircraft_ids: npt.ArrayLike, origins: npt.ArrayLike,
+                  destinations: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     ids = np.asarray(aircraft_ids).reshape(-1)
     if ids.size and ids.dtype.kind not in 'iu':
         raise ValueError(f'aircraft_ids must be integers, got dtype {ids.dtype}')
@@ -137,7 +141,9 @@ class _BasePlanner:
         self.allow_closed_origin = bool(allow_closed_origin)
 
     # -------------------------------------------------------------- validation
-    def _locate(self, ids, origins, destinations, failures, check_closures=True):
+    def _locate(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                failures: dict[int, str], check_closures: bool = True
+                ) -> tuple[np.ndarray, dict[str, np.ndarray], dict[str, np.ndarray]]:
         """Rows that can be planned, with their regions and routing nodes."""
         airspace = self.airspace
         n = ids.size
@@ -194,7 +200,8 @@ class _BasePlanner:
             regions[label], subcells[label] = reg, sub
         return ok, regions, subcells
 
-    def _tube_origin(self, origins, destinations, regions):
+    def _tube_origin(self, origins: np.ndarray, destinations: np.ndarray, regions: np.ndarray
+                     ) -> np.ndarray:
         """Tube end assigned to origins that lie inside a vertical tube between two bands.
 
         An aircraft caught by a replan while climbing or descending in a tube (outside every
@@ -229,7 +236,8 @@ class _BasePlanner:
         return out
 
     # -------------------------------------------------------------- candidates
-    def _candidate_table(self, ids, origins, destinations, failures):
+    def _candidate_table(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                         failures: dict[int, str]) -> dict[str, Any]:
         """Locate, fetch candidates per OD node pair and build the search table.
 
         Returns a dict: 'rows' (aircraft rows planned), 'cand_index' (n, K) candidate ids in
@@ -286,14 +294,15 @@ class _BasePlanner:
                 'cand_regions': cand_regions, 'cand_dist': cand_dist, 'n_cand': n_cand,
                 'regions': regions}
 
-    def _candidates_of(self, table, i) -> list:
+    def _candidates_of(self, table: dict[str, Any], i: int) -> list[CandidatePath]:
         """The CandidatePath objects of table row i (for methods that need whole paths)."""
         graph = self.cache.graph
         return [self.cache.store.candidate(graph, int(c)) for c in table['cand_index'][i]
                 if c >= 0]
 
     # -------------------------------------------------------------- output
-    def _waypoints(self, origins, destinations, xyz, wp_regions):
+    def _waypoints(self, origins: np.ndarray, destinations: np.ndarray, xyz: np.ndarray,
+                   wp_regions: np.ndarray) -> np.ndarray:
         """(n, w + 2, 3) waypoints of n aircraft sharing the intermediate waypoints ``xyz``."""
         airspace = self.airspace
         n, w = origins.shape[0], xyz.shape[0]
@@ -315,7 +324,9 @@ class _BasePlanner:
                                       airspace.layer_z_max_m[layer][None, :])
         return out
 
-    def _build_paths(self, ids, origins, destinations, table, choice, paths):
+    def _build_paths(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                     table: dict[str, Any], choice: np.ndarray,
+                     paths: dict[int, PlannedPath]) -> None:
         """Fill ``paths`` for the chosen candidates (all aircraft at once).
 
         The waypoints are what ``_waypoints`` gives each aircraft for its candidate, computed
@@ -373,7 +384,8 @@ class _BasePlanner:
                 wp_regions[region_bounds[k]:region_bounds[k + 1]])
         self._complete_tube_moves(ids, origins, table['tube_origin'], paths)
 
-    def _complete_tube_moves(self, ids, origins, tube_origin, paths):
+    def _complete_tube_moves(self, ids: np.ndarray, origins: np.ndarray, tube_origin: np.ndarray,
+                             paths: dict[int, PlannedPath]) -> None:
         """Aircraft planned from inside a tube first finish the vertical move (see above)."""
         for row in np.flatnonzero(tube_origin >= 0):
             path = paths.get(int(ids[row]))
@@ -388,7 +400,7 @@ class _BasePlanner:
                 np.insert(path.waypoints, 1, point, axis=0),
                 np.insert(path.region_ids, 0, end))
 
-    def _cost(self, table, choice) -> float:
+    def _cost(self, table: dict[str, Any], choice: np.ndarray) -> float:
         n = table['rows'].size
         if n == 0:
             return 0.0
@@ -396,7 +408,8 @@ class _BasePlanner:
         dist = table['cand_dist'][np.arange(n), choice]
         return joint_cost(self.airspace, regions, dist)
 
-    def _choose(self, ids, origins, destinations, table, stats):
+    def _choose(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                table: dict[str, Any], stats: dict[str, Any]) -> np.ndarray:
         raise NotImplementedError
 
     supports_background = False
@@ -423,8 +436,9 @@ class _BasePlanner:
         self.airspace = airspace
         self.cache.airspace = airspace
 
-    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0,
-             background=None) -> PlanResult:
+    def plan(self, aircraft_ids: npt.ArrayLike, origins: npt.ArrayLike,
+             destinations: npt.ArrayLike, time_s: float = 0.0,
+             background: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
         """Plan every aircraft from its origin (current position) to its destination.
 
         Args:
@@ -468,7 +482,9 @@ class _BasePlanner:
                           pass_by_regions=table['cand_regions'][np.arange(n), choice],
                           pass_by_dist_m=table['cand_dist'][np.arange(n), choice])
 
-    def _choose_against(self, ids, origins, destinations, table, stats, background):
+    def _choose_against(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                        table: dict[str, Any], stats: dict[str, Any],
+                        background: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         raise NotImplementedError
 
 
@@ -482,8 +498,9 @@ class FastPlanner(_BasePlanner):
 
     name = 'fast'
 
-    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 improvement_passes: int = 0, tube_foot_waypoints: bool = False):
+    def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
+                 allow_closed_origin: bool = False, improvement_passes: int = 0,
+                 tube_foot_waypoints: bool = False):
         super().__init__(airspace, max_candidates, allow_closed_origin, tube_foot_waypoints)
         if int(improvement_passes) < 0:
             raise ValueError(f'improvement_passes must be >= 0, got {improvement_passes!r}')
@@ -491,11 +508,14 @@ class FastPlanner(_BasePlanner):
 
     supports_background = True
 
-    def _order(self, ids, origins, destinations, table):
+    def _order(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+               table: dict[str, Any]) -> np.ndarray:
         rows = table['rows']
         return priority_order(origins[rows], destinations[rows], ids[rows])
 
-    def _choose_against(self, ids, origins, destinations, table, stats, background):
+    def _choose_against(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                        table: dict[str, Any], stats: dict[str, Any],
+                        background: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
         """Alg. 4 for the new aircraft, the background's cells fixed (incremental)."""
         airspace = self.airspace
         n_regions = airspace.n_regions
@@ -525,7 +545,8 @@ class FastPlanner(_BasePlanner):
             sums[used] * inverse_sigmoid_speed(counts[used], ncr[region], vmax[region])))
         return choice
 
-    def _choose(self, ids, origins, destinations, table, stats):
+    def _choose(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                table: dict[str, Any], stats: dict[str, Any]) -> np.ndarray:
         if table['rows'].size == 0:
             return np.zeros(0, dtype=np.int64)
         order = self._order(ids, origins, destinations, table)
@@ -554,15 +575,16 @@ class ExhaustivePlanner(FastPlanner):
     name = 'exhaustive'
     supports_background = False
 
-    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 max_nodes: int = 200_000_000, prune: bool = True,
-                 tube_foot_waypoints: bool = False):
+    def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
+                 allow_closed_origin: bool = False, max_nodes: int = 200_000_000,
+                 prune: bool = True, tube_foot_waypoints: bool = False):
         super().__init__(airspace, max_candidates, allow_closed_origin,
                          tube_foot_waypoints=tube_foot_waypoints)
         self.max_nodes = int(max_nodes)
         self.prune = bool(prune)
 
-    def _choose(self, ids, origins, destinations, table, stats):
+    def _choose(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                table: dict[str, Any], stats: dict[str, Any]) -> np.ndarray:
         if table['rows'].size == 0:
             stats.update(complete=True, nodes=0)
             return np.zeros(0, dtype=np.int64)
@@ -589,21 +611,22 @@ class PredictivePlanner(FastPlanner):
     name = 'predictive'
     supports_background = False
 
-    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 time_step_s: float = 1.0, horizon_s: float = 3600.0,
-                 tube_foot_waypoints: bool = False):
+    def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
+                 allow_closed_origin: bool = False, time_step_s: float = 1.0,
+                 horizon_s: float = 3600.0, tube_foot_waypoints: bool = False):
         super().__init__(airspace, max_candidates, allow_closed_origin,
                          tube_foot_waypoints=tube_foot_waypoints)
         self.time_step_s = float(time_step_s)
         self.horizon_s = float(horizon_s)
 
-    def _choose(self, ids, origins, destinations, table, stats):
+    def _choose(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                table: dict[str, Any], stats: dict[str, Any]) -> np.ndarray:
         rows = table['rows']
         choice = np.zeros(rows.size, dtype=np.int64)
         if rows.size == 0:
             return choice
         order = self._order(ids, origins, destinations, table)
-        chosen = {}
+        chosen: dict[int, np.ndarray] = {}
         best_cost = 0.0
         for i in order:
             cands = self._candidates_of(table, i)
@@ -647,20 +670,22 @@ class PredictiveExhaustivePlanner(FastPlanner):
     name = 'exhaustive_predictive'
     supports_background = False
 
-    def __init__(self, airspace, max_candidates=MAX_CANDIDATES, allow_closed_origin=False,
-                 time_step_s: float = 1.0, horizon_s: float = 3600.0,
-                 max_evaluations: int = 5_000, tube_foot_waypoints: bool = False):
+    def __init__(self, airspace: Airspace, max_candidates: int = MAX_CANDIDATES,
+                 allow_closed_origin: bool = False, time_step_s: float = 1.0,
+                 horizon_s: float = 3600.0, max_evaluations: int = 5_000,
+                 tube_foot_waypoints: bool = False):
         super().__init__(airspace, max_candidates, allow_closed_origin,
                          tube_foot_waypoints=tube_foot_waypoints)
         self.time_step_s = float(time_step_s)
         self.horizon_s = float(horizon_s)
         self.max_evaluations = int(max_evaluations)
 
-    def _predicted_cost(self, waypoint_lists) -> float:
+    def _predicted_cost(self, waypoint_lists: Sequence[np.ndarray]) -> float:
         return predict_trajectories(self.airspace, waypoint_lists, self.time_step_s,
                                     self.horizon_s).total_cost_s
 
-    def _choose(self, ids, origins, destinations, table, stats):
+    def _choose(self, ids: np.ndarray, origins: np.ndarray, destinations: np.ndarray,
+                table: dict[str, Any], stats: dict[str, Any]) -> np.ndarray:
         rows = table['rows']
         n = rows.size
         if n == 0:
@@ -700,7 +725,7 @@ class PredictiveExhaustivePlanner(FastPlanner):
         choice = np.zeros(n, dtype=np.int64)
         complete = True
 
-        def search(depth, partial):
+        def search(depth: int, partial: float) -> None:
             nonlocal best, best_choice, evaluations, complete
             if depth == n:                  # a leaf: one prediction of the joint path
                 if evaluations >= self.max_evaluations:
@@ -723,7 +748,8 @@ class PredictiveExhaustivePlanner(FastPlanner):
         stats.update(complete=bool(complete), evaluations=int(evaluations),
                      predicted_cost_s=float(best),
                      joint_space=float(np.prod(table['n_cand'].astype(float))))
-        return best_choice
+        # not None: the first incumbent scores a finite predicted cost (< inf) and is taken
+        return cast(np.ndarray, best_choice)
 
 
 class DirectPlanner(_BasePlanner):
@@ -736,8 +762,9 @@ class DirectPlanner(_BasePlanner):
 
     name = 'direct'
 
-    def plan(self, aircraft_ids, origins, destinations, time_s: float = 0.0,
-             background=None) -> PlanResult:
+    def plan(self, aircraft_ids: npt.ArrayLike, origins: npt.ArrayLike,
+             destinations: npt.ArrayLike, time_s: float = 0.0,
+             background: tuple[np.ndarray, np.ndarray] | None = None) -> PlanResult:
         started = time.perf_counter()
         if background is not None:
             raise ValueError("planner 'direct' does not plan against a background")
@@ -755,7 +782,8 @@ class DirectPlanner(_BasePlanner):
                           plan_ms=(time.perf_counter() - started) * 1e3,
                           stats={'method': self.name, 'time_s': float(time_s)})
 
-    def _straight_cost(self, o, d, r_o, r_d) -> float:
+    def _straight_cost(self, o: np.ndarray, d: np.ndarray, r_o: np.ndarray, r_d: np.ndarray
+                       ) -> float:
         if o.shape[0] == 0:
             return 0.0
         step = self.airspace.region_radius_m / 8.0
@@ -792,7 +820,7 @@ _METHODS = {'direct': DirectPlanner, 'fast': FastPlanner, 'exhaustive': Exhausti
 PLANNER_METHODS = tuple(_METHODS)       # the names make_planner knows
 
 
-def make_planner(method: str, airspace: Airspace, **params) -> Planner:
+def make_planner(method: str, airspace: Airspace, **params: Any) -> Planner:
     """Planner by name.
 
     Args:

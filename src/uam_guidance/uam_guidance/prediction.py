@@ -15,9 +15,11 @@ speed of the nearest region of the nearest layer. Aircraft that have not arrived
 are given the cost ``horizon + remaining path length / current speed``.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+import numpy.typing as npt
 
 from uam_common.airspace import Airspace
 from uam_guidance.speed_rule import sigmoid_speed
@@ -50,7 +52,7 @@ class PredictionResult:
     total_cost_s: float
 
 
-def _pad_waypoints(waypoint_lists) -> tuple[np.ndarray, np.ndarray]:
+def _pad_waypoints(waypoint_lists: Sequence[npt.ArrayLike]) -> tuple[np.ndarray, np.ndarray]:
     """(N, W, 3) waypoints padded with each path's destination, and the (N,) path lengths."""
     paths = [np.asarray(w, dtype=float) for w in waypoint_lists]
     n = len(paths)
@@ -87,7 +89,8 @@ def _regional_speed(airspace: Airspace, positions: np.ndarray, regions: np.ndarr
                          airspace.max_speed_mps[lookup])
 
 
-def predict_trajectories(airspace: Airspace, waypoint_lists, time_step_s: float = 1.0,
+def predict_trajectories(airspace: Airspace, waypoint_lists: Sequence[npt.ArrayLike],
+                         time_step_s: float = 1.0,
                          horizon_s: float = 3600.0,
                          record_positions: bool = False) -> PredictionResult:
     """Algorithm 2 for a joint path.

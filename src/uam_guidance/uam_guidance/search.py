@@ -29,7 +29,8 @@ from uam_guidance.speed_rule import inverse_sigmoid_speed, inverse_sigmoid_speed
 
 
 @njit_cached
-def _marginal(i, k, cand_regions, cand_dist, counts, sums, ncr, vmax):
+def _marginal(i: int, k: int, cand_regions: np.ndarray, cand_dist: np.ndarray,
+              counts: np.ndarray, sums: np.ndarray, ncr: np.ndarray, vmax: np.ndarray) -> float:
     total = 0.0
     for j in range(cand_regions.shape[2]):
         r = cand_regions[i, k, j]
@@ -43,7 +44,8 @@ def _marginal(i, k, cand_regions, cand_dist, counts, sums, ncr, vmax):
 
 
 @njit_cached
-def _apply(i, k, sign, cand_regions, cand_dist, counts, sums):
+def _apply(i: int, k: int, sign: int, cand_regions: np.ndarray, cand_dist: np.ndarray,
+           counts: np.ndarray, sums: np.ndarray) -> None:
     for j in range(cand_regions.shape[2]):
         r = cand_regions[i, k, j]
         if r < 0:
@@ -56,7 +58,9 @@ def _apply(i, k, sign, cand_regions, cand_dist, counts, sums):
 
 
 @njit_cached
-def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
+def greedy_search(order: np.ndarray, cand_regions: np.ndarray, cand_dist: np.ndarray,
+                  n_cand: np.ndarray, ncr: np.ndarray, vmax: np.ndarray
+                  ) -> tuple[np.ndarray, float]:
     """Alg. 4: assign aircraft in ``order``, each to its candidate of least marginal cost.
 
     Args:
@@ -75,7 +79,9 @@ def greedy_search(order, cand_regions, cand_dist, n_cand, ncr, vmax):
 
 
 @njit_cached
-def greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts, sums):
+def greedy_search_from(order: np.ndarray, cand_regions: np.ndarray, cand_dist: np.ndarray,
+                       n_cand: np.ndarray, ncr: np.ndarray, vmax: np.ndarray,
+                       counts: np.ndarray, sums: np.ndarray) -> tuple[np.ndarray, float]:
     """Alg. 4 continued from a state: ``counts`` (M, R) and ``sums`` (M, R) of the aircraft
     already placed (fixed), updated in place as the aircraft of ``order`` are added.
 
@@ -100,7 +106,9 @@ def greedy_search_from(order, cand_regions, cand_dist, n_cand, ncr, vmax, counts
 
 
 @njit_cached
-def improve_choice(order, choice, cand_regions, cand_dist, n_cand, ncr, vmax, passes):
+def improve_choice(order: np.ndarray, choice: np.ndarray, cand_regions: np.ndarray,
+                   cand_dist: np.ndarray, n_cand: np.ndarray, ncr: np.ndarray,
+                   vmax: np.ndarray, passes: int) -> tuple[np.ndarray, float, int]:
     """Best-response sweeps after Alg. 4 (an extension; the paper stops at Alg. 4).
 
     Each pass takes every aircraft out in ``order`` and puts it back on its candidate of least
@@ -146,8 +154,10 @@ def improve_choice(order, choice, cand_regions, cand_dist, n_cand, ncr, vmax, pa
 
 
 @njit_cached
-def branch_and_bound(order, cand_regions, cand_dist, n_cand, ncr, vmax, init_choice,
-                     init_cost, max_nodes, prune):
+def branch_and_bound(order: np.ndarray, cand_regions: np.ndarray, cand_dist: np.ndarray,
+                     n_cand: np.ndarray, ncr: np.ndarray, vmax: np.ndarray,
+                     init_choice: np.ndarray, init_cost: float, max_nodes: int,
+                     prune: bool) -> tuple[np.ndarray, float, int, bool]:
     """Exact minimum of J over the joint decision (see the module docstring).
 
     Args:
@@ -246,7 +256,8 @@ def priority_order(origins: np.ndarray, destinations: np.ndarray,
     return np.lexsort((np.asarray(aircraft_ids), dist)).astype(np.int64)
 
 
-def joint_cost_of_choice(choice, cand_regions, cand_dist, ncr, vmax) -> float:
+def joint_cost_of_choice(choice: np.ndarray, cand_regions: np.ndarray, cand_dist: np.ndarray,
+                         ncr: np.ndarray, vmax: np.ndarray) -> float:
     """J of one joint decision from the candidate table (for checks; numpy, not incremental)."""
     n = cand_regions.shape[0]
     regions = cand_regions[np.arange(n), choice]
