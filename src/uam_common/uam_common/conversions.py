@@ -8,9 +8,11 @@ velocities are (N, 3) float64 arrays in the ENU frame ``airspace`` [m, m/s].
 import array
 import dataclasses
 
-from builtin_interfaces.msg import Time
+from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point
 import numpy as np
+from std_msgs.msg import ColorRGBA
+from visualization_msgs.msg import Marker
 
 from uam_common.contract import FRAME_ID
 from uam_interfaces.msg import (
@@ -18,6 +20,7 @@ from uam_interfaces.msg import (
     FlightPaths,
     FlightPlans,
     Handover,
+    Metrics,
     Traffic,
     VelocityCommands,
 )
@@ -316,3 +319,89 @@ def rejections_from_diagnostics(msg):
             rows.append((parts[0], parts[1], int(value.value)))
         out[node] = rows
     return out
+
+
+# -- live metrics and markers ------------------------------------------------------------------
+def metrics_to_msg(time_s, step, counts, summary, deadline_misses, min_separation_m,
+                   traffic_resends, rejection_rows):
+    """uam_interfaces/Metrics of one step.
+
+    Args:
+        counts: (scheduled, active, arrived) aircraft.
+        summary: ``Metrics.summary()``-style dict; a missing or None value is sent as NaN.
+        min_separation_m: the closest pair of this step [m] (inf below two aircraft).
+        rejection_rows: [(node, topic, reason, count)] of the rejected messages so far.
+    """
+    msg = Metrics()
+    msg.header.stamp = time_msg(time_s)
+    msg.header.frame_id = FRAME_ID
+    msg.step = int(step)
+    msg.n_scheduled, msg.n_active, msg.n_arrived = (int(c) for c in counts)
+
+    def num(key):
+        value = summary.get(key)
+        return float('nan') if value is None else float(value)
+    msg.avg_min_separation_m = num('average_min_separation_m')
+    msg.avg_travel_speed_mps = num('average_travel_speed_mps')
+    msg.trip_completion_rate_per_s = num('trip_completion_rate_per_s')
+    msg.energy_per_trip_kwh = num('energy_per_trip_kwh')
+    msg.steps_per_wall_s = num('steps_per_wall_s')
+    msg.los_events = int(summary.get('los_events', 0))
+    msg.deadline_misses = int(deadline_misses)
+    msg.min_separation_m = float(min_separation_m)
+    msg.traffic_resends = int(traffic_resends)
+    msg.rejected_nodes = [str(r[0]) for r in rejection_rows]
+    msg.rejected_topics = [str(r[1]) for r in rejection_rows]
+    msg.rejected_reasons = [str(r[2]) for r in rejection_rows]
+    msg.rejected_counts = [int(r[3]) for r in rejection_rows]
+    msg.rejected_total = int(sum(r[3] for r in rejection_rows))
+    return msg
+
+
+def _lifetime(seconds):
+    return Duration(sec=int(max(1, seconds)))
+
+
+def aircraft_marker(time_s, positions, diameter_m, lifetime_s):
+    """The aircraft as one SPHERE_LIST marker (namespace 'aircraft'), ``positions`` (N, 3) [m]."""
+    marker = Marker(ns='aircraft', id=0, type=Marker.SPHERE_LIST, action=Marker.ADD)
+    marker.header.stamp, marker.header.frame_id = time_msg(time_s), FRAME_ID
+    marker.scale.x = marker.scale.y = marker.scale.z = float(diameter_m)
+    marker.pose.orientation.w = 1.0
+    marker.color = ColorRGBA(r=0.1, g=0.4, b=1.0, a=0.9)
+    marker.lifetime = _lifetime(lifetime_s)
+    marker.points = [Point(x=x, y=y, z=z)
+                     for x, y, z in np.asarray(positions, dtype=np.float64).tolist()]
+    return marker
+
+
+def outline_points(polygons):
+    """LINE_LIST points of closed polygons: for each (V, 3) vertex array [m], its V edges as
+    point pairs. Made once per airspace: the geometry never changes.
+    """
+    points = []
+    for vertices in polygons:
+        for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
+            points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                       Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
+    return points
+
+
+def region_outlines_marker(time_s, points, loads, closed, lifetime_s):
+    """The region outlines as one LINE_LIST marker (namespace 'regions'): ``points`` from
+    ``outline_points`` (the same number per region), coloured green to red by ``loads`` (R,) in
+    [0, 1], and red where ``closed`` (R,) bool.
+    """
+    marker = Marker(ns='regions', id=1, type=Marker.LINE_LIST, action=Marker.ADD)
+    marker.header.stamp, marker.header.frame_id = time_msg(time_s), FRAME_ID
+    marker.scale.x = 8.0
+    marker.pose.orientation.w = 1.0
+    marker.lifetime = _lifetime(lifetime_s)
+    marker.points = points
+    loads = np.clip(np.asarray(loads, dtype=np.float64), 0.0, 1.0)
+    colours = [ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if is_closed
+               else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8)
+               for load, is_closed in zip(loads.tolist(), np.asarray(closed).tolist())]
+    per_region = len(points) // max(1, len(colours))
+    marker.colors = [c for c in colours for _ in range(per_region)]
+    return marker

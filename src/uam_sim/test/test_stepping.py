@@ -1,14 +1,18 @@
 """The simulator node's stepping without ROS: start handshake, lock-step, re-sends, deadlines,
-real-time pacing, and what commands it refuses.
+real-time pacing, what commands it refuses, the closure schedule, the publication cadence and the
+run summary.
 """
 
 import numpy as np
 import pytest
 
 from uam_common.validation import CONFLICT, FUTURE_STEP, Rejected, STALE_STEP, UNKNOWN_ID
+from uam_guidance.manager import Closure
 from uam_sim.stepping import (
     Announcement,
+    ClosureSchedule,
     Integrate,
+    is_due,
     LOCKSTEP,
     Readiness,
     REALTIME,
@@ -16,7 +20,9 @@ from uam_sim.stepping import (
     ROLE_AVOIDANCE,
     ROLE_GUIDANCE,
     ROLE_RECORDER,
+    run_summary,
     StepScheduler,
+    summary_lines,
 )
 
 
@@ -159,3 +165,64 @@ def test_bad_settings_are_refused():
         StepScheduler(LOCKSTEP, command_deadline_s=0.0)
     with pytest.raises(ValueError, match='step_period_s'):
         StepScheduler(REALTIME, step_period_s=0.0)
+
+
+def test_closures_are_sent_at_the_step_they_start_and_end_and_again_after_a_restart():
+    schedule = ClosureSchedule([Closure(region_ids=(3, 4), start_s=10.0, end_s=20.0),
+                                Closure(region_ids=(7,), start_s=15.0, end_s=40.0,
+                                        subcells=(0, 2))])
+    assert schedule.changes(0.0) == [] and not schedule.any_active
+    (first,) = schedule.changes(10.0)
+    assert (first.region_ids, first.closed, first.subcells, first.again) == ((3, 4), True, (),
+                                                                             False)
+    assert schedule.changes(11.0) == [] and schedule.any_active
+    (second,) = schedule.changes(15.0)
+    assert (second.region_ids, second.closed, second.subcells) == ((7,), True, (0, 2))
+    schedule.resend_active()               # guidance restarted: both active ones, once
+    again = schedule.changes(16.0)
+    assert [(c.region_ids, c.closed, c.again) for c in again] == [((3, 4), True, True),
+                                                                  ((7,), True, True)]
+    assert schedule.changes(17.0) == []
+    (lifted,) = schedule.changes(20.0)     # end_s is exclusive
+    assert (lifted.region_ids, lifted.closed, lifted.again) == ((3, 4), False, False)
+    schedule.resend_active()               # an opened closure is not sent again
+    assert [c.region_ids for c in schedule.changes(21.0)] == [(7,)]
+    (last,) = schedule.changes(40.0)
+    assert not last.closed and not schedule.any_active
+
+
+def test_a_closure_shorter_than_a_step_between_two_steps_is_never_sent():
+    schedule = ClosureSchedule([Closure(region_ids=(1,), start_s=10.2, end_s=10.8)])
+    assert schedule.changes(10.0) == [] and schedule.changes(11.0) == []
+
+
+def test_publications_are_due_every_period_and_at_least_every_step():
+    assert [k for k in range(7) if is_due(k, 3.0, 1.0)] == [0, 3, 6]
+    assert all(is_due(k, 0.0, 1.0) for k in range(4))      # shorter than a step: every step
+    assert [k for k in range(5) if is_due(k, 1.0, 0.5)] == [0, 2, 4]
+
+
+def test_run_summary_adds_the_stepping_figures_and_the_rejections():
+    scheduler = StepScheduler(LOCKSTEP, resend_period_s=0.5, command_deadline_s=2.0)
+    scheduler.open(0, np.array([1, 2]), now_s=0.0)
+    scheduler.tick(0.6)                                      # one re-send
+    scheduler.commands(0, np.array([1, 2]), np.zeros((2, 3)), np.zeros(0), now_s=0.7)
+    rows = [('/uam/sim', '/uam/commands', 'stale_step', 3),
+            ('/uam/avoidance/h0', '/uam/traffic', 'bad_value', 1)]
+    summary = run_summary({'flights': 2, 'average_travel_speed_mps': 10.0}, LOCKSTEP, 4,
+                          [10.0, 20.0, 30.0], scheduler, {'/uam/guidance': 1}, rows)
+    assert summary['flights'] == 2 and summary['mode'] == LOCKSTEP
+    assert summary['deadline_misses'] == 4 and summary['traffic_resends'] == 1
+    assert summary['steps_with_all_commands'] == 3
+    assert summary['step_latency_p50_ms'] == 20.0 and summary['step_latency_max_ms'] == 30.0
+    assert summary['participant_restarts'] == {'/uam/guidance': 1}
+    assert summary['rejected_total'] == 4
+    assert summary['rejected_messages'][1] == {'node': '/uam/avoidance/h0',
+                                               'topic': '/uam/traffic', 'reason': 'bad_value',
+                                               'count': 1}
+    lines = summary_lines(summary)
+    assert any(line.startswith('average_travel_speed_mps') and line.endswith(' 10')
+               for line in lines)
+    assert lines[-1] == '  rejected by /uam/avoidance/h0: /uam/traffic bad_value x1'
+    empty = run_summary({}, LOCKSTEP, 0, [], scheduler, {}, [])
+    assert np.isnan(empty['step_latency_p99_ms']) and empty['rejected_total'] == 0

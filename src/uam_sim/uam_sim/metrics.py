@@ -47,6 +47,17 @@ _SERIES_DTYPES = {'time_s': np.float64, 'active': np.int64, 'los_pairs': np.int6
                   'circle_entries': np.int64}
 
 
+def nearest_neighbour_m(positions: np.ndarray) -> np.ndarray:
+    """Distance from each of N >= 2 points (N, 3) [m] to its nearest other one, (N,) [m]."""
+    distance, _ = cKDTree(positions).query(positions, k=2)
+    return distance[:, 1]
+
+
+def closest_pair_m(positions: np.ndarray) -> float:
+    """The smallest distance between two of the points (N, 3) [m]; inf below two points."""
+    return float(nearest_neighbour_m(positions).min()) if len(positions) >= 2 else float('inf')
+
+
 class MetricsRecorder:
     """Accumulates metrics over a run; ``update`` once per step, then ``summary``."""
 
@@ -165,14 +176,13 @@ class MetricsRecorder:
         # Separation from global truth: nearest other aircraft, and pairs in LoS.
         n_los = 0
         if n >= 2:
-            tree = cKDTree(positions)
-            dist, _ = tree.query(positions, k=2)
-            np.minimum.at(self.min_separation_m, ids, dist[:, 1])
-            self.nn_distance_sum_m[ids] += dist[:, 1]
+            nearest_m = nearest_neighbour_m(positions)
+            np.minimum.at(self.min_separation_m, ids, nearest_m)
+            self.nn_distance_sum_m[ids] += nearest_m
             self.nn_samples[ids] += 1
             # query_pairs takes r inclusive; LoS is strictly closer than 2 r_s. Both aircraft of
             # such a pair have their nearest neighbour that close: search among those only.
-            close = np.flatnonzero(dist[:, 1] < self.los_distance_m)
+            close = np.flatnonzero(nearest_m < self.los_distance_m)
             pairs = np.zeros((0, 2), dtype=np.intp)
             if len(close) >= 2:
                 pairs = close[cKDTree(positions[close]).query_pairs(

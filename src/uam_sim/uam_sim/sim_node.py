@@ -36,8 +36,6 @@ import os
 import sys
 import time
 
-from builtin_interfaces.msg import Duration
-from geometry_msgs.msg import Point
 import numpy as np
 import rclpy
 from rclpy.clock import Clock as RosClock
@@ -46,13 +44,17 @@ from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
-from std_msgs.msg import ColorRGBA, String
-from visualization_msgs.msg import Marker, MarkerArray
+from std_msgs.msg import String
+from visualization_msgs.msg import MarkerArray
 import yaml
 
 from uam_common import contract, sectors, validation
 from uam_common.conversions import (
+    aircraft_marker,
     flight_plans_to_msg,
+    metrics_to_msg,
+    outline_points,
+    region_outlines_marker,
     rejections_from_diagnostics,
     time_msg,
     traffic_to_msg,
@@ -60,18 +62,23 @@ from uam_common.conversions import (
 from uam_common.parameters import check_unknown_parameters, declare, on_change, specs_of
 from uam_common.rejections import RejectionReporter
 from uam_common.shutdown import report_if_stuck
-from uam_interfaces.msg import Metrics, Participant
+from uam_interfaces.msg import Participant
 from uam_interfaces.srv import SetRegionClosed
+from uam_sim.metrics import closest_pair_m
 from uam_sim.scenario import load_scenario
 from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
 from uam_sim.stepping import (
     Announcement,
+    ClosureSchedule,
     Integrate,
+    is_due,
     MODES,
     Readiness,
     Resend,
     ROLE_GUIDANCE,
+    run_summary,
     StepScheduler,
+    summary_lines,
 )
 
 # name: (default, description, low, high, settable while running, check)
@@ -188,8 +195,7 @@ class SimNode(Node):
                                if self.p['closures_via_service'] else None)
         contract.service(self, contract.SUBMIT_FLIGHT, self.on_submit)
         self.closed_regions = np.zeros(self.sim.airspace.n_regions, dtype=bool)
-        self.closure_applied = [False] * len(self.scenario.closures)
-        self.reapply_closures = False
+        self.closures = ClosureSchedule(self.scenario.closures)
         self.closure_queue = []         # requests of this step not yet answered
         self.closure_generation = 0
         self.closure_started = 0.0
@@ -303,8 +309,8 @@ class SimNode(Node):
         if restarted:
             self.get_logger().warning(f'{msg.node} restarted (new incarnation); it rejoins at '
                                       f'step {self.sim.step_index}')
-            if msg.role == ROLE_GUIDANCE and any(self.closure_applied):
-                self.reapply_closures = True
+            if msg.role == ROLE_GUIDANCE:
+                self.closures.resend_active()
 
     def on_paths(self, msg):
         """Only before step 0: the first valid paths of a guidance that does not announce."""
@@ -451,19 +457,15 @@ class SimNode(Node):
         if self.closure_client is None:
             return []
         requests = []
-        for index, closure in enumerate(self.scenario.closures):
-            active = closure.start_s <= time_s < closure.end_s
-            changed = active != self.closure_applied[index]
-            if not changed and not (active and self.reapply_closures):
-                continue
-            self.closure_applied[index] = active
-            self.get_logger().info(f't = {time_s:.0f} s: {"closing" if active else "opening"} '
-                                   f'regions {list(closure.region_ids)}'
-                                   + ('' if changed else ' (again, for the restarted guidance)'))
-            requests.append(SetRegionClosed.Request(
-                region_ids=list(closure.region_ids), closed=active,
-                subcells=list(closure.subcells or ())))
-        self.reapply_closures = False
+        for change in self.closures.changes(time_s):
+            self.get_logger().info(f't = {time_s:.0f} s: '
+                                   f'{"closing" if change.closed else "opening"} regions '
+                                   f'{list(change.region_ids)}'
+                                   + (' (again, for the restarted guidance)' if change.again
+                                      else ''))
+            requests.append(SetRegionClosed.Request(region_ids=list(change.region_ids),
+                                                    closed=change.closed,
+                                                    subcells=list(change.subcells)))
         return requests
 
     def advance_closures(self, now):
@@ -487,7 +489,7 @@ class SimNode(Node):
                 f'{self.p["closure_timeout_s"]:g} s; publishing the step without it (a restarted '
                 'guidance gets the active closures again)')
             self.closure_queue = []
-            self.reapply_closures = True
+            self.closures.resend_active()
             self.publish_step()
 
     def on_closure_done(self, future, generation):
@@ -593,8 +595,7 @@ class SimNode(Node):
                 f'{self.sim.command_misses} deadline misses')
 
     def _due(self, period_s):
-        steps = max(1, int(round(float(period_s) / self.sim.dt_s)))
-        return self.sim.step_index % steps == 0
+        return is_due(self.sim.step_index, period_s, self.sim.dt_s)
 
     def rejections(self):
         """[(node, topic, reason, count)] of this node and every node reporting on /diagnostics."""
@@ -604,55 +605,13 @@ class SimNode(Node):
         return rows
 
     def metrics_msg(self, traffic):
-        summary = self.sim.summary(wall_s=time.monotonic() - self.wall_started)
-        msg = Metrics()
-        msg.header.stamp = time_msg(self.sim.time_s)
-        msg.header.frame_id = contract.FRAME_ID
-        msg.step = self.sim.step_index
         status = self.sim.status
-        msg.n_scheduled = int(np.count_nonzero(status == SCHEDULED))
-        msg.n_active = int(np.count_nonzero(status == ACTIVE))
-        msg.n_arrived = int(np.count_nonzero(status == ARRIVED))
-
-        def num(key):
-            value = summary.get(key, float('nan'))
-            return float(value) if value is not None else float('nan')
-        msg.avg_min_separation_m = num('average_min_separation_m')
-        msg.avg_travel_speed_mps = num('average_travel_speed_mps')
-        msg.trip_completion_rate_per_s = num('trip_completion_rate_per_s')
-        msg.energy_per_trip_kwh = num('energy_per_trip_kwh')
-        msg.steps_per_wall_s = num('steps_per_wall_s')
-        msg.los_events = int(summary.get('los_events', 0))
-        msg.deadline_misses = int(self.sim.command_misses)
-        if len(traffic.ids) >= 2:
-            from scipy.spatial import cKDTree
-            distance, _ = cKDTree(traffic.positions).query(traffic.positions, k=2)
-            msg.min_separation_m = float(distance[:, 1].min())
-        else:
-            msg.min_separation_m = float('inf')
-        msg.traffic_resends = int(self.scheduler.resends)
-        rows = self.rejections()
-        msg.rejected_nodes = [r[0] for r in rows]
-        msg.rejected_topics = [r[1] for r in rows]
-        msg.rejected_reasons = [r[2] for r in rows]
-        msg.rejected_counts = [int(r[3]) for r in rows]
-        msg.rejected_total = int(sum(r[3] for r in rows))
-        return msg
-
-    def region_outline_points(self):
-        """Every region's hexagon as LINE_LIST points (12 per region); the geometry never
-        changes, so the Points are made once.
-        """
-        if self._region_points is None:
-            airspace = self.sim.airspace
-            points = []
-            for region in range(airspace.n_regions):
-                vertices = airspace.hexagon_vertices(region)
-                for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
-                    points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                               Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
-            self._region_points = points
-        return self._region_points
+        counts = [np.count_nonzero(status == code) for code in (SCHEDULED, ACTIVE, ARRIVED)]
+        return metrics_to_msg(
+            self.sim.time_s, self.sim.step_index, counts,
+            self.sim.summary(wall_s=time.monotonic() - self.wall_started),
+            self.sim.command_misses, closest_pair_m(traffic.positions),
+            self.scheduler.resends, self.rejections())
 
     def markers_msg(self, traffic, with_regions=True):
         """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red
@@ -660,36 +619,21 @@ class SimNode(Node):
         points, cost 15 times the aircraft to serialise, so they go out less often and last
         until the next).
         """
-        stamp = time_msg(traffic.time_s)
-        lifetime = Duration(sec=int(max(1, 2 * self.p['markers_period_s'])))
-        aircraft = Marker(ns='aircraft', id=0, type=Marker.SPHERE_LIST, action=Marker.ADD)
-        aircraft.header.stamp, aircraft.header.frame_id = stamp, contract.FRAME_ID
-        diameter = 2.0 * self.scenario.aircraft.orca.safety_radius_m
-        aircraft.scale.x = aircraft.scale.y = aircraft.scale.z = diameter
-        aircraft.pose.orientation.w = 1.0
-        aircraft.color = ColorRGBA(r=0.1, g=0.4, b=1.0, a=0.9)
-        aircraft.lifetime = lifetime
-        aircraft.points = [Point(x=x, y=y, z=z) for x, y, z in traffic.positions.tolist()]
-        if not with_regions:
-            return MarkerArray(markers=[aircraft])
-        airspace = self.sim.airspace
-        valid = traffic.region_ids[traffic.region_ids >= 0]
-        accumulation = np.bincount(valid, minlength=airspace.n_regions)
-        n_cr = np.maximum(airspace.critical_accumulation, 1e-9)
-        loads = np.minimum(1.0, accumulation / (2.0 * n_cr))
-        regions = Marker(ns='regions', id=1, type=Marker.LINE_LIST, action=Marker.ADD)
-        regions.header.stamp, regions.header.frame_id = stamp, contract.FRAME_ID
-        regions.scale.x = 8.0
-        regions.pose.orientation.w = 1.0
-        regions.lifetime = Duration(sec=int(max(
-            1, 2 * max(self.p['region_markers_period_s'], self.p['markers_period_s']))))
-        regions.points = self.region_outline_points()
-        colours = [ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if closed
-                   else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8)
-                   for load, closed in zip(loads.tolist(), self.closed_regions.tolist())]
-        per_region = len(regions.points) // max(1, airspace.n_regions)
-        regions.colors = [c for c in colours for _ in range(per_region)]
-        return MarkerArray(markers=[aircraft, regions])
+        markers = [aircraft_marker(traffic.time_s, traffic.positions,
+                                   2.0 * self.scenario.aircraft.orca.safety_radius_m,
+                                   2 * self.p['markers_period_s'])]
+        if with_regions:
+            airspace = self.sim.airspace
+            if self._region_points is None:
+                self._region_points = outline_points(
+                    airspace.hexagon_vertices(r) for r in range(airspace.n_regions))
+            valid = traffic.region_ids[traffic.region_ids >= 0]
+            accumulation = np.bincount(valid, minlength=airspace.n_regions)
+            loads = accumulation / (2.0 * np.maximum(airspace.critical_accumulation, 1e-9))
+            markers.append(region_outlines_marker(
+                traffic.time_s, self._region_points, loads, self.closed_regions,
+                2 * max(self.p['region_markers_period_s'], self.p['markers_period_s'])))
+        return MarkerArray(markers=markers)
 
     def complete(self):
         """The last step is integrated: publish the final state, then drain and summarise."""
@@ -709,27 +653,10 @@ class SimNode(Node):
         self.state = DONE
         self.tick_timer.cancel()
         self.verify_participants(final=True)
-        summary = self.sim.summary(wall_s=self.wall_s)
-        latencies = np.array(self.step_latencies_ms)
-        rows = self.rejections()
-        summary.update({
-            'mode': self.p['mode'], 'deadline_misses': int(self.sim.command_misses),
-            'source': 'sim_node', 'steps_with_all_commands': int(len(latencies)),
-            'step_latency_p50_ms': float(np.percentile(latencies, 50)) if len(latencies)
-            else float('nan'),
-            'step_latency_p99_ms': float(np.percentile(latencies, 99)) if len(latencies)
-            else float('nan'),
-            'step_latency_max_ms': float(latencies.max()) if len(latencies) else float('nan'),
-            'traffic_resends': int(self.scheduler.resends),
-            'duplicate_commands': int(self.scheduler.duplicates),
-            'steps_at_deadline': int(self.scheduler.deadline_steps),
-            'participant_restarts': dict(self.readiness.restarts),
-            'rejected_total': int(sum(r[3] for r in rows)),
-            'rejected_messages': [{'node': n, 'topic': t, 'reason': r, 'count': int(c)}
-                                  for n, t, r, c in rows]})
-        lines = [f'{k:32s} {v:.6g}' if isinstance(v, float) else f'{k:32s} {v}'
-                 for k, v in summary.items() if k != 'rejected_messages']
-        lines += [f'  rejected by {n}: {t} {r} x{c}' for n, t, r, c in rows]
+        summary = run_summary(self.sim.summary(wall_s=self.wall_s), self.p['mode'],
+                              self.sim.command_misses, self.step_latencies_ms, self.scheduler,
+                              self.readiness.restarts, self.rejections())
+        lines = summary_lines(summary)
         self.get_logger().info('run finished:\n' + '\n'.join(lines))
         if self.p['output_dir']:
             os.makedirs(self.p['output_dir'], exist_ok=True)

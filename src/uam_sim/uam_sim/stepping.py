@@ -12,6 +12,11 @@ commands subscription at least the announced number of command senders.
 
 ``StepScheduler``: one open step at a time.
 
+``ClosureSchedule``: which of the scenario's scheduled no-fly zones start or end at a step, to
+be sent to guidance before that step's traffic (and every active one again for a guidance that
+restarted or missed an answer). ``is_due`` and ``run_summary``: the publication cadence and the
+run's summary.
+
 - Lock-step: the step is integrated as soon as every active aircraft has a command; until then
   the traffic is sent again every ``resend_period_s`` (``Resend``: receivers answer a repeated
   step from what they computed, so a lost traffic, status or command message is recovered and
@@ -28,6 +33,7 @@ taken (``duplicates`` counts them), and answers to the final traffic (the state 
 step, which hosts cannot tell from a step).
 """
 
+from collections.abc import Sequence
 import dataclasses
 
 import numpy as np
@@ -330,3 +336,103 @@ class StepScheduler:
         self._closed = (self.step, self._position, self._velocity, self._have)
         self.step = None
         return action
+
+
+@dataclasses.dataclass(frozen=True)
+class ClosureChange:
+    """Close (``closed``) or open the regions of one scheduled closure at a step.
+
+    Attributes:
+        region_ids: the regions.
+        closed: True to close them, False to open them.
+        subcells: sub-cells of a partial closure (empty = the whole regions).
+        again: the closure is unchanged and is sent again (for a restarted guidance).
+    """
+
+    region_ids: tuple
+    closed: bool
+    subcells: tuple
+    again: bool
+
+
+class ClosureSchedule:
+    """The scenario's scheduled closures, applied at the step they start and end.
+
+    Args:
+        closures: ``scenario.Closure``-like objects (``start_s``, ``end_s``, ``region_ids``,
+            ``subcells``): active for ``start_s <= t < end_s`` [s].
+    """
+
+    def __init__(self, closures: Sequence) -> None:
+        self.closures = tuple(closures)
+        self.applied = [False] * len(self.closures)
+        self.reapply = False
+
+    @property
+    def any_active(self) -> bool:
+        """Some closure has been applied and not yet lifted."""
+        return any(self.applied)
+
+    def resend_active(self) -> None:
+        """Send every active closure again with the next changes (guidance restarted, or it did
+        not answer in time).
+        """
+        self.reapply = True
+
+    def changes(self, time_s: float) -> list[ClosureChange]:
+        """What to send before the step at ``time_s`` [s]; marks it applied."""
+        changes = []
+        for index, closure in enumerate(self.closures):
+            active = closure.start_s <= time_s < closure.end_s
+            changed = active != self.applied[index]
+            if not changed and not (active and self.reapply):
+                continue
+            self.applied[index] = active
+            changes.append(ClosureChange(tuple(int(r) for r in closure.region_ids), active,
+                                         tuple(closure.subcells or ()), not changed))
+        self.reapply = False
+        return changes
+
+
+def is_due(step_index: int, period_s: float, dt_s: float) -> bool:
+    """Whether something published every ``period_s`` [s] is due after ``step_index`` steps of
+    ``dt_s`` [s] (at least every step).
+    """
+    steps = max(1, int(round(float(period_s) / dt_s)))
+    return step_index % steps == 0
+
+
+def run_summary(summary: dict, mode: str, deadline_misses: int,
+                step_latencies_ms: Sequence[float], scheduler: StepScheduler,
+                restarts: dict, rejection_rows: Sequence[tuple]) -> dict:
+    """The simulator node's summary of a run: the simulation's ``summary`` plus the stepping's
+    figures (latencies from the traffic to a step's last command [ms], re-sends, duplicates,
+    steps closed at the deadline, participant restarts) and the rejected messages
+    [(node, topic, reason, count)].
+    """
+    latencies = np.asarray(step_latencies_ms, dtype=np.float64)
+    nan = float('nan')
+    out = dict(summary)
+    out.update({
+        'mode': mode, 'deadline_misses': int(deadline_misses),
+        'source': 'sim_node', 'steps_with_all_commands': int(len(latencies)),
+        'step_latency_p50_ms': float(np.percentile(latencies, 50)) if len(latencies) else nan,
+        'step_latency_p99_ms': float(np.percentile(latencies, 99)) if len(latencies) else nan,
+        'step_latency_max_ms': float(latencies.max()) if len(latencies) else nan,
+        'traffic_resends': int(scheduler.resends),
+        'duplicate_commands': int(scheduler.duplicates),
+        'steps_at_deadline': int(scheduler.deadline_steps),
+        'participant_restarts': dict(restarts),
+        'rejected_total': int(sum(r[3] for r in rejection_rows)),
+        'rejected_messages': [{'node': n, 'topic': t, 'reason': r, 'count': int(c)}
+                              for n, t, r, c in rejection_rows]})
+    return out
+
+
+def summary_lines(summary: dict) -> list[str]:
+    """The summary as aligned text lines, one per figure, then one per rejection row."""
+    lines = [f'{k:32s} {v:.6g}' if isinstance(v, float) else f'{k:32s} {v}'
+             for k, v in summary.items() if k != 'rejected_messages']
+    lines += [f"  rejected by {r['node']}: {r['topic']} {r['reason']} x{r['count']}"
+              for r in summary.get('rejected_messages', ())]
+    return lines
