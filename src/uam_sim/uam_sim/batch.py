@@ -28,6 +28,7 @@ import math
 import pathlib
 import sys
 import time
+from typing import Any
 import warnings
 
 import numpy as np
@@ -79,7 +80,7 @@ def _mfd_section(scenario: Scenario, series: dict) -> dict:
     return out
 
 
-def _jsonable(value):
+def _jsonable(value: Any) -> Any:
     if isinstance(value, float) and not math.isfinite(value):
         return None
     if isinstance(value, (np.floating, np.integer)):
@@ -185,7 +186,7 @@ _SUMMARY_KEYS = ('average_min_separation_m', 'average_travel_speed_mps',
                  'los_events', 'trips_completed')
 
 
-def main(argv=None) -> int:
+def main(argv: list[str] | None = None) -> int:
     """Command line: run a scenario for one or more seeds; prints the figures per seed."""
     parser = argparse.ArgumentParser(
         prog='uam batch', description='Run a scenario in-process (no ROS) and write metrics, '

@@ -26,6 +26,7 @@ flights in listed order). Everything draws from ``numpy.random.default_rng(seed)
 the same seed gives the same schedule bit for bit.
 """
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 import math
 
@@ -52,7 +53,7 @@ class FlightTable:
         return len(self.ids)
 
 
-def cumulative_rate(profile, times_s: np.ndarray) -> np.ndarray:
+def cumulative_rate(profile: Sequence[Sequence[float]], times_s: np.ndarray) -> np.ndarray:
     """Lambda(t) = integral of the piecewise-linear rate up to each time [expected flights]."""
     knots_t = np.array([k[0] for k in profile], dtype=float)
     knots_r = np.array([k[1] for k in profile], dtype=float)
@@ -65,7 +66,7 @@ def cumulative_rate(profile, times_s: np.ndarray) -> np.ndarray:
     return at_knots[index] + knots_r[index] * dt + 0.5 * slope * dt * dt
 
 
-def poisson_departures(profile, rng: np.random.Generator) -> np.ndarray:
+def poisson_departures(profile: Sequence[Sequence[float]], rng: np.random.Generator) -> np.ndarray:
     """Departure times [s] of a Poisson process with the piecewise-linear rate profile."""
     t0, t1 = profile[0][0], profile[-1][0]
     grid = np.linspace(t0, t1, max(2, int(np.ceil((t1 - t0) / 0.01)) + 1))
@@ -147,11 +148,11 @@ class _RecentOrigins:
     def _key(self, x: float, y: float) -> tuple[int, int]:
         return (math.floor(x / self.cell_m), math.floor(y / self.cell_m))
 
-    def add(self, row: int, point) -> None:
+    def add(self, row: int, point: Sequence[float] | np.ndarray) -> None:
         x, y, z = (float(v) for v in point)
         self.cells.setdefault(self._key(x, y), []).append((row, x, y, z))
 
-    def remove(self, row: int, point) -> None:
+    def remove(self, row: int, point: Sequence[float] | np.ndarray) -> None:
         key = self._key(float(point[0]), float(point[1]))
         bucket = [entry for entry in self.cells[key] if entry[0] != row]
         if bucket:
@@ -159,7 +160,7 @@ class _RecentOrigins:
         else:
             del self.cells[key]
 
-    def clear_of(self, point) -> bool:
+    def clear_of(self, point: Sequence[float] | np.ndarray) -> bool:
         """No hashed origin lies closer than the separation (3D distance) [m]."""
         x, y, z = (float(v) for v in point)
         kx, ky = self._key(x, y)
@@ -175,7 +176,7 @@ class _RecentOrigins:
         return True
 
 
-def _draw_trip(samplers, rng: np.random.Generator, recent: '_RecentOrigins',
+def _draw_trip(samplers: Sequence, rng: np.random.Generator, recent: '_RecentOrigins',
                separate: bool, min_trip_m: float) -> tuple[np.ndarray, np.ndarray]:
     """One flight's (origin, destination) [m]: the origin resampled (up to _TRIES times)
     while closer than the separation to a recent origin (``separate``), the destination while

@@ -44,6 +44,7 @@ Energy of a step: E = P dt. Reported in kWh.
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 MODELS = ('safadi', 'safadi_pv_throughout', 'zeng2019')
 
@@ -68,7 +69,7 @@ ZENG_ROTOR_AREA_M2 = 0.503
 J_PER_KWH = 3.6e6
 
 
-def safadi_horizontal_power_w(horizontal_speed_mps) -> np.ndarray:
+def safadi_horizontal_power_w(horizontal_speed_mps: ArrayLike) -> np.ndarray:
     """Horizontal power P_H [W] of the Safadi model at the given horizontal speed [m/s]."""
     v = np.clip(np.asarray(horizontal_speed_mps, dtype=float), 1.0, 20.0)
     rho = SAFADI_AIR_DENSITY_KG_M3

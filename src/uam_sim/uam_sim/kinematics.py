@@ -12,9 +12,10 @@ the position being the integral of the same v(t), so position and velocity stay 
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 
-def decay_factors(gain_per_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+def decay_factors(gain_per_s: ArrayLike, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Return the velocity-error decay e^(-l dt) and the position factor (1 - e^(-l dt)) / l.
 
     Args:
@@ -37,7 +38,7 @@ def decay_factors(gain_per_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
 
 
 def track_velocity(positions: np.ndarray, velocities: np.ndarray, commands: np.ndarray,
-                   gain_per_s, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
+                   gain_per_s: ArrayLike, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
     """Advance positions and velocities exactly over one step with constant velocity commands.
 
     Args:

@@ -35,6 +35,7 @@ publishes as traffic, and the positions after the step at t_k + dt):
 """
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
 from uam_sim import energy
@@ -62,10 +63,10 @@ class MetricsRecorder:
     """Accumulates metrics over a run; ``update`` once per step, then ``summary``."""
 
     def __init__(self, n_flights: int, dt_s: float, safety_radius_m: float, n_regions: int,
-                 circle_centre_m=(0.0, 0.0), circle_radius_m: float = 400.0,
+                 circle_centre_m: ArrayLike = (0.0, 0.0), circle_radius_m: float = 400.0,
                  energy_model: str = 'safadi', record_trajectories: bool = True,
                  charge_waiting: bool = False,
-                 completion_window_s: tuple[float, float] | None = None):
+                 completion_window_s: tuple[float, float] | None = None) -> None:
         """Create an empty recorder.
 
         Args:
@@ -150,8 +151,8 @@ class MetricsRecorder:
                 ('waiting_s', np.zeros(count), 0)]
 
     def update(self, time_s: float, ids: np.ndarray, positions: np.ndarray,
-               new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids=(),
-               excluded_count: int = 0, waiting_ids=()) -> None:
+               new_positions: np.ndarray, region_ids: np.ndarray, arrived_ids: ArrayLike = (),
+               excluded_count: int = 0, waiting_ids: ArrayLike = ()) -> None:
         """Add step k.
 
         Args:

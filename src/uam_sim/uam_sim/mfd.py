@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import warnings
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy.optimize import brentq, curve_fit, OptimizeWarning
 
 
@@ -50,7 +51,7 @@ class MfdFit:
     critical_y: float     # alpha N_cr e^(-1/beta) [aircraft/s] (or Q(K_cr) [aircraft/(s km)])
     rmse: float           # root mean square residual of the fit, in y units
 
-    def __call__(self, x) -> np.ndarray:
+    def __call__(self, x: ArrayLike) -> np.ndarray:
         return mfd_curve(x, self.alpha, self.beta, self.critical_x)
 
 
@@ -64,7 +65,7 @@ class Capacity:
     fit: MfdFit
 
 
-def mfd_curve(x, alpha: float, beta: float, critical_x: float) -> np.ndarray:
+def mfd_curve(x: ArrayLike, alpha: float, beta: float, critical_x: float) -> np.ndarray:
     """G(x) = alpha x exp(-(1/beta) (x/x_cr)^beta), for x >= 0."""
     x = np.asarray(x, dtype=float)
     return alpha * x * np.exp(-(1.0 / beta) * np.power(np.maximum(x, 0.0) / critical_x, beta))
@@ -97,7 +98,7 @@ def edie_samples(dt_s: float, accumulation: np.ndarray, distance_m: np.ndarray,
     t_window = per_window * dt_s
     area_km2 = area_m2 / 1e6
 
-    def window_sum(series):
+    def window_sum(series: np.ndarray) -> np.ndarray:
         return np.asarray(series[:used], dtype=float).reshape(n_windows, per_window).sum(axis=1)
 
     ttt_s = window_sum(accumulation) * dt_s
@@ -167,7 +168,7 @@ def capacity(density_per_km2: np.ndarray, flow_per_s_km: np.ndarray,
     fit = fit_mfd(density_per_km2, flow_per_s_km)
     target = jam_fraction * fit.critical_y
 
-    def excess(k):
+    def excess(k: float) -> float:
         return float(fit(k)) - target
 
     upper = fit.critical_x * 2.0

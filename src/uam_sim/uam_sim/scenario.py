@@ -73,6 +73,7 @@ import copy
 from dataclasses import dataclass, field
 import inspect
 import math
+import os
 import pathlib
 import re
 from typing import Any, NoReturn
@@ -318,7 +319,7 @@ class _Node:
             message += f', got {text if len(text) <= 120 else text[:100] + " ... (shortened)"}'
         raise ScenarioError(message)
 
-    def child_path(self, key) -> str:
+    def child_path(self, key: str | int) -> str:
         if isinstance(key, int):
             return f'{self.path}[{key}]'
         return f'{self.path}.{key}' if self.path else str(key)
@@ -326,7 +327,7 @@ class _Node:
     def has(self, key: str) -> bool:
         return key in self.value
 
-    def get(self, key: str, kind: str, default: Any = ..., **limits) -> Any:
+    def get(self, key: str, kind: str, default: Any = ..., **limits: Any) -> Any:
         self.used.add(key)
         if key not in self.value or (self.value[key] is None and default is not ...
                                      and kind != 'null'):
@@ -335,8 +336,9 @@ class _Node:
             return default
         return self.check(key, self.value[key], kind, **limits)
 
-    def check(self, key, value, kind: str, minimum=None, exclusive_minimum=None,
-              choices=None, maximum=None) -> Any:
+    def check(self, key: str | int, value: Any, kind: str, minimum: float | None = None,
+              exclusive_minimum: float | None = None, choices: Any = None,
+              maximum: float | None = None) -> Any:
         if kind == 'float':
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 self.fail(key, 'a finite number', value)
@@ -379,7 +381,7 @@ class _Node:
             self.fail(key, f'a value > {exclusive_minimum}', value)
         return value
 
-    def child(self, key, value=None) -> '_Node':
+    def child(self, key: str | int, value: Any = None) -> '_Node':
         if value is None:
             value = self.value[key]
         return _Node(value, self.child_path(key), self.source)
@@ -500,7 +502,7 @@ def _aircraft(node: _Node, dt_s: float) -> AircraftParams:
                           waypoint_capture_radius_m=capture)
 
 
-def _check_point(node: _Node, key: str, point, airspace: Airspace, dim: int) -> None:
+def _check_point(node: _Node, key: str, point: Any, airspace: Airspace, dim: int) -> None:
     p = np.asarray(point, dtype=float).reshape(1, 3)
     if not bool(airspace.is_inside(p)[0]):
         node.fail(key, 'a point inside the airspace (horizontally inside a region and within '
@@ -914,7 +916,7 @@ def check_run_cost(scenario: Scenario, airspace: Airspace | None = None) -> RunC
     return cost
 
 
-def load_scenario(path) -> Scenario:
+def load_scenario(path: str | os.PathLike) -> Scenario:
     """Read and validate a scenario YAML file.
 
     Raises:
@@ -949,7 +951,7 @@ class _DuplicateKey(Exception):
 class _UniqueKeyLoader(yaml.SafeLoader):
     """yaml.SafeLoader that refuses a mapping with the same key twice."""
 
-    def construct_mapping(self, node, deep=False):
+    def construct_mapping(self, node: Any, deep: bool = False) -> dict:
         seen: set = set()
         for key_node, _value in node.value:
             if key_node.tag == 'tag:yaml.org,2002:merge':

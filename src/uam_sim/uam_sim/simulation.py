@@ -27,6 +27,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from uam_avoidance.agents import AvoidanceAgents
 from uam_common.airspace import Airspace
@@ -244,7 +245,8 @@ class Simulation:
         self.activation_time_s[ids] = self.time_s
         return ids
 
-    def submit_flight(self, origin, destination, departure_s: float | None = None) -> int:
+    def submit_flight(self, origin: ArrayLike, destination: ArrayLike,
+                      departure_s: float | None = None) -> int:
         """Add a flight during the run (the simulator's SubmitFlight service).
 
         Args:
