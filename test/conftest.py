@@ -7,8 +7,10 @@ so concurrent test sessions and runs on this machine never cross-talk.
 
 import contextlib
 import os
+import pathlib
 
 import pytest
+import yaml
 
 from uam_tools.domains import reserved_domain
 
@@ -37,3 +39,22 @@ def ros_domain():
 def ros_env(ros_domain):
     """Environment for child processes: the test's own ROS_DOMAIN_ID, discovery on localhost."""
     return environment_for(ros_domain)
+
+
+DEFAULT_SCENARIO = pathlib.Path(__file__).resolve().parents[1] / 'config' / 'scenarios' / \
+    'default.yaml'
+
+
+def scenario_variant(directory, duration_s, demand_end_s):
+    """The default scenario with other durations (longer: time to kill and restart a process
+    mid-run; shorter: a quicker test). Returns the path of the variant written in directory.
+    """
+    data = yaml.safe_load(DEFAULT_SCENARIO.read_text())
+    data['duration_s'] = duration_s
+    for stream in data['demand']['inflow']:
+        stream['end_s'] = demand_end_s
+    directory = pathlib.Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    path = directory / f'default-{duration_s:.0f}s.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path

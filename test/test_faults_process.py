@@ -13,6 +13,7 @@ import sys
 import threading
 import time
 
+from conftest import scenario_variant
 import numpy as np
 import pytest
 
@@ -292,13 +293,11 @@ def test_a_killed_guidance_is_restarted_and_replans(ros_env, tmp_path):
     """
     from uam_tools.recording import read_decoded
     domain = int(ros_env['ROS_DOMAIN_ID'])
+    # Demand until t = 700 s: guidance, killed at step 300, is back while flights still
+    # depart, so the new guidance must plan them; the run stops when the last one arrives.
+    scenario = scenario_variant(tmp_path / 'scenario', duration_s=1500.0, demand_end_s=700.0)
     with traffic_steps(domain) as steps:
-        # Long enough for guidance to be back well before the end (the run goes on without it),
-        # even when this watcher lags behind the simulator. plus_2d is over capacity, so how
-        # long its last flights take depends on every plan: the run may go on past the
-        # scenario's 2 700 s (it stops when the last flight arrives) so that all can.
-        launcher = start(ros_env, tmp_path, '--timeout', '300', '--duration', '3600',
-                         scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
+        launcher = start(ros_env, tmp_path, '--timeout', '300', scenario=scenario)
         output = Output(launcher)
         wait_step(steps, 300, output)        # guidance has planned the first flights
         os.kill(child_pid(launcher.pid, 'guidance_node'), signal.SIGKILL)
@@ -326,11 +325,11 @@ def test_a_killed_recorder_is_restarted_and_continues_the_bag(ros_env, tmp_path)
     """
     from uam_tools.recording import read_decoded, recording_info
     domain = int(ros_env['ROS_DOMAIN_ID'])
+    # A run that outlasts the restart many times over (about 900 steps): lock-step does not
+    # wait for the recorder, and a short scenario can end before the new recorder has subscribed.
+    scenario = scenario_variant(tmp_path / 'scenario', duration_s=1500.0, demand_end_s=700.0)
     with traffic_steps(domain) as steps:
-        # A run that outlasts the restart many times over: lock-step does not wait for the
-        # recorder, and a short scenario can end before the new recorder has subscribed.
-        launcher = start(ros_env, tmp_path, '--timeout', '300',
-                         scenario=ROOT / 'config' / 'scenarios' / 'plus_2d.yaml')
+        launcher = start(ros_env, tmp_path, '--timeout', '300', scenario=scenario)
         output = Output(launcher)
         wait_step(steps, 150, output)
         wait_flushed_traffic(tmp_path, output)   # plus_2d's first steps take milliseconds

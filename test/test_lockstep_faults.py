@@ -12,11 +12,10 @@ import subprocess
 import sys
 import time
 
-from conftest import domain_env
+from conftest import domain_env, scenario_variant
 import numpy as np
 import pytest
 from run_nodes import Nodes
-import yaml
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 HERE = pathlib.Path(__file__).resolve().parent
@@ -51,19 +50,6 @@ def assert_equals_batch(run_dir, path=SCENARIO, strategy=None, duration_s=None):
     np.testing.assert_array_equal(d_steps, r_steps)
     np.testing.assert_array_equal(d_ids, r_ids)
     np.testing.assert_array_equal(d_pos, r_pos)          # bit for bit (float64 in memory)
-
-
-def scenario_variant(directory, duration_s, demand_end_s):
-    """The default scenario with other durations (longer: time to kill and restart a process
-    mid-run; shorter: a quicker test).
-    """
-    data = yaml.safe_load(SCENARIO.read_text())
-    data['duration_s'] = duration_s
-    for stream in data['demand']['inflow']:
-        stream['end_s'] = demand_end_s
-    path = pathlib.Path(directory) / f'default-{duration_s:.0f}s.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
 
 
 def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path):
