@@ -32,7 +32,7 @@ EXPECTED_TABLES = {
 @pytest.fixture(scope='module')
 def tiny_out(tmp_path_factory):
     out = tmp_path_factory.mktemp('reproduce') / 'tiny'
-    assert reproduce.main(['--profile', 'tiny', '--out', str(out), '--jobs', '1']) == 0
+    assert reproduce.main(['--profile', 'tiny', '--out', str(out), '--jobs', '2']) == 0
     return out
 
 

@@ -455,6 +455,11 @@ def animation_gif(airspace: 'Airspace',
             out += [scatter, *patches]
         return out
 
+    # Lay the figure out once, on the first frame, and keep that layout for every frame: the
+    # constrained layout, redone per frame, was half the GIF's drawing time.
+    update(int(chosen[0]))
+    fig.canvas.draw()
+    fig.set_layout_engine('none')
     anim = FuncAnimation(fig, update, frames=chosen, blit=False)
     out_path = pathlib.Path(out_path)
     out_path.parent.mkdir(parents=True, exist_ok=True)
