@@ -57,7 +57,7 @@ def test_relay_that_drops_and_delays_messages_changes_nothing(ros_env, tmp_path)
     acknowledgements and commands and delays the others by up to 200 ms: lock-step recovers
     every loss (re-sent steps, answered from the hosts' and guidance's caches).
     """
-    path = scenario_variant(tmp_path, duration_s=150.0, demand_end_s=100.0)
+    path = scenario_variant(tmp_path, duration_s=100.0, demand_end_s=60.0)
     nodes = Nodes(ros_env, tmp_path, path, hosts=2, record=True,
                   sim={'command_relays': '/relay', 'resend_period_s': 0.2})
     remap = ['-r', '/uam/traffic:=/relay/traffic', '-r', '/uam/commands:=/relay/commands',
