@@ -624,7 +624,8 @@ class AvoidanceAgents:
                             dim=self.dim, z_bands=bands, agent_index=agent_rows,
                             fences=fences)
         self.last_fence_dropped = []
-        if fences is not None and result.fence_dropped.any():
+        if fences is not None and result.fence_dropped is not None \
+                and result.fence_dropped.any():
             self.last_fence_dropped = own_ids[own_r][result.fence_dropped].tolist()
             self.fence_drops += len(self.last_fence_dropped)
         commands[own_r] = result.velocities

@@ -14,11 +14,17 @@ docs/orca.md. No rclpy here: numpy in, numpy out, SI units, ENU frame ``airspace
 from dataclasses import dataclass
 import math
 import os
+from typing import Any, cast, TYPE_CHECKING
 
 import numba
 import numpy as np
 
 from uam_avoidance import orca_kernels
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from collections.abc import Callable, Sequence
+
+    import numpy.typing as npt
 
 __all__ = ['OrcaParams', 'OrcaBatchResult', 'orca_velocity', 'orca_batch', 'integrate_rvo2']
 
@@ -73,24 +79,24 @@ class OrcaParams:
     geofence: bool = True
 
     @classmethod
-    def rvo2_reference(cls, **overrides):
+    def rvo2_reference(cls, **overrides: Any) -> 'OrcaParams':
         """The reference's algorithm (RVO2 v2.0.3 / RVO2-3D v1.1.0): every extension off.
 
         Pair with :func:`integrate_rvo2` (p <- p + v dt with v = the command) to compare
         with the reference like for like (docs/orca.md). ``overrides`` set other fields.
         """
-        fields = {'symmetry_breaking_rad': 0.0, 'goal_tie_break': False,
-                  'altitude_band': False, 'geofence': False}
+        fields: dict[str, Any] = {'symmetry_breaking_rad': 0.0, 'goal_tie_break': False,
+                                  'altitude_band': False, 'geofence': False}
         fields.update(overrides)
         return cls(**fields)
 
-    def __post_init__(self):
-        def need(name, ok, what):
+    def __post_init__(self) -> None:
+        def need(name: str, ok: 'Callable[[Any], bool | np.bool_]', what: str) -> None:
             value = getattr(self, name)
             if not ok(value):
                 raise ValueError(f'OrcaParams.{name}: expected {what}, got {value!r}')
 
-        def finite(x):
+        def finite(x: object) -> bool:
             return isinstance(x, (int, float, np.floating, np.integer)) and math.isfinite(x)
 
         need('safety_radius_m', lambda x: finite(x) and x >= 0, 'a finite radius >= 0 [m]')
@@ -160,7 +166,7 @@ def _normalised_fences(rows: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(out)
 
 
-def _vector(value, name, who, dim):
+def _vector(value: 'npt.ArrayLike', name: str, who: str, dim: int) -> np.ndarray:
     arr = np.asarray(value, dtype=np.float64)
     if arr.shape == (2,) and dim == 2:
         arr = np.array([arr[0], arr[1], 0.0])
@@ -172,12 +178,12 @@ def _vector(value, name, who, dim):
     return arr
 
 
-def _check_dim(dim):
+def _check_dim(dim: int) -> None:
     if dim not in (2, 3):
         raise ValueError(f'dim: expected 2 or 3, got {dim!r}')
 
 
-def _band(z_band, who):
+def _band(z_band: 'Sequence[float] | np.ndarray', who: str) -> tuple[float, float]:
     lo, hi = (float(z) for z in z_band)
     if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
         raise ValueError(f'{who}: z_band must be finite (z_min, z_max) with z_min <= z_max [m], '
@@ -185,9 +191,12 @@ def _band(z_band, who):
     return lo, hi
 
 
-def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
-                  neighbour_positions, neighbour_velocities, params, dim=2, z_band=None,
-                  fences=None):
+def orca_velocity(aircraft_id: int, position: 'npt.ArrayLike', velocity: 'npt.ArrayLike',
+                  preferred_velocity: 'npt.ArrayLike', neighbour_ids: 'npt.ArrayLike',
+                  neighbour_positions: 'npt.ArrayLike', neighbour_velocities: 'npt.ArrayLike',
+                  params: OrcaParams, dim: int = 2,
+                  z_band: 'Sequence[float] | np.ndarray | None' = None,
+                  fences: 'npt.ArrayLike | None' = None) -> np.ndarray:
     """Velocity command of one aircraft from its own state and the neighbour states it received.
 
     Args:
@@ -222,9 +231,12 @@ def orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour
                           fences)[0]
 
 
-def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbour_ids,
-                   neighbour_positions, neighbour_velocities, params, dim=2, z_band=None,
-                   fences=None):
+def _orca_velocity(aircraft_id: int, position: 'npt.ArrayLike', velocity: 'npt.ArrayLike',
+                   preferred_velocity: 'npt.ArrayLike', neighbour_ids: 'npt.ArrayLike',
+                   neighbour_positions: 'npt.ArrayLike', neighbour_velocities: 'npt.ArrayLike',
+                   params: OrcaParams, dim: int = 2,
+                   z_band: 'Sequence[float] | np.ndarray | None' = None,
+                   fences: 'npt.ArrayLike | None' = None) -> tuple[np.ndarray, bool, bool]:
     """As orca_velocity, returning (command (3,), feasible, fence_dropped)."""
     _check_dim(dim)
     if not isinstance(params, OrcaParams):
@@ -252,7 +264,9 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
     if bad.any():
         raise ValueError(f'{who}: non-finite state of neighbour(s) {nb_ids[bad].tolist()}')
     has_band = dim == 3 and z_band is not None and params.altitude_band
-    z_lo, z_hi = _band(z_band, who) if has_band else (0.0, 0.0)
+    # has_band implies z_band is not None
+    z_lo, z_hi = _band(cast('Sequence[float] | np.ndarray', z_band), who) if has_band else \
+        (0.0, 0.0)
     fence = _NO_FENCE[0]
     if fences is not None and params.geofence:
         rows = np.asarray(fences, dtype=np.float64)
@@ -276,8 +290,11 @@ def _orca_velocity(aircraft_id, position, velocity, preferred_velocity, neighbou
     return out, bool(feasible), bool(dropped)
 
 
-def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, z_bands=None,
-               agent_index=None, fences=None, threads=1):
+def orca_batch(ids: 'npt.ArrayLike', positions: 'npt.ArrayLike', velocities: 'npt.ArrayLike',
+               preferred_velocities: 'npt.ArrayLike', params: OrcaParams, dim: int = 2,
+               z_bands: 'npt.ArrayLike | None' = None,
+               agent_index: 'npt.ArrayLike | None' = None,
+               fences: 'npt.ArrayLike | None' = None, threads: int = 1) -> OrcaBatchResult:
     """Velocity commands for many agents at once; neighbours searched among all rows.
 
     Args:
@@ -349,7 +366,7 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
     if has_fences:
         row_ok_all &= fence_ok
     row_ok = row_ok_all[rows]
-    excluded = {}
+    excluded: dict[int, str] = {}
     if not row_ok.all():
         excluded = {int(ids[r]): _exclusion_reason(
             r, ids, pos, vel, pref, bands if has_band else None,
@@ -369,7 +386,10 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
                 int(params.max_neighbors), float(params.symmetry_breaking_rad),
                 bool(params.goal_tie_break), has_band, bands, has_fences, fence_rows, out, feas,
                 used, dropped)
-        n_threads = min(int(threads), numba.config.NUMBA_NUM_THREADS,
+        # numba.config sets its NUMBA_* settings at run time (through globals()), so the
+        # package's type information has no such attribute: ignored for that reason only
+        n_threads = min(int(threads),
+                        numba.config.NUMBA_NUM_THREADS,  # type: ignore[attr-defined]
                         k // MIN_AGENTS_PER_THREAD)
         if n_threads > 1:
             # OpenMP threads spinning between calls lose their core on a shared machine
@@ -399,7 +419,9 @@ def orca_batch(ids, positions, velocities, preferred_velocities, params, dim=2, 
                            n_neighbours=n_neighbours, fence_dropped=fence_dropped)
 
 
-def _exclusion_reason(i, ids, pos, vel, pref, bands, fence_rows, fence_ok):
+def _exclusion_reason(i: int, ids: np.ndarray, pos: np.ndarray, vel: np.ndarray,
+                      pref: np.ndarray, bands: np.ndarray | None, fence_rows: np.ndarray | None,
+                      fence_ok: np.ndarray | None) -> str:
     """Why row i of orca_batch gets no command (the first problem found)."""
     if not (np.isfinite(pos[i]).all() and np.isfinite(vel[i]).all()):
         what = 'position' if not np.isfinite(pos[i]).all() else 'velocity'
@@ -409,15 +431,16 @@ def _exclusion_reason(i, ids, pos, vel, pref, bands, fence_rows, fence_ok):
     if bands is not None and not (np.isfinite(bands[i]).all() and bands[i, 0] <= bands[i, 1]):
         return (f'aircraft {ids[i]}: bad z_band {bands[i].tolist()} (expected finite '
                 f'z_min <= z_max [m])')
-    if fence_ok is not None and not fence_ok[i]:
+    if fence_ok is not None and not fence_ok[i]:     # given only with fence_rows
         return (f'aircraft {ids[i]}: bad fence rows (expected all NaN or a finite unit normal '
-                f'and offset) {fence_rows[i].tolist()}')
+                f'and offset) {cast(np.ndarray, fence_rows)[i].tolist()}')
     count = int((ids == ids[i]).sum())
     return (f'aircraft {ids[i]}: id appears {count} times in the batch (a neighbour with its '
             f'own id)')
 
 
-def integrate_rvo2(positions, velocity_commands, time_step_s):
+def integrate_rvo2(positions: 'npt.ArrayLike', velocity_commands: 'npt.ArrayLike',
+                   time_step_s: float) -> tuple[np.ndarray, np.ndarray]:
     """The reference's integration: the velocity becomes the command, p <- p + v dt.
 
     Args:

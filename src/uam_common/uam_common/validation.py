@@ -41,6 +41,7 @@ summary.json.
 import dataclasses
 import math
 import re
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
@@ -52,6 +53,13 @@ from uam_common.conversions import (
     traffic_from_msg,
     TrafficArrays,
 )
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from collections.abc import Callable, Collection, Iterable, Sequence, Sized
+
+    import numpy.typing as npt
+
+    from uam_common.airspace import Airspace
 
 # -- reasons -----------------------------------------------------------------------------------
 
@@ -126,7 +134,7 @@ class Limits:
     dt_s: float | None = None
 
     @staticmethod
-    def from_airspace(airspace, max_speed_mps: float, dt_s: float | None = None,
+    def from_airspace(airspace: 'Airspace', max_speed_mps: float, dt_s: float | None = None,
                       margin_m: float = OUTSIDE_MARGIN_M,
                       speed_tolerance: float = SPEED_TOLERANCE) -> 'Limits':
         """Limits of a run in ``airspace`` (a ``uam_common.airspace.Airspace``).
@@ -181,7 +189,7 @@ class Limits:
                                             f'{self.max_speed_mps:g} m/s')
 
 
-def _length(name: str, values, expected: int) -> None:
+def _length(name: str, values: 'Sized', expected: int) -> None:
     if len(values) != expected:
         raise Rejected(LENGTH_MISMATCH, f'{name} has {len(values)} values, expected {expected}')
 
@@ -194,7 +202,7 @@ def _unique(ids: np.ndarray, what: str, ascending: bool = False) -> None:
         raise Rejected(DUPLICATE_ID, f'{what} holds an id twice')
 
 
-def _finite_time(stamp, what: str) -> float:
+def _finite_time(stamp: Any, what: str) -> float:
     sec, nanosec = int(stamp.sec), int(stamp.nanosec)
     if not 0 <= nanosec < 1_000_000_000:
         raise Rejected(BAD_VALUE, f'{what}.nanosec = {nanosec} outside [0, 1e9)')
@@ -203,7 +211,7 @@ def _finite_time(stamp, what: str) -> float:
 
 # -- stateless checks per message type ------------------------------------------------------------
 
-def check_traffic(msg, limits: Limits) -> TrafficArrays:
+def check_traffic(msg: Any, limits: Limits) -> TrafficArrays:
     """Check a Traffic message (contract: ids ascending, 3 values per aircraft, SI, ENU).
 
     Checks: array lengths, finite positions and velocities near the airspace, speeds up to
@@ -268,7 +276,7 @@ class CommandArrays:
     excluded: np.ndarray
 
 
-def check_commands(msg, limits: Limits) -> CommandArrays:
+def check_commands(msg: Any, limits: Limits) -> CommandArrays:
     """Check a VelocityCommands message: lengths, finite speeds up to v_max, unique ids,
     excluded ids among the commanded ones, a sender name.
     """
@@ -288,7 +296,7 @@ def check_commands(msg, limits: Limits) -> CommandArrays:
                          excluded=excluded)
 
 
-def check_flight_plans(msg, limits: Limits) -> FlightPlanArrays:
+def check_flight_plans(msg: Any, limits: Limits) -> FlightPlanArrays:
     """Check FlightPlans: unique ids, finite origins and destinations near the airspace and
     apart, departure times >= 0, no id both planned and arrived.
     """
@@ -327,7 +335,7 @@ class PathsArrays:
     paths: dict
 
 
-def check_paths(msg, limits: Limits) -> PathsArrays:
+def check_paths(msg: Any, limits: Limits) -> PathsArrays:
     """Check FlightPaths: per path 3 values per waypoint, >= 2 finite waypoints near the
     airspace, one region id (or -1) per intermediate waypoint; unique aircraft ids; one reason
     per failed id. A snapshot with any bad path is rejected whole (its sender is broken).
@@ -342,7 +350,8 @@ def check_paths(msg, limits: Limits) -> PathsArrays:
                        paths=paths)
 
 
-def _checked_paths(path_msgs, limits: Limits) -> dict:
+def _checked_paths(path_msgs: 'Sequence[Any]', limits: Limits
+                   ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
     """{aircraft_id: (waypoints (m, 3), region_ids)} of FlightPath messages, checked as
     ``check_paths`` says.
     """
@@ -388,7 +397,7 @@ class HandoverArrays:
     agents: dict
 
 
-def check_handover(msg, limits: Limits, host_count: int) -> HandoverArrays:
+def check_handover(msg: Any, limits: Limits, host_count: int) -> HandoverArrays:
     """Check a Handover: the sender is one of the run's ``host_count`` hosts, the run's host
     count, a finite stamp, and every path as ``check_paths`` checks them.
     """
@@ -402,7 +411,7 @@ def check_handover(msg, limits: Limits, host_count: int) -> HandoverArrays:
                           agents={a: (w, revisions[a]) for a, (w, _r) in paths.items()})
 
 
-def check_guidance_status(msg):
+def check_guidance_status(msg: Any) -> Any:
     """Check a GuidanceStatus on its own (its step is checked against the stream by
     ``check_status_step``).
     """
@@ -410,7 +419,7 @@ def check_guidance_status(msg):
     return msg
 
 
-def check_airspace(msg, airspace):
+def check_airspace(msg: Any, airspace: 'Airspace') -> Any:
     """Check an Airspace message against the receiver's own ``Airspace``: same geometry
     (rings, radius, layers, region ids 0..R-1 in order, centres), finite capacities >= 0, speeds
     > 0, six sub-cell flags per region, tubes between existing regions.
@@ -446,7 +455,7 @@ def check_airspace(msg, airspace):
     return msg
 
 
-def check_participant(msg):
+def check_participant(msg: Any) -> Any:
     """Check a Participant announcement: a node name, a known role, an avoidance host's index
     below its count, node names as command senders.
     """
@@ -464,7 +473,7 @@ def check_participant(msg):
     return msg
 
 
-def _region_ids(values, n_regions: int) -> list[int]:
+def _region_ids(values: 'Iterable[int]', n_regions: int) -> list[int]:
     ids = [int(r) for r in values]
     if not ids:
         raise Rejected(BAD_VALUE, 'no region_ids given')
@@ -476,7 +485,7 @@ def _region_ids(values, n_regions: int) -> list[int]:
     return ids
 
 
-def check_set_region_closed(request, n_regions: int) -> tuple[list[int], list[int]]:
+def check_set_region_closed(request: Any, n_regions: int) -> tuple[list[int], list[int]]:
     """Check a SetRegionClosed request: existing, distinct regions; sub-cells 0..5.
 
     Returns:
@@ -489,7 +498,7 @@ def check_set_region_closed(request, n_regions: int) -> tuple[list[int], list[in
     return regions, subcells
 
 
-def check_set_region_capacity(request, n_regions: int) -> tuple[list[int], float]:
+def check_set_region_capacity(request: Any, n_regions: int) -> tuple[list[int], float]:
     """Check a SetRegionCapacity request: existing, distinct regions; 0 <= N_cr <= 1e6, finite.
 
     Returns:
@@ -505,7 +514,7 @@ def check_set_region_capacity(request, n_regions: int) -> tuple[list[int], float
     return regions, value
 
 
-def check_submit_flight(request, limits: Limits) -> tuple[np.ndarray, np.ndarray, float]:
+def check_submit_flight(request: Any, limits: Limits) -> tuple[np.ndarray, np.ndarray, float]:
     """Check a SubmitFlight request: aircraft_id 0 (the simulator assigns ids), finite origin
     and destination near the airspace and at least 1 m apart, departure time >= 0.
 
@@ -675,12 +684,12 @@ class CommandOwners:
         relays: fully qualified names of nodes trusted to forward other nodes' commands.
     """
 
-    def __init__(self, relays=()) -> None:
+    def __init__(self, relays: 'Iterable[str]' = ()) -> None:
         self.relays = frozenset(str(r) for r in relays)
         self.by_sender: dict[str, Owner] = {}
         self.by_index: dict[int, Owner] = {}
 
-    def announce(self, msg) -> bool:
+    def announce(self, msg: Any) -> bool:
         """Take a (checked) Participant announcement; returns True if it changed the table."""
         if int(msg.role) != ROLE_AVOIDANCE:
             return False
@@ -700,8 +709,9 @@ class CommandOwners:
         self.by_index[owner.host_index] = owner
         return changed
 
-    def check(self, sender: str, ids: np.ndarray, publishing_nodes,
-              publisher_node: str | None = None, host_of=None) -> Owner:
+    def check(self, sender: str, ids: np.ndarray, publishing_nodes: 'Collection[str]',
+              publisher_node: str | None = None,
+              host_of: 'Callable[[np.ndarray], npt.ArrayLike] | None' = None) -> Owner:
         """Raise Rejected unless ``sender`` may command every aircraft of ``ids``.
 
         Args:
@@ -779,7 +789,7 @@ class ReportedRejections:
         self.latest: dict[str, dict[tuple[str, str], int]] = {}
         self.banked: dict[str, dict[tuple[str, str], int]] = {}
 
-    def update(self, node: str, rows) -> None:
+    def update(self, node: str, rows: 'Iterable[tuple[str, str, int]]') -> None:
         """A node's report: [(topic, reason, count)], its counts since it started."""
         new = {(str(t), str(r)): int(n) for t, r, n in rows}
         old = self.latest.get(node, {})
@@ -800,7 +810,8 @@ class ReportedRejections:
         return sorted(self.latest)
 
 
-def check_message(topic: str, msg, limits: Limits, airspace=None) -> Rejected | None:
+def check_message(topic: str, msg: Any, limits: Limits, airspace: 'Airspace | None' = None
+                  ) -> Rejected | None:
     """The stateless check of a contract topic's message (the recorder's entry point).
 
     Args:

@@ -6,6 +6,7 @@ strategies; ``mfd.capacity`` per seed (mean ± std) and over all seeds pooled.
 
 import inspect
 import math
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
@@ -26,12 +27,17 @@ from uam_experiments.report.common import (
 from uam_experiments.report.paper import PAPER
 from uam_sim import mfd
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
 TITLE = '3. Airspace capacity per altitude band (Table 2)'
 QUANTITIES = (('k_jam_per_km2', 'K_jam [aircraft/km²]'), ('k_cr_per_km2', 'K_cr [aircraft/km²]'),
               ('q_cr_per_s_km', 'Q(K_cr) [aircraft/(s km)]'))
 
 
-def band_capacity(runs, band):
+def band_capacity(runs: list[ex.StoredRun], band: str
+                  ) -> tuple[list[ex.StoredRun], mfd.Capacity | None, dict[str, list[float]],
+                             tuple[np.ndarray, np.ndarray]]:
     """Capacity of one band: (pooled Capacity or None, {quantity: [per-seed values]}, (k, q))."""
     group = [r for r in runs if r.name.endswith('_' + band)]
     k, q = pooled_samples(group, 'density_per_km2', 'flow_per_s_km')
@@ -45,7 +51,7 @@ def band_capacity(runs, band):
     return group, pooled, per_seed, (k, q)
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """Table 2 (capacity per band) and the aggregated flow-density figure."""
     runs = ex.load_runs(out, 'intersections')
     paper = PAPER['table2']
@@ -69,7 +75,7 @@ def section(out, fig_dir, profile) -> Section:
             cap.add(ex.BAND_LABELS[band], label, fmt_ms(stats),
                     fmt(getattr(pooled, key)) if pooled is not None else 'n/a',
                     fmt(paper[band][key]), fmt(ratio, 3), '', '')
-        series = {}
+        series: dict[str, dict[str, Any]] = {}
         for strategy in ('baseline', 'guidance'):
             sub = [r for r in group if r.strategy == strategy]
             kk, qq = pooled_samples(sub, 'density_per_km2', 'flow_per_s_km')

@@ -12,9 +12,18 @@ import csv
 from dataclasses import dataclass, field
 import math
 import pathlib
+from typing import TYPE_CHECKING
 import warnings
 
 import numpy as np
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    from collections.abc import Iterable, Sequence
+    from types import ModuleType
+
+    from uam_common.airspace import Airspace
+    from uam_experiments.stored import StoredRun
+    from uam_sim.mfd import Capacity, MfdFit
 
 METRIC_LABELS = {
     'average_min_separation_m': 'Average minimum separation [m]',
@@ -30,7 +39,7 @@ SIZE_FACTOR = 2.0
 # ---------------------------------------------------------------------------------------------
 # Statistics and formatting
 
-def mean_std(values) -> tuple[float, float, int]:
+def mean_std(values: 'Iterable[float | None]') -> tuple[float, float, int]:
     """(mean, sample std (ddof 1; NaN for one value), n) over the finite values."""
     v = np.asarray([x for x in values if x is not None], dtype=float)
     v = v[np.isfinite(v)]
@@ -39,7 +48,7 @@ def mean_std(values) -> tuple[float, float, int]:
     return float(v.mean()), float(v.std(ddof=1)) if len(v) > 1 else math.nan, len(v)
 
 
-def fmt(value, digits=4) -> str:
+def fmt(value: float | np.integer | np.floating | None, digits: int = 4) -> str:
     """A number with ``digits`` significant digits ('n/a' for None or not finite)."""
     if value is None or (isinstance(value, float) and not math.isfinite(value)):
         return 'n/a'
@@ -48,7 +57,7 @@ def fmt(value, digits=4) -> str:
     return f'{value:.{digits}g}'
 
 
-def fmt_ms(stats, digits=4, pct=False) -> str:
+def fmt_ms(stats: tuple[float, float, int], digits: int = 4, pct: bool = False) -> str:
     """'mean ± std (n=k)' of a ``mean_std`` triple (a signed percentage with ``pct``)."""
     mean, std, n = stats
     if n == 0:
@@ -60,7 +69,7 @@ def fmt_ms(stats, digits=4, pct=False) -> str:
     return f'{sign}{fmt(mean, digits)} ± {fmt(std, 2)}{unit} (n={n})'
 
 
-def pct_change(new, old) -> float:
+def pct_change(new: float | None, old: float | None) -> float:
     """100 (new - old) / |old| (NaN when either is missing or old is 0)."""
     if old is None or new is None or not math.isfinite(old) or old == 0:
         return math.nan
@@ -78,7 +87,8 @@ def agreement(ours_pct: float, paper_pct: float) -> str:
             f'(x{ratio:.2f})')
 
 
-def paired_changes(base_runs, new_runs, key) -> list[float]:
+def paired_changes(base_runs: 'Iterable[StoredRun]', new_runs: 'Iterable[StoredRun]', key: str
+                   ) -> list[float]:
     """Per seed: 100 (new - base) / base of ``key`` (seeds present in both)."""
     base = {r.seed: r.metrics.get(key) for r in base_runs}
     return [pct_change(r.metrics.get(key), base[r.seed]) for r in new_runs
@@ -91,11 +101,11 @@ def paired_changes(base_runs, new_runs, key) -> list[float]:
 class Table:
     """A table: header, rows of strings, written as CSV and rendered as Markdown."""
 
-    def __init__(self, key, title, header, note=''):
+    def __init__(self, key: str, title: str, header: list[str], note: str = '') -> None:
         self.key, self.title, self.header, self.note = key, title, header, note
         self.rows: list[list[str]] = []
 
-    def add(self, *cells):
+    def add(self, *cells: object) -> None:
         self.rows.append([str(c) for c in cells])
 
     def write_csv(self, directory: pathlib.Path) -> pathlib.Path:
@@ -148,7 +158,7 @@ class Section:
     intro: list[str] = field(default_factory=list)
 
 
-def figures_module():
+def figures_module() -> 'ModuleType':
     """paper_figures, imported on first use (matplotlib is slow to import)."""
     from uam_experiments import paper_figures
     return paper_figures
@@ -157,13 +167,14 @@ def figures_module():
 # ---------------------------------------------------------------------------------------------
 # Helpers on stored runs
 
-def airspace_of(run):
+def airspace_of(run: 'StoredRun') -> 'Airspace':
     """The Airspace a stored run flew in."""
     from uam_common.airspace import Airspace
     return Airspace(run.scenario().airspace)
 
 
-def pooled_samples(runs, xkey, ykey):
+def pooled_samples(runs: 'Sequence[StoredRun]', xkey: str, ykey: str
+                   ) -> tuple[np.ndarray, np.ndarray]:
     """The MFD samples ``xkey``, ``ykey`` of several runs concatenated."""
     x = np.concatenate([np.asarray(r.metrics['mfd']['samples'][xkey], dtype=float)
                         for r in runs] or [np.zeros(0)])
@@ -172,7 +183,7 @@ def pooled_samples(runs, xkey, ykey):
     return x, y
 
 
-def fit(x, y):
+def fit(x: np.ndarray, y: np.ndarray) -> 'MfdFit | None':
     """mfd.fit_mfd, or None when the samples cannot be fitted."""
     from uam_sim import mfd
     try:
@@ -183,7 +194,7 @@ def fit(x, y):
         return None
 
 
-def capacity(k, q):
+def capacity(k: np.ndarray, q: np.ndarray) -> 'Capacity | None':
     """mfd.capacity, or None when the samples cannot be fitted."""
     from uam_sim import mfd
     try:
@@ -194,7 +205,7 @@ def capacity(k, q):
         return None
 
 
-def plateau(run) -> tuple[float, float]:
+def plateau(run: 'StoredRun') -> tuple[float, float]:
     """The time window of the peak demand rate of the run's (first) ramped stream [s]."""
     data = run.scenario().to_dict()
     stream = data['demand']['inflow'][0]
@@ -206,7 +217,8 @@ def plateau(run) -> tuple[float, float]:
     return float(times[0]), float(times[-1])
 
 
-def inside_counts(airspace, run, regions, start_s, end_s):
+def inside_counts(airspace: 'Airspace', run: 'StoredRun', regions: 'Iterable[int]',
+                  start_s: float, end_s: float) -> dict[int, set[int]] | None:
     """Per step in [start_s, end_s): ids of aircraft inside ``regions`` (from trajectories)."""
     s = run.series
     if 'traj_step' not in s or not len(s['traj_step']):
@@ -222,7 +234,7 @@ def inside_counts(airspace, run, regions, start_s, end_s):
     return per_step
 
 
-def depth_m(airspace, positions, regions) -> np.ndarray:
+def depth_m(airspace: 'Airspace', positions: np.ndarray, regions: np.ndarray) -> np.ndarray:
     """Distance of each point inside its region's hexagon from the hexagon's boundary [m]."""
     pts = np.atleast_2d(positions)
     rel = pts[:, :2] - airspace.centres[regions, :2]

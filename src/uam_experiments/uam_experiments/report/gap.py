@@ -8,6 +8,7 @@ Alg. 2 (the headline) with the exact Alg. 2 optimum ('exhaustive_predictive'); t
 """
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -23,25 +24,28 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
 TITLE = '7. Fast approximation vs exhaustive search'
 
 
-def _gap_pct(sets, key, exact_key):
+def _gap_pct(sets: list[dict], key: str, exact_key: str) -> list[float]:
     return [100.0 * (s[key] - s[exact_key]) / s[exact_key] if s.get(exact_key) else math.nan
             for s in sets if s.get(key) is not None and s.get(exact_key) is not None]
 
 
-def _differ(sets, key):
+def _differ(sets: list[dict], key: str) -> list[int]:
     return [sum(not (np.shape(a) == np.shape(b) and np.allclose(a, b))
                 for a, b in zip(s['fast_paths'], s[key])) for s in sets if s.get(key)]
 
 
-def _summary(values) -> str:
+def _summary(values: list[float]) -> str:
     v = [x for x in values if math.isfinite(x)]
     return f'{fmt(float(np.mean(v)), 3)} / {fmt(float(np.max(v)), 3)}' if v else 'n/a'
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """The gap table, the time/cost figure and the path-difference picture."""
     records = ex.load_gap(out)
     paper = PAPER['gap']

@@ -6,7 +6,7 @@ points, and trajectories of one 3D run coloured by altitude.
 """
 
 import math
-from typing import Any
+from typing import Any, cast, TYPE_CHECKING
 
 import numpy as np
 
@@ -28,17 +28,23 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
+    from uam_sim.scenario import Scenario
+
 TITLE = '2. Intersections: heat maps and outflow-accumulation MFDs'
 
 
-def _by_scenario(out):
+def _by_scenario(out: 'pathlib.Path') -> dict[tuple[str, str], list[ex.StoredRun]]:
     by: dict = {}
     for r in ex.load_runs(out, 'intersections'):
         by.setdefault((r.name, r.strategy), []).append(r)
     return by
 
 
-def _heatmaps(by, fig_dir, profile) -> list[Figure]:
+def _heatmaps(by: dict[tuple[str, str], list[ex.StoredRun]], fig_dir: 'pathlib.Path',
+              profile: ex.Profile) -> list[Figure]:
     """One file per band, rows (shape x strategy), six snapshots per row."""
     figs = figures_module()
     figures = []
@@ -70,7 +76,8 @@ def _heatmaps(by, fig_dir, profile) -> list[Figure]:
     return figures
 
 
-def _accumulation_row(heat, name, b, g):
+def _accumulation_row(heat: Table, name: str, b: list[ex.StoredRun], g: list[ex.StoredRun]
+                      ) -> tuple[float, float, int]:
     """One row of the intersection-accumulation table; returns the R0 change statistics."""
     stats = {}
     for strategy, group in (('baseline', b), ('guidance', g)):
@@ -100,7 +107,8 @@ def _accumulation_row(heat, name, b, g):
     return r0_change
 
 
-def _critical_point_rows(crit, name, strategy, group):
+def _critical_point_rows(crit: Table, name: str, strategy: str, group: list[ex.StoredRun]
+                         ) -> tuple[dict[str, Any], tuple[bool, bool, bool]]:
     """One row of the MFD critical-point table; returns the panel series of the figure and
     whether the fitted critical point lies inside the data.
     """
@@ -128,7 +136,7 @@ def _critical_point_rows(crit, name, strategy, group):
                                                                  expected)
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """Heat maps, intersection accumulation, MFD critical points and 3D trajectories."""
     by = _by_scenario(out)
     figs = figures_module()
@@ -192,7 +200,7 @@ def section(out, fig_dir, profile) -> Section:
     return Section(TITLE, [heat, crit], figures, text, discussion)
 
 
-def run_scenario(by):
+def run_scenario(by: dict[tuple[str, str], list[ex.StoredRun]]) -> 'Scenario | None':
     """The scenario of any stored intersection run (None without runs)."""
     for group in by.values():
         if group:
@@ -200,20 +208,22 @@ def run_scenario(by):
     return None
 
 
-def _star_trajectories(by, fig_dir) -> list[Figure]:
+def _star_trajectories(by: dict[tuple[str, str], list[ex.StoredRun]], fig_dir: 'pathlib.Path'
+                       ) -> list[Figure]:
     """Trajectories coloured by altitude of one 3D run per strategy (paper Fig. 6 style)."""
     star = [by.get(('star_3d_200', s), [None])[0] for s in ('baseline', 'guidance')]
     if not all(star):
         return []
-    airspace = airspace_of(star[0])
+    # all(star): no None in star from here on
+    airspace = airspace_of(cast(ex.StoredRun, star[0]))
     panels = []
-    for run in star:
+    for run in cast('list[ex.StoredRun]', star):
         s = run.series
         t0, _ = plateau(run)
         mask = (s['traj_step'] >= t0) & (s['traj_step'] < t0 + 40)
         panels.append((f'{STRATEGY_NAMES[run.strategy]}, t = {t0:.0f}-{t0 + 40:.0f} s',
                        s['traj_id'][mask], s['traj_pos'][mask], None, None))
-    scn = star[0].scenario()
+    scn = cast(ex.StoredRun, star[0]).scenario()
     band = (scn.airspace.layers[0].z_min_m, scn.airspace.layers[0].z_max_m)
     path = figures_module().trajectory_panels(airspace, panels,
                                               fig_dir / 'fig_trajectories_star_3d_200.png',

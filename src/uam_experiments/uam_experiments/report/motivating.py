@@ -1,6 +1,7 @@
 """Section 1: the motivating example, uniform vs directional OD (paper sec. 1, Fig. 1)."""
 
 import math
+from typing import TYPE_CHECKING
 
 from uam_experiments import experiments as ex
 from uam_experiments.report.common import (
@@ -20,6 +21,9 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
 TITLE = '1. Motivating example: uniform vs directional demand'
 ROWS = (
     ('average_nearest_neighbour_distance_m', 'Average minimum separation [m], headline: '
@@ -31,7 +35,7 @@ ROWS = (
 )
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """Table, trajectory figure and text of the motivating example."""
     runs = ex.load_runs(out, 'motivating')
     uni = [r for r in runs if r.name == 'uniform_od_20']

@@ -7,6 +7,7 @@ first; why, in the discussion).
 """
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -25,6 +26,9 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 from uam_sim import energy
+
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
 
 TITLE = '4. Demand at the critical flow (Table 3)'
 SENSITIVITY = ex.SENSITIVITY_SUFFIX
@@ -53,20 +57,20 @@ ENERGY_ROWS = {
 }
 
 
-def _value(run, key):
+def _value(run: ex.StoredRun, key: str) -> float | None:
     """A metric of a run: a top-level key, or 'energy:<model>' from the per-model energies."""
     if key.startswith('energy:'):
         return (run.metrics.get('energy_per_trip_kwh_by_model') or {}).get(key[7:])
     return run.metrics.get(key)
 
 
-def _changes(base_runs, new_runs, key) -> list[float]:
+def _changes(base_runs: list[ex.StoredRun], new_runs: list[ex.StoredRun], key: str) -> list[float]:
     base = {r.seed: _value(r, key) for r in base_runs}
     return [pct_change(_value(r, key), base[r.seed]) for r in new_runs
             if base.get(r.seed) is not None and _value(r, key) is not None]
 
 
-def _rows():
+def _rows() -> list[tuple[str, str, str]]:
     """(key, label, paper metric) of every row, in order."""
     rows = [(SEPARATION_NN[0], SEPARATION_NN[1], 'average_min_separation_m'),
             (SEPARATION_MIN[0], SEPARATION_MIN[1], 'average_min_separation_m'),
@@ -80,7 +84,8 @@ def _rows():
     return rows
 
 
-def metrics_table(key, title, b, g) -> tuple[Table, dict]:
+def metrics_table(key: str, title: str, b: list[ex.StoredRun], g: list[ex.StoredRun]
+                  ) -> tuple[Table, dict]:
     """Table 3 for baseline runs ``b`` and proposed runs ``g``; also {row key: (mean baseline,
     mean proposed, mean change %)} for the text.
     """
@@ -110,7 +115,7 @@ def metrics_table(key, title, b, g) -> tuple[Table, dict]:
     return table, means
 
 
-def _demand_table(out, level_runs) -> Table:
+def _demand_table(out: 'pathlib.Path', level_runs: list[ex.StoredRun]) -> Table:
     """Where the demand of the stored runs came from (derived.py)."""
     values = derived.stored(out) or {}
     near = values.get('near_critical') or {}
@@ -133,7 +138,7 @@ def _demand_table(out, level_runs) -> Table:
     return table
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """Table 3, its demand, and its half-demand twin."""
     tables, groups, means = [], [], []
     for suffix, what in (
@@ -153,7 +158,8 @@ def section(out, fig_dir, profile) -> Section:
     return Section(TITLE, tables, discussion=_discussion(groups, means, out))
 
 
-def _discussion(groups, means, out_dir) -> list[str]:
+def _discussion(groups: list[tuple[list[ex.StoredRun], list[ex.StoredRun]]], means: list[dict],
+                out_dir: 'pathlib.Path') -> list[str]:
     """The Table 3 points of "where we disagree", every figure taken from the tables, the runs'
     scenario or the paper's constants.
     """
@@ -211,7 +217,7 @@ def _discussion(groups, means, out_dir) -> list[str]:
     e = {model: m[f'energy:{model}'] for model in ENERGY_ROWS}
     p_e = paper['energy_per_trip_kwh']
     p_v = energy.safadi_vertical_power_w()
-    def distance(model):                # |log ours / paper| over both strategies
+    def distance(model: str) -> float:  # |log ours / paper| over both strategies
         b, g = e[model][0], e[model][1]
         if not all(math.isfinite(v) and v > 0 for v in (b, g)):
             return math.inf

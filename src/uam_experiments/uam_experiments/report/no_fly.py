@@ -3,6 +3,7 @@
 """
 
 import math
+from typing import cast, TYPE_CHECKING
 
 import numpy as np
 
@@ -22,10 +23,19 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
+    from uam_common.airspace import Airspace
+    from uam_guidance.manager import Closure
+    from uam_sim.scenario import Scenario
+
 TITLE = '6. No-fly zones'
 
 
-def _entries(airspace, run, closure, per_step, at_close, start, end, dt):
+def _entries(airspace: 'Airspace', run: ex.StoredRun, closure: 'Closure',
+             per_step: dict[int, set[int]], at_close: set[int], start: float, end: float,
+             dt: float) -> tuple[set[int], float, list[float]]:
     """Aircraft that entered the closed zone: (ids, deepest entry [m], nearest neighbours [m])."""
     entered = set().union(*per_step.values()) - at_close if per_step else set()
     depth = 0.0
@@ -50,7 +60,9 @@ def _entries(airspace, run, closure, per_step, at_close, start, end, dt):
     return entered, depth, nearest
 
 
-def _dynamic_figures(run, scn, airspace, closure, fig_dir, profile) -> list[Figure]:
+def _dynamic_figures(run: ex.StoredRun, scn: 'Scenario', airspace: 'Airspace',
+                     closure: 'Closure', fig_dir: 'pathlib.Path', profile: ex.Profile
+                     ) -> list[Figure]:
     figs = figures_module()
     start, end, dt = closure.start_s, closure.end_s, scn.dt_s
     k0, k1 = int(round(start / dt)), int(round(end / dt))
@@ -59,7 +71,8 @@ def _dynamic_figures(run, scn, airspace, closure, fig_dir, profile) -> list[Figu
     per_region = {f'R{r}': run.series['region_accumulation'][:, r] for r in closure.region_ids}
     inside = np.zeros(len(time_s))
     full = inside_counts(airspace, run, closure.region_ids, 0.0, scn.duration_s)
-    for k, ids in full.items():
+    # not None: _dynamic passes runs with trajectories only (inside_counts gave a dict)
+    for k, ids in cast('dict[int, set[int]]', full).items():
         if k < len(inside):
             inside[k] = len(ids)
     figures = [Figure('fig_no_fly_timeline.png', 'Dynamic no-fly zone: accumulation in R0, R1, '
@@ -84,7 +97,8 @@ def _dynamic_figures(run, scn, airspace, closure, fig_dir, profile) -> list[Figu
     return figures
 
 
-def _dynamic(runs, fig_dir, profile):
+def _dynamic(runs: list[ex.StoredRun], fig_dir: 'pathlib.Path', profile: ex.Profile
+             ) -> tuple[Table, list[Figure], list[int]]:
     dyn = [r for r in runs if r.name == 'no_fly_zone']
     table = Table('table_no_fly_dynamic', 'Dynamic no-fly zone R0, R1, R4 (paper '
                   f'{PAPER["no_fly"]["cite"]}): aircraft inside while closed, from the '
@@ -129,7 +143,7 @@ def _dynamic(runs, fig_dir, profile):
     return table, figures, entries
 
 
-def _subcells(runs, fig_dir):
+def _subcells(runs: list[ex.StoredRun], fig_dir: 'pathlib.Path') -> tuple[Table, list[Figure]]:
     sub = [r for r in runs if r.name == 'no_fly_subcell']
     hexes = [r for r in runs if r.name == 'no_fly_hexagons']
     t2 = Table('table_no_fly_subcells', 'Triangular sub-cell no-fly zone vs closing the '
@@ -186,7 +200,7 @@ def _subcells(runs, fig_dir):
     return t2, figures
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """The dynamic no-fly zone table and figures, and the sub-cell comparison."""
     runs = ex.load_runs(out, 'no_fly')
     table, figures, entries = _dynamic(runs, fig_dir, profile)

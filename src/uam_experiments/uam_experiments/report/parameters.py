@@ -3,16 +3,20 @@ the keys that differ, with the resolved defaults.
 """
 
 import json
+from typing import Any, TYPE_CHECKING
 
 import numpy as np
 
 from uam_experiments import experiments as ex
 from uam_experiments.report.common import airspace_of, Section, Table
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
 TITLE = 'Parameters of every run'
 
 
-def _flatten(data, prefix=''):
+def _flatten(data: Any, prefix: str = '') -> dict[str, Any]:
     out = {}
     if isinstance(data, dict):
         for k, v in data.items():
@@ -25,7 +29,7 @@ def _flatten(data, prefix=''):
     return out
 
 
-def _resolved(run) -> dict:
+def _resolved(run: ex.StoredRun) -> dict:
     """A run's scenario flattened, with the defaults it resolved to."""
     from uam_avoidance.orca import OrcaParams
     scn = run.scenario()
@@ -47,7 +51,7 @@ def _resolved(run) -> dict:
     return flat
 
 
-def parameter_tables(out) -> list[Table]:
+def parameter_tables(out: 'pathlib.Path') -> list[Table]:
     """Every parameter the stored runs used: the keys shared by all scenarios once, then per
     scenario the keys that differ (demand, closures, layers...); plus resolved defaults.
     """
@@ -75,7 +79,7 @@ def parameter_tables(out) -> list[Table]:
     return [common, varying]
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """The profile and the parameter tables."""
     intro = ['No parameter was changed per table to approach a paper value. The profile:', '',
             '```', json.dumps(ex.profile_to_dict(profile), indent=1), '```']

@@ -20,7 +20,7 @@ STYLE = ('body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}'
 class _FigureProcessor(Treeprocessor):
     """<p><img alt="caption"></p> -> <figure><img><figcaption>caption</figcaption></figure>."""
 
-    def run(self, root):
+    def run(self, root: ElementTree.Element) -> ElementTree.Element:
         for element in root.iter():
             for index, child in enumerate(list(element)):
                 if (child.tag == 'p' and len(child) == 1 and child[0].tag == 'img'
@@ -39,7 +39,8 @@ class _FigureProcessor(Treeprocessor):
 
 
 class _FigureExtension(Extension):
-    def extendMarkdown(self, md):  # noqa: N802 - the library's method name
+    def extendMarkdown(  # noqa: N802 - the library's method name
+            self, md: markdown.Markdown) -> None:
         md.treeprocessors.register(_FigureProcessor(md), 'report_figures', 5)
 
 

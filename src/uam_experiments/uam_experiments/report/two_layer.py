@@ -1,7 +1,7 @@
 """Section 5: the two-layer network against the single layer (paper sec. 3.2.2, Fig. 13)."""
 
 import math
-from typing import Any
+from typing import Any, TYPE_CHECKING
 
 from uam_experiments import derived
 from uam_experiments import experiments as ex
@@ -18,6 +18,9 @@ from uam_experiments.report.common import (
 )
 from uam_experiments.report.paper import PAPER
 
+if TYPE_CHECKING:     # for the annotations only, not imported at run time
+    import pathlib
+
 TITLE = '5. Two-layer vs single-layer network'
 SENSITIVITY = ex.SENSITIVITY_SUFFIX
 ROWS = (
@@ -33,7 +36,7 @@ ROWS = (
 )
 
 
-def upper_layer_share_pct(run) -> float:
+def upper_layer_share_pct(run: ex.StoredRun) -> float:
     """Share of the aircraft-time spent in the regions of the upper layer(s) [%]."""
     acc = run.series['region_accumulation']
     n_layer = len(acc[0]) // max(len(run.scenario().airspace.layers), 1)
@@ -41,7 +44,7 @@ def upper_layer_share_pct(run) -> float:
     return 100.0 * acc[:, n_layer:].sum() / total if total > 0 else math.nan
 
 
-def section(out, fig_dir, profile) -> Section:
+def section(out: 'pathlib.Path', fig_dir: 'pathlib.Path', profile: ex.Profile) -> Section:
     """The two-layer tables, heat maps and trajectories."""
     runs = ex.load_runs(out, 'two_layer')
     paper = PAPER['two_layer']
