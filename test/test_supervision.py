@@ -152,6 +152,37 @@ def test_stop_goes_tier_by_tier_and_escalates_to_sigkill(tmp_path):
     assert took < 10.0
 
 
+def test_a_finished_run_stands_when_only_a_node_other_than_sim_and_recorder_needed_killing():
+    """The launcher's rule for the end of a run: a node stuck when a finished run is stopped
+    (a user's guidance ignoring SIGINT, ours in the middleware's teardown) is killed and named,
+    and the run stands; never for the simulator or the recorder, nor for a run that did not
+    finish.
+    """
+    stuck = textwrap.dedent("""
+        import signal, time
+        signal.signal(signal.SIGINT, signal.SIG_IGN)
+        print('ready', flush=True)
+        time.sleep(60)""")
+    clean = 'import time\ntry:\n    time.sleep(60)\nexcept KeyboardInterrupt:\n    pass'
+    log = Lines()
+    group = ProcessGroup([ProcessSpec('guidance', [PY, '-c', stuck], grace_s=0.5),
+                          ProcessSpec('recorder', [PY, '-c', stuck], grace_s=0.5),
+                          ProcessSpec('avoid0', [PY, '-c', clean], grace_s=0.5)],
+                         log_stream=log)
+    group.start()
+    assert wait_for(lambda: log.text.count('ready') == 2)
+    group.stop()
+    codes = group.returncodes()
+    assert codes['guidance'] == codes['recorder'] == -signal.SIGTERM and codes['avoid0'] == 0
+    assert launcher.killed_after_finish('done', codes, group.escalations) == ['guidance']
+    assert launcher.killed_after_finish('interrupted', codes, group.escalations) == []
+    assert launcher.killed_after_finish('timeout', codes, group.escalations) == []
+    assert launcher.killed_after_finish('done', {**codes, 'avoid0': -signal.SIGKILL},
+                               group.escalations) == ['guidance']      # not in the stop
+    assert launcher.killed_after_finish('done', {'sim': -signal.SIGKILL},
+                               [{'signal': 'SIGKILL', 'processes': 'sim'}]) == []
+
+
 def test_a_console_that_stops_reading_blocks_no_child(tmp_path):
     """The launcher's stdout is a pipe nobody reads: children still run, logs still written."""
     read_end, write_end = os.pipe()

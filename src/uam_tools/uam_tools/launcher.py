@@ -261,6 +261,23 @@ def _install_stop_handlers(group):
     return previous
 
 
+# Whose output a run's result is: never excused for not stopping cleanly.
+RESULT_PROCESSES = ('sim', 'recorder')
+
+
+def killed_after_finish(outcome: str, codes: dict, escalations: list[dict]) -> list[str]:
+    """The processes that had to be killed (SIGTERM or SIGKILL) when a finished run was stopped:
+    ``outcome`` 'done', the process named in an escalation of the stop, and neither the
+    simulator nor the recorder, whose exits vouch for the run's summary and bag.
+    """
+    if outcome != 'done':
+        return []
+    escalated = {name for e in escalations for name in e['processes'].split(', ')}
+    return sorted(name for name, code in codes.items()
+                  if name in escalated and name not in RESULT_PROCESSES
+                  and code in (-signal.SIGTERM, -signal.SIGKILL))
+
+
 def write_launcher_json(run_dir, info):
     path = pathlib.Path(run_dir) / 'launcher.json'
     tmp = path.with_suffix('.json.tmp')
@@ -422,19 +439,18 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
             signal.signal(sig, handler)
     codes = group.returncodes()
     wall_s = time.monotonic() - started
-    # A user's guidance node (--guidance-cmd) that ignores SIGINT at the end is killed and
-    # named, but a finished run stands: its result does not depend on how that node stops.
-    external_killed = (external and outcome == 'done'
-                       and codes.get('guidance') in (-signal.SIGTERM, -signal.SIGKILL)
-                       and any('guidance' in e['processes'].split(', ')
-                               for e in group.escalations))
-    if external_killed:
-        print(f'uam run: warning: the external guidance did not exit on SIGINT and was '
-              f'{describe_exit(codes["guidance"])}; the finished run stands', file=sys.stderr,
-              flush=True)
+    # A node that does not exit when a finished run is stopped is killed and named, but the
+    # run stands (its result does not depend on how that node stops): a user's guidance that
+    # ignores SIGINT, or one of ours stuck in the middleware's teardown (its log then holds
+    # every thread's stack, uam_common.shutdown).
+    killed_at_stop = killed_after_finish(outcome, codes, group.escalations)
+    for name in killed_at_stop:
+        print(f'uam run: warning: {name} did not exit on SIGINT after the run finished and was '
+              f'{describe_exit(codes[name])} (its log says where it hung); the finished run '
+              'stands', file=sys.stderr, flush=True)
     failed = [name for name, code in codes.items()
               if (code not in (0, -2, 130) or (name == 'sim' and code != 0))
-              and not (name == 'guidance' and external_killed)]
+              and name not in killed_at_stop]
     if outcome == 'failed':
         dead = [o for o in group.outages if o.get('restarted_s') is None]
         for o in dead[-1:]:
@@ -450,7 +466,7 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     info.update({'outcome': outcome, 'stop_signal': group.stop_signal, 'exit_codes': codes,
                  'wall_s': wall_s, 'restarts': group.restarts(), 'outages': group.outages,
                  'stalls': group.stalls, 'escalations': group.escalations,
-                 'stop_s': group.stop_s})
+                 'stop_s': group.stop_s, 'killed_after_finish': killed_at_stop})
     recorded = not args.no_record and any(run_dir.glob('*.mcap'))
     if recorded and (group.outages or group.stalls):
         try:
