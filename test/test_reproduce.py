@@ -134,16 +134,19 @@ def test_resuming_does_not_redo_finished_runs(tiny_out, tmp_path, capsys):
     metrics = sorted(out.glob('runs/*/*/*/seed*/metrics.json'))
     stamps = {p: p.stat().st_mtime_ns for p in metrics}
     gap_stamps = {p: p.stat().st_mtime_ns for p in out.glob('runs/gap/n*.json')}
+    report_stamp = (out / 'report.md').stat().st_mtime_ns
     assert reproduce.main(['--profile', 'tiny', '--out', str(out), '--jobs', '1',
-                           '--no-gif']) == 0
-    assert 'runs: 0 done now' in capsys.readouterr().out
+                           '--no-report']) == 0
+    printed = capsys.readouterr().out
+    assert 'runs: 0 done now' in printed and 'report: not built (--no-report' in printed
+    assert (out / 'report.md').stat().st_mtime_ns == report_stamp
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items())
     assert all(p.stat().st_mtime_ns == t for p, t in gap_stamps.items())
     # A run without its metrics.json (interrupted) is the only one redone.
     victim = metrics[0]
     victim.unlink()
     assert reproduce.main(['--profile', 'tiny', '--out', str(out), '--jobs', '1',
-                           '--no-gif']) == 0
+                           '--no-report']) == 0
     assert 'runs: 1 done now' in capsys.readouterr().out
     assert victim.is_file()
     assert all(p.stat().st_mtime_ns == t for p, t in stamps.items() if p != victim)

@@ -97,9 +97,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument('--report-only', action='store_true',
                         help='run nothing; rebuild figures and report from the stored runs')
     parser.add_argument('--no-gif', action='store_true', help='skip the animation')
+    parser.add_argument('--no-report', action='store_true',
+                        help='run and store the runs only (build the report later with '
+                             '--report-only)')
     args = parser.parse_args(argv)
     if args.jobs < 1:
         parser.error('--jobs must be >= 1')
+    if args.no_report and args.report_only:
+        parser.error('--no-report and --report-only exclude each other')
     try:
         profile = experiments.load_profile(args.profile)
         chosen = experiments.resolve_experiments(args.only)
@@ -122,12 +127,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     if isinstance(ran, int):
         return ran
     status, timing, left_s, started = ran
-    from uam_experiments import paper_report
-    report = paper_report.build_report(out, profile, gif=not args.no_gif, timing=timing,
-                                       total_started=started)
+    if args.no_report:
+        print(f'  report: not built (--no-report; build it with --report-only --out {out})')
+    else:
+        from uam_experiments import paper_report
+        report = paper_report.build_report(out, profile, gif=not args.no_gif, timing=timing,
+                                           total_started=started)
+        print(f'  report: {report["markdown"]} and {report["html"]} '
+              f'({len(report["figures"])} figures, {len(report["tables"])} tables)')
     wall = time.perf_counter() - started
-    print(f'  report: {report["markdown"]} and {report["html"]} ({len(report["figures"])} '
-          f'figures, {len(report["tables"])} tables)')
     print(f'uam reproduce: measured wall time {_minutes(wall)} (estimated {_minutes(left_s)})')
     timing_path = out / 'timing.json'
     history = json.loads(timing_path.read_text()) if timing_path.is_file() else []
