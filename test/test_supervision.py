@@ -163,14 +163,20 @@ def test_a_finished_run_stands_when_only_a_node_other_than_sim_and_recorder_need
         signal.signal(signal.SIGINT, signal.SIG_IGN)
         print('ready', flush=True)
         time.sleep(60)""")
-    clean = 'import time\ntry:\n    time.sleep(60)\nexcept KeyboardInterrupt:\n    pass'
+    clean = textwrap.dedent("""
+        import time
+        try:
+            print('ready', flush=True)     # SIGINT from here on is a clean stop
+            time.sleep(60)
+        except KeyboardInterrupt:
+            pass""")
     log = Lines()
     group = ProcessGroup([ProcessSpec('guidance', [PY, '-c', stuck], grace_s=0.5),
                           ProcessSpec('recorder', [PY, '-c', stuck], grace_s=0.5),
                           ProcessSpec('avoid0', [PY, '-c', clean], grace_s=0.5)],
                          log_stream=log)
     group.start()
-    assert wait_for(lambda: log.text.count('ready') == 2)
+    assert wait_for(lambda: log.text.count('ready') == 3)
     group.stop()
     codes = group.returncodes()
     assert codes['guidance'] == codes['recorder'] == -signal.SIGTERM and codes['avoid0'] == 0
