@@ -382,8 +382,7 @@ def outline_points(polygons):
     points = []
     for vertices in polygons:
         for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
-            points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
-                       Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
+            points += [point(a), point(b)]
     return points
 
 

@@ -171,11 +171,11 @@ def test_closures_are_sent_at_the_step_they_start_and_end_and_again_after_a_rest
     schedule = ClosureSchedule([Closure(region_ids=(3, 4), start_s=10.0, end_s=20.0),
                                 Closure(region_ids=(7,), start_s=15.0, end_s=40.0,
                                         subcells=(0, 2))])
-    assert schedule.changes(0.0) == [] and not schedule.any_active
+    assert schedule.changes(0.0) == [] and not any(schedule.applied)
     (first,) = schedule.changes(10.0)
     assert (first.region_ids, first.closed, first.subcells, first.again) == ((3, 4), True, (),
                                                                              False)
-    assert schedule.changes(11.0) == [] and schedule.any_active
+    assert schedule.changes(11.0) == [] and any(schedule.applied)
     (second,) = schedule.changes(15.0)
     assert (second.region_ids, second.closed, second.subcells) == ((7,), True, (0, 2))
     schedule.resend_active()               # guidance restarted: both active ones, once
@@ -188,7 +188,7 @@ def test_closures_are_sent_at_the_step_they_start_and_end_and_again_after_a_rest
     schedule.resend_active()               # an opened closure is not sent again
     assert [c.region_ids for c in schedule.changes(21.0)] == [(7,)]
     (last,) = schedule.changes(40.0)
-    assert not last.closed and not schedule.any_active
+    assert not last.closed and not any(schedule.applied)
 
 
 def test_a_closure_shorter_than_a_step_between_two_steps_is_never_sent():

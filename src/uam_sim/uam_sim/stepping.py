@@ -368,11 +368,6 @@ class ClosureSchedule:
         self.applied = [False] * len(self.closures)
         self.reapply = False
 
-    @property
-    def any_active(self) -> bool:
-        """Some closure has been applied and not yet lifted."""
-        return any(self.applied)
-
     def resend_active(self) -> None:
         """Send every active closure again with the next changes (guidance restarted, or it did
         not answer in time).
