@@ -263,3 +263,86 @@ def neighbours_within(positions: npt.ArrayLike, radius_m: float, dim: int = 3,
     return _pairs_within(positions, np.ascontiguousarray(valid, dtype=np.bool_), float(radius_m),
                          int(dim), grid.order, grid.sorted_keys, grid.origin, grid.cell_m,
                          grid.shape, grid.cell_start)
+
+
+@njit_cached(error_model='numpy')
+def _nearest(positions: np.ndarray, max_shells: int, order: np.ndarray, sorted_keys: np.ndarray,
+             origin: np.ndarray, cell: float, shape: np.ndarray, cell_start: np.ndarray
+             ) -> np.ndarray:
+    n = positions.shape[0]
+    nearest = np.full(n, np.nan)
+    widest = max(shape[0], max(shape[1], shape[2]))
+    for i in range(n):
+        fx = cell_index(positions[i, 0], origin[0], cell, shape[0])
+        fy = cell_index(positions[i, 1], origin[1], cell, shape[1])
+        fz = cell_index(positions[i, 2], origin[2], cell, shape[2])
+        best_sq = np.inf
+        # Shells of cells at Chebyshev distance s from the point's own; a row in shell s + 1
+        # lies more than s cell sides away, so the best is final once within s cell sides
+        # (or once the shells cover the grid).
+        for s in range(min(max_shells + 1, widest)):
+            for iz in range(max(fz - s, 0), min(fz + s, shape[2] - 1) + 1):
+                for iy in range(max(fy - s, 0), min(fy + s, shape[1] - 1) + 1):
+                    base = shape[0] * (iy + shape[1] * iz)
+                    # on the shell's faces in y or z the whole x run, inside only its two ends
+                    full_run = abs(iz - fz) == s or abs(iy - fy) == s
+                    for side in range(1 if full_run else 2):
+                        if full_run:
+                            x0 = max(fx - s, 0)
+                            x1 = min(fx + s, shape[0] - 1)
+                        else:
+                            x0 = fx - s if side == 0 else fx + s
+                            x1 = x0
+                            if x0 < 0 or x0 >= shape[0]:
+                                continue
+                        if cell_start.shape[0]:
+                            start = cell_start[base + x0]
+                            stop = cell_start[base + x1 + 1]
+                        else:
+                            start = _first_at_least(sorted_keys, base + x0)
+                            stop = _first_at_least(sorted_keys, base + x1 + 1)
+                        for k in range(start, stop):
+                            j = order[k]
+                            if j == i:
+                                continue
+                            dx = positions[j, 0] - positions[i, 0]
+                            dy = positions[j, 1] - positions[i, 1]
+                            dz = positions[j, 2] - positions[i, 2]
+                            d_sq = dx * dx + dy * dy + dz * dz
+                            if d_sq < best_sq:
+                                best_sq = d_sq
+            reach = s * cell
+            if best_sq <= reach * reach or s == widest - 1:
+                nearest[i] = math.sqrt(best_sq)
+                break
+    return nearest
+
+
+def nearest_distances(positions: npt.ArrayLike, max_shells: int = 3) -> np.ndarray:
+    """Distance from every row to its nearest other row, in 3D (grid search, exact).
+
+    Args:
+        positions: (N, 3) finite positions [m].
+        max_shells: how many shells of cells around a row's own cell to search at most.
+
+    Returns:
+        (N,) distances [m]: inf for a lone row, NaN where the nearest row lies beyond
+        ``max_shells`` shells (the caller finishes those another way: a cluster far from
+        everything else, or a fleet spread along a line, which cubic cells do not fit).
+
+    The cell side is the mean horizontal spacing (about one row per column of cells), so in
+    a fleet spread over an area the search usually ends after the first shell.
+    """
+    positions = np.ascontiguousarray(positions, dtype=np.float64)
+    if positions.ndim != 2 or positions.shape[1] != 3:
+        raise ValueError(f'positions: expected shape (N, 3), got {positions.shape}')
+    if not np.isfinite(positions).all():
+        raise ValueError('positions: expected finite values')
+    n = len(positions)
+    if n < 2:
+        return np.full(n, np.inf)
+    extent = positions.max(axis=0) - positions.min(axis=0)
+    cell_m = max(math.sqrt(max(extent[0], 1.0) * max(extent[1], 1.0) / n), 1.0)
+    grid = Grid(positions, np.ones(n, dtype=np.bool_), cell_m, 3)
+    return _nearest(positions, int(max_shells), grid.order, grid.sorted_keys, grid.origin,
+                    grid.cell_m, grid.shape, grid.cell_start)

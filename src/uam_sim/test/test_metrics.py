@@ -1,10 +1,13 @@
 """Metrics against hand-computed values on tiny scripted runs (aircraft on straight lines)."""
 
+from hypothesis import given, HealthCheck, settings
+from hypothesis import strategies as st
 import numpy as np
 import pytest
+from scipy.spatial import cKDTree
 
 from uam_sim import energy
-from uam_sim.metrics import MetricsRecorder
+from uam_sim.metrics import MetricsRecorder, nearest_neighbour_m
 
 
 def scripted_three():
@@ -200,3 +203,21 @@ def test_los_pairs_of_dense_random_fleets_equal_a_brute_force_count():
             recorder.update(float(k), np.arange(n), positions, positions,
                             np.zeros(n, dtype=int))
         assert recorder.summary(sim_time_s=3.0)['los_pair_steps'] == expected, (n, spread_m)
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.integers(0, 2**31 - 1), st.integers(2, 400), st.sampled_from(['area', 'column',
+                                                                         'far cluster']))
+def test_nearest_neighbour_equals_a_kd_tree(seed, n, layout):
+    """Equal to scipy's k-d tree, also where the grid leaves rows to it (a column of aircraft,
+    a cluster far from the rest).
+    """
+    rng = np.random.default_rng(seed)
+    pos = np.c_[rng.uniform(-8000, 8000, (n, 2)), rng.choice([300.0, 400.0], n)]
+    if layout == 'column':
+        pos[:, :2] = rng.normal(0.0, 1.0, (n, 2))
+        pos[:, 2] = rng.uniform(0.0, 1e5, n)
+    elif layout == 'far cluster':
+        pos[: n // 2] = [50_000.0, 0.0, 300.0] + rng.normal(0.0, 5.0, (n // 2, 3))
+    want = cKDTree(pos).query(pos, k=2)[0][:, 1]
+    np.testing.assert_array_equal(nearest_neighbour_m(pos), want)

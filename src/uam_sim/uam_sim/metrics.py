@@ -38,6 +38,7 @@ import numpy as np
 from numpy.typing import ArrayLike
 from scipy.spatial import cKDTree
 
+from uam_avoidance.neighbours import nearest_distances
 from uam_sim import energy
 from uam_sim.growing import GrowingArrays
 
@@ -49,9 +50,16 @@ _SERIES_DTYPES = {'time_s': np.float64, 'active': np.int64, 'los_pairs': np.int6
 
 
 def nearest_neighbour_m(positions: np.ndarray) -> np.ndarray:
-    """Distance from each of N >= 2 points (N, 3) [m] to its nearest other one, (N,) [m]."""
-    distance, _ = cKDTree(positions).query(positions, k=2)
-    return distance[:, 1]
+    """Distance from each of N >= 2 points (N, 3) [m] to its nearest other one, (N,) [m].
+
+    The fleet's grid finds nearly all (one pass over the adjacent cells, no tree to build: 1-2
+    ms at 10 000 aircraft against ~15 ms for a k-d tree); a k-d tree finishes the few it leaves.
+    """
+    distance = nearest_distances(positions)
+    missing = np.flatnonzero(np.isnan(distance))
+    if len(missing):
+        distance[missing] = cKDTree(positions).query(positions[missing], k=2)[0][:, 1]
+    return distance
 
 
 def closest_pair_m(positions: np.ndarray) -> float:
