@@ -6,9 +6,11 @@ a velocity command; the single-agent call and the batch both run it, so they agr
 Speed (measured in docs/orca.md): the per-agent kernels that allocate nothing are compiled with
 ``_nrt=False`` (no reference counting of the ~30 array arguments: it took about half of an
 agent's step) and ``error_model='numpy'`` (a division by zero gives inf/nan as in C instead of
-a check and a raise); agents are addressed by row, not by row views. IEEE arithmetic is kept
-(no fastmath): results are deterministic and do not depend on threads or on which agents are
-computed.
+a check and a raise); agents are addressed by row, not by row views. The per-agent loop runs
+without reference counting too (``_solve_range``; its caller allocates the work buffers): a
+counting caller increfs and decrefs every array argument of ``solve_agent`` around each call,
+which cost about a fifth of an agent's time in 3D. IEEE arithmetic is kept (no fastmath):
+results are deterministic and do not depend on threads or on which agents are computed.
 """
 
 import math
@@ -429,28 +431,24 @@ def solve_agent(dim: int, own_id: int, own_row: int, a_pos: np.ndarray, a_vel: n
         opt[0] = ca * ox - sa * oy
         opt[1] = sa * ox + ca * oy
     n_band = 2 if (dim == 3 and has_band) else 0
-    n_hard = build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j,
-                               n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, True,
-                               pp, pn)
     fence_dropped = False
     feasible = True
-    n_cons = n_hard + n_sel
-    if dim == 2:
-        failed = lp2_2d(pp, pn, n_cons, v_max, opt, False, result)
-    else:
-        failed = lp3_3d(pp, pn, n_cons, v_max, opt, False, result, lpt, ldir, keep)
-    if failed < n_hard and n_hard > n_band:
-        # the geofence rows (with the band) alone leave no velocity inside the speed bound:
-        # drop them (the caller reports it) rather than relax a hard constraint
-        fence_dropped = True
+    # build and solve; once more without the geofence rows if they alone are infeasible
+    for attempt in range(2):
         n_hard = build_constraints(dim, own_id, a_pos, a_vel, a, nb_ids, nb_pos, nb_vel, sel_j,
-                                   n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence, False,
-                                   pp, pn)
+                                   n_sel, r_s, tau, dt, v_max, has_band, z_lo, z_hi, fence,
+                                   not fence_dropped, pp, pn)
         n_cons = n_hard + n_sel
         if dim == 2:
             failed = lp2_2d(pp, pn, n_cons, v_max, opt, False, result)
         else:
             failed = lp3_3d(pp, pn, n_cons, v_max, opt, False, result, lpt, ldir, keep)
+        if attempt == 0 and failed < n_hard and n_hard > n_band:
+            # the geofence rows (with the band) alone leave no velocity inside the speed
+            # bound: drop them (the caller reports it) rather than relax a hard constraint
+            fence_dropped = True
+            continue
+        break
     if failed < n_cons:
         feasible = False
         if dim == 2:
@@ -505,21 +503,36 @@ def _solve_rows(start: int, stop: int, dim: int, ids: np.ndarray, pos: np.ndarra
     """solve_agent for rows[start:stop] of the fleet with its own work buffers."""
     k = max_nb + 2 + fences.shape[1]
     m = max(max_nb, 1)
-    sel_d = np.empty(m)
-    sel_id = np.empty(m, dtype=np.int64)
-    sel_j = np.empty(m, dtype=np.int64)
-    pp = np.empty((k, 3))
-    pn = np.empty((k, 3))
-    proj_p = np.empty((k, 3))
-    proj_n = np.empty((k, 3))
-    opt = np.empty(3)
-    result = np.empty(3)
-    keep = np.empty(3)
-    keep2 = np.empty(3)
-    lpt = np.empty(3)
-    ldir = np.empty(3)
-    tie = np.empty(3)
-    cand = np.empty(max(order.shape[0], 1), dtype=np.int64)
+    _solve_range(start, stop, dim, ids, pos, vel, pref, rows, order, sorted_keys, origin, cell,
+                 shape, cell_start, r_s, r_d, v_max, tau, dt, max_nb, bias, tie_break, has_band,
+                 bands, has_fences, fences, out, feasible, n_used, fence_dropped, np.empty(m),
+                 np.empty(m, dtype=np.int64), np.empty(m, dtype=np.int64), np.empty((k, 3)),
+                 np.empty((k, 3)), np.empty((k, 3)), np.empty((k, 3)), np.empty((7, 3)),
+                 np.empty(max(order.shape[0], 1), dtype=np.int64))
+
+
+@njit_cached(error_model='numpy', _nrt=False)
+def _solve_range(start: int, stop: int, dim: int, ids: np.ndarray, pos: np.ndarray,
+                 vel: np.ndarray, pref: np.ndarray, rows: np.ndarray, order: np.ndarray,
+                 sorted_keys: np.ndarray, origin: np.ndarray, cell: float, shape: np.ndarray,
+                 cell_start: np.ndarray, r_s: float, r_d: float, v_max: float, tau: float,
+                 dt: float, max_nb: int, bias: float, tie_break: bool, has_band: bool,
+                 bands: np.ndarray, has_fences: bool, fences: np.ndarray, out: np.ndarray,
+                 feasible: np.ndarray, n_used: np.ndarray, fence_dropped: np.ndarray,
+                 sel_d: np.ndarray, sel_id: np.ndarray, sel_j: np.ndarray, pp: np.ndarray,
+                 pn: np.ndarray, proj_p: np.ndarray, proj_n: np.ndarray, vec: np.ndarray,
+                 cand: np.ndarray) -> None:
+    """The loop of _solve_rows, on given work buffers. Without reference counting: a caller
+    that counts references would count every array argument of solve_agent, twice per agent
+    (about a third of an agent's time in 3D).
+    """
+    opt = vec[0]
+    result = vec[1]
+    keep = vec[2]
+    keep2 = vec[3]
+    lpt = vec[4]
+    ldir = vec[5]
+    tie = vec[6]
     fence = fences[0]
     for r in range(start, stop):
         i = rows[r]
