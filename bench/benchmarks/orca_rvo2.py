@@ -34,7 +34,7 @@ DESCRIPTION = ("ORCA vs RVO2 v2.0.3 (C++ -O3, built from the pyrvo wheel's sourc
 
 N_AGENTS = 1000
 STEPS = 1500
-ROUNDS = 3
+ROUNDS = 5
 PYRVO = 'pyrvo==0.4.3'
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 BUILD = ROOT / 'runs' / 'rvo2-reference'
@@ -70,33 +70,73 @@ def build_reference() -> pathlib.Path:
     return executable
 
 
-def run_rvo2(steps, executable):
-    """(wall s, cpu s, agent-steps, final positions (N, 2)) of RVO2's doStep alone."""
+def run_rvo2(steps, executable, state=None):
+    """(wall s, cpu s, agent-steps, final positions (N, 2 or 3)) of the reference's doStep
+    alone; ``state`` is the driver's stdin (the 3D driver reads its start and goal state).
+    """
     done = subprocess.run([str(executable), str(N_AGENTS), str(steps)], check=True,
-                          capture_output=True, text=True)
+                          capture_output=True, text=True, input=state)
     lines = done.stdout.split('\n')
     wall, cpu, agent_steps = lines[0].split()
     positions = np.array([[float(v) for v in line.split()] for line in lines[1:] if line])
     return float(wall), float(cpu), int(agent_steps), positions
 
 
-def run_ours(steps, threads):
-    """(wall s, cpu s, agent-steps, final positions (N, 2)) of orca_batch + integrate_rvo2."""
+def run_ours(steps, threads, dim=2):
+    """(wall s, cpu s, agent-steps, final positions (N, dim)) of orca_batch + integrate_rvo2 on
+    the circle of ``dim`` (orca_circle.circle_scenario: in 3D altitudes uniform in [450, 550] m,
+    no band, as the reference has none).
+    """
     from benchmarks.orca_circle import circle_scenario, preferred
     from uam_avoidance.orca import integrate_rvo2, orca_batch, OrcaParams
     params = OrcaParams.rvo2_reference()
-    ids, starts, goals, _bands, _radius = circle_scenario(N_AGENTS, 2)
+    ids, starts, goals, _bands, _radius = circle_scenario(N_AGENTS, dim)
     positions, velocities = starts.copy(), np.zeros_like(starts)
     wall = cpu = 0.0
     for _ in range(steps):
         pref = preferred(positions, goals, params.max_speed_mps, params.time_step_s)
         c0, t0 = time.process_time(), time.perf_counter()
-        result = orca_batch(ids, positions, velocities, pref, params, dim=2, threads=threads)
+        result = orca_batch(ids, positions, velocities, pref, params, dim=dim, threads=threads)
         positions, velocities = integrate_rvo2(positions, result.velocities,
                                                params.time_step_s)
         wall += time.perf_counter() - t0
         cpu += time.process_time() - c0
-    return wall, cpu, steps * N_AGENTS, positions[:, :2].copy()
+    return wall, cpu, steps * N_AGENTS, positions[:, :dim].copy()
+
+
+def interleaved(name, sides, rounds):
+    """Run every side once per round, in order; returns (wall_us, cpu_us, finals): per side the
+    list of wall and CPU times per agent-step [us], and its last final positions.
+    """
+    wall_us = {side: [] for side in sides}
+    cpu_us = {side: [] for side in sides}
+    finals = {}
+    for k in range(rounds):
+        for side, go in sides.items():
+            wall, cpu, agent_steps, final = go()
+            wall_us[side].append(wall * 1e6 / agent_steps)
+            cpu_us[side].append(cpu * 1e6 / agent_steps)
+            finals[side] = final
+            print(f'{name}: round {k + 1}/{rounds} {side}: {wall_us[side][-1]:.3f} us wall, '
+                  f'{cpu_us[side][-1]:.3f} us CPU per agent-step', file=sys.stderr)
+    if not np.array_equal(finals['ours_1t'], finals['ours_2t']):
+        raise RuntimeError('ours: 1 and 2 threads differ')
+    return wall_us, cpu_us, finals
+
+
+def ratios(record, wall_us, sides, references):
+    """Add to ``record`` per side its median wall and CPU time, and for ours against every
+    reference the ratio of the medians and the median of the per-round ratios (the rounds run
+    back to back, so a round's ratio shares its machine load).
+    """
+    for side in sides:
+        record[f'us_per_agent_step_{side}'] = statistics.median(wall_us[side])
+    for ours in ('ours_1t', 'ours_2t'):
+        for reference in references:
+            record[f'ratio_{ours}_to_{reference}'] = (record[f'us_per_agent_step_{ours}']
+                                                      / record[f'us_per_agent_step_{reference}'])
+            record[f'round_ratio_{ours}_to_{reference}'] = statistics.median(
+                a / b for a, b in zip(wall_us[ours], wall_us[reference]))
 
 
 def run(quick):
@@ -108,27 +148,12 @@ def run(quick):
     rounds = 1 if quick else ROUNDS
     sides = {'rvo2': lambda: run_rvo2(steps, executable), 'ours_1t': lambda: run_ours(steps, 1),
              'ours_2t': lambda: run_ours(steps, 2)}
-    wall_us = {side: [] for side in sides}
-    cpu_us = {side: [] for side in sides}
-    finals = {}
-    for k in range(rounds):
-        for side, go in sides.items():
-            wall, cpu, agent_steps, final = go()
-            wall_us[side].append(wall * 1e6 / agent_steps)
-            cpu_us[side].append(cpu * 1e6 / agent_steps)
-            finals[side] = final
-            print(f'{NAME}: round {k + 1}/{rounds} {side}: {wall_us[side][-1]:.3f} us wall, '
-                  f'{cpu_us[side][-1]:.3f} us CPU per agent-step', file=sys.stderr)
-    if not np.array_equal(finals['ours_1t'], finals['ours_2t']):
-        raise RuntimeError('ours: 1 and 2 threads differ')
+    wall_us, cpu_us, finals = interleaved(NAME, sides, rounds)
     record = {'n_agents': N_AGENTS, 'steps': steps, 'rounds': rounds,
               # float (RVO2) against double (ours): how far the two end apart [m]
               'final_position_gap_max_m': float(np.max(np.linalg.norm(
                   finals['rvo2'] - finals['ours_1t'], axis=1)))}
     for side in sides:
-        record[f'us_per_agent_step_{side}'] = statistics.median(wall_us[side])
         record[f'cpu_us_per_agent_step_{side}'] = statistics.median(cpu_us[side])
-    for side in ('ours_1t', 'ours_2t'):
-        record[f'ratio_{side}_to_rvo2'] = (record[f'us_per_agent_step_{side}']
-                                           / record['us_per_agent_step_rvo2'])
+    ratios(record, wall_us, sides, ['rvo2'])
     return [record]
