@@ -396,12 +396,14 @@ def orca_batch(ids: 'npt.ArrayLike', positions: 'npt.ArrayLike', velocities: 'np
             # (measured 4x slower than one thread under load); sleep instead unless told
             os.environ.setdefault('OMP_WAIT_POLICY', 'PASSIVE')
             before = numba.get_num_threads()
-            numba.set_num_threads(n_threads)
+            if before != n_threads:
+                numba.set_num_threads(n_threads)
             try:
                 # a few chunks per thread even out agents of different cost
                 orca_kernels.solve_batch_parallel(min(k, 4 * n_threads), *args)
             finally:
-                numba.set_num_threads(before)
+                if before != n_threads:
+                    numba.set_num_threads(before)
         else:
             orca_kernels.solve_batch(*args)
     if k == m:
