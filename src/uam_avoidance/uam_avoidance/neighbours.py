@@ -149,6 +149,17 @@ def _first_at_least(sorted_keys: np.ndarray, key: int) -> int:
 
 
 @njit_cached(error_model='numpy', _nrt=False)
+def _run_bounds(sorted_keys: np.ndarray, cell_start: np.ndarray, first_key: int,
+                last_key: int) -> tuple[int, int]:
+    """(start, stop) in ``order`` of the rows in the cells first_key..last_key (a run of cells
+    adjacent in x): from the first-row table when there is one, else by binary search.
+    """
+    if cell_start.shape[0]:
+        return cell_start[first_key], cell_start[last_key + 1]
+    return _first_at_least(sorted_keys, first_key), _first_at_least(sorted_keys, last_key + 1)
+
+
+@njit_cached(error_model='numpy', _nrt=False)
 def gather_candidates(points: np.ndarray, i: int, order: np.ndarray, sorted_keys: np.ndarray,
                       origin: np.ndarray, cell: float, shape: np.ndarray,
                       cell_start: np.ndarray, dim: int, out: np.ndarray) -> int:
@@ -178,12 +189,7 @@ def gather_candidates(points: np.ndarray, i: int, order: np.ndarray, sorted_keys
     for iz in range(z_lo, z_hi + 1):
         for iy in range(max(fy - 1, 0), min(fy + 1, shape[1] - 1) + 1):
             base = shape[0] * (iy + shape[1] * iz)
-            if cell_start.shape[0]:
-                start = cell_start[base + x0]
-                stop = cell_start[base + x1 + 1]
-            else:
-                start = _first_at_least(sorted_keys, base + x0)
-                stop = _first_at_least(sorted_keys, base + x1 + 1)
+            start, stop = _run_bounds(sorted_keys, cell_start, base + x0, base + x1)
             for s in range(start, stop):
                 out[n_out] = order[s]
                 n_out += 1
@@ -295,12 +301,8 @@ def _nearest(positions: np.ndarray, max_shells: int, order: np.ndarray, sorted_k
                             x1 = x0
                             if x0 < 0 or x0 >= shape[0]:
                                 continue
-                        if cell_start.shape[0]:
-                            start = cell_start[base + x0]
-                            stop = cell_start[base + x1 + 1]
-                        else:
-                            start = _first_at_least(sorted_keys, base + x0)
-                            stop = _first_at_least(sorted_keys, base + x1 + 1)
+                        start, stop = _run_bounds(sorted_keys, cell_start, base + x0,
+                                                  base + x1)
                         for k in range(start, stop):
                             j = order[k]
                             if j == i:
