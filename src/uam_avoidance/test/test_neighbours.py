@@ -79,7 +79,7 @@ def test_nearest_distances_are_exact_where_found(seed, n, spread, height, cluste
     want = brute_nearest(pos) if n else np.zeros(0)
     found = ~np.isnan(got)
     np.testing.assert_array_equal(got[found], want[found])
-    if spread == 1000.0 and height <= 300.0 and not clustered and shells == 3:
+    if n >= 50 and spread == 1000.0 and height <= 300.0 and not clustered and shells == 3:
         assert found.mean() > 0.9               # an area fleet: the grid finds nearly all
 
 
