@@ -524,7 +524,7 @@ def _solve_range(start: int, stop: int, dim: int, ids: np.ndarray, pos: np.ndarr
                  cand: np.ndarray) -> None:
     """The loop of _solve_rows, on given work buffers. Without reference counting: a caller
     that counts references would count every array argument of solve_agent, twice per agent
-    (about a third of an agent's time in 3D).
+    (about a fifth of an agent's time in 3D, as the module docstring says).
     """
     opt = vec[0]
     result = vec[1]
