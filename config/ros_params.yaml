@@ -10,6 +10,7 @@
     replan_scope: all
     affected_by_new_flights: false
     keep_tube_commitments: true
+    prefetch_lead_s: 10.0
     asynchronous_replans: false
     aircraft_max_speed_mps: 20.0
     airspace.rings: 2

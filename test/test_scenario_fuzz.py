@@ -222,6 +222,8 @@ REFUSED = [
     ('a name that escapes the run directory', with_value(('name',), '../../etc'), 'name'),
     ('huge integer for a float', with_value(('duration_s',), 10 ** 400), 'duration_s'),
     ('closure of no region', with_value(('closures', 0, 'regions'), []), 'closures[0].regions'),
+    ('negative prefetch lead', with_value(('guidance', 'prefetch_lead_s'), -1.0),
+     'guidance.prefetch_lead_s'),
     ('min_trip longer than any trip', with_value(('demand', 'inflow', 0, 'min_trip_m'), 9e5),
      'demand.inflow[0].min_trip_m'),
 ]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uam_common.airspace import Airspace, AirspaceConfig
-from uam_guidance.candidate_paths import candidate_paths, RoutingGraph
+from uam_guidance.candidate_paths import CandidateCache, candidate_paths, RoutingGraph
 from uam_guidance.planner import make_planner
 
 R = 250.0
@@ -351,3 +351,31 @@ def test_kernels_equal_a_plain_dijkstra_and_the_cost_rules(seed):
                 assert (c.first_leg_to_cost, c.last_leg_to_cost) == (first, last)
             compared += len(cands)
     assert compared > 300
+
+
+def test_prefetched_pairs_survive_pruning_until_released(air):
+    n = air.n_regions
+    cache = CandidateCache(air, max_pairs=4, threads=1)
+
+    def ask(origins):
+        origins = np.asarray(origins)
+        hits, misses = cache.hits, cache.misses
+        rows = cache.lookup(origins, (origins + 5) % n)
+        return cache.hits - hits, cache.misses - misses, rows
+
+    reference = {o: cache.get(o, (o + 5) % n) for o in (0, 1)}
+    cache = CandidateCache(air, max_pairs=4, threads=1)
+    assert cache.prefetch(np.array([0, 1, 1]), np.array([5, 6, 6])) == 2
+    assert cache.prefetch(np.array([1]), np.array([6])) == 0        # held already
+    for k in range(2, 10):
+        ask([k])                         # past max_pairs: every lookup prunes the store
+        assert cache.store.n_pairs <= 4
+    assert ask([0, 1])[:2] == (2, 0)     # the prefetched pairs were kept, and are hits
+    for o in (0, 1):                     # and are the candidates computed on demand
+        got = cache.get(o, (o + 5) % n)
+        assert [c.nodes for c in got] == [c.nodes for c in reference[o]]
+    cache.prefetch(np.array([2]), np.array([7]), release_earlier=True)
+    for k in range(3, 10):
+        ask([k])
+    assert ask([0])[:2] == (0, 1)        # released, then pruned: computed again
+    assert ask([2])[:2] == (1, 0)        # the new round's pair is still held

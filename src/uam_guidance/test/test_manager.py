@@ -1,5 +1,7 @@
 """GuidanceManager: replan triggers and the closure schedule."""
 
+import math
+
 import numpy as np
 import pytest
 
@@ -232,6 +234,8 @@ def test_a_running_asynchronous_replan_does_not_hold_the_process_up():
     import time
     code = """
 import time
+import math
+
 import numpy as np
 from uam_common.airspace import Airspace, AirspaceConfig
 from uam_guidance.manager import GuidanceManager
@@ -292,3 +296,86 @@ def test_single_layer_aircraft_are_never_committed(air):
     m.add_flights([2], air.centres[[16]], air.centres[[10]])
     result = m.update(1.0, [1, 2], air.centres[[4, 16]])
     assert set(result.paths) == {1, 2} and result.stats['committed_aircraft'] == 0
+
+
+def _straight_fleet(air, n=40, speed_mps=15.0, seed=3):
+    """Flights between region centres at least 1.6 km apart, flown straight at speed_mps:
+    (ids, origins, destinations, positions(t)).
+    """
+    rng = np.random.default_rng(seed)
+    origins, destinations = [], []
+    while len(origins) < n:
+        a, b = rng.choice(air.n_regions, 2, replace=False)
+        if np.linalg.norm(air.centres[a] - air.centres[b]) >= 1600.0:
+            origins.append(air.centres[a])
+            destinations.append(air.centres[b])
+    o, d = np.array(origins), np.array(destinations)
+    unit = (d - o) / np.linalg.norm(d - o, axis=1)[:, None]
+    return np.arange(n), o, d, lambda t: o + unit * speed_mps * t
+
+
+def _fly(manager, ids, positions, first_s, last_s, asynchronous=False):
+    """Update every second from first_s to last_s; the replans' results (asynchronous: after
+    waiting for each).
+    """
+    results = []
+    for t in range(int(first_s), int(last_s) + 1):
+        if asynchronous:
+            manager.wait()
+        result = manager.update(float(t), ids, positions(t))
+        if result is not None:
+            results.append(result)
+    return results
+
+
+@pytest.mark.parametrize('asynchronous', [False, True])
+def test_prefetch_leaves_the_periodic_replan_nothing_to_compute_and_no_path_changed(asynchronous):
+    # Straight flight at constant speed: the guess (position + velocity x time left) is exact,
+    # so the periodic replan finds every pair cached; the paths equal those without prefetch.
+    air = Airspace(AirspaceConfig(rings=7))
+    ids, o, d, positions = _straight_fleet(air)
+    runs = {}
+    for lead in (0.0, 10.0):
+        air = Airspace(AirspaceConfig(rings=7))
+        m = GuidanceManager(air, make_planner('fast', air), prefetch_lead_s=lead,
+                            asynchronous=asynchronous)
+        m.add_flights(ids, o, d)
+        _fly(m, ids, positions, 0, 49, asynchronous)
+        assert m.prefetched_pairs == 0                 # nothing before the window
+        results = _fly(m, ids, positions, 50, 62, asynchronous)
+        periodic = [r for r in results if r.stats['time_s'] == 60.0]
+        assert len(periodic) == 1, [r.stats['time_s'] for r in results]
+        runs[lead] = (m, periodic[0])
+        m.close()
+    off, on = runs[0.0][1], runs[10.0][1]
+    assert off.stats['cache_misses'] >= 20         # the aircraft moved on: new pairs
+    assert on.stats['cache_misses'] == 0
+    assert runs[10.0][0].prefetched_pairs >= off.stats['cache_misses']
+    assert set(on.paths) == set(off.paths) == set(ids.tolist())
+    for i in ids.tolist():
+        np.testing.assert_array_equal(on.paths[i].waypoints, off.paths[i].waypoints)
+        np.testing.assert_array_equal(on.paths[i].region_ids, off.paths[i].region_ids)
+    assert on.cost_s == off.cost_s
+
+
+def test_prefetch_spreads_its_work_over_the_lead_and_guesses_each_aircraft_once():
+    air = Airspace(AirspaceConfig(rings=7))
+    ids, o, d, positions = _straight_fleet(air)
+    m = GuidanceManager(air, make_planner('fast', air), prefetch_lead_s=10.0,
+                        replan_on_new_flights=False)
+    m.add_flights(ids, o, d)
+    m.update(0.0, ids, positions(0))
+    computed = []
+    for t in range(1, 60):
+        before = m.planner.cache.prefetched
+        m.update(float(t), ids, positions(t))
+        computed.append(m.planner.cache.prefetched - before)
+    assert not any(computed[:49])                  # t = 1..49: outside the lead
+    assert sum(1 for c in computed[49:] if c) >= 5  # t = 50..59: shares, not one batch
+    assert m._prefetched.contains(ids).all()
+
+
+def test_prefetch_lead_is_validated(air):
+    for bad in (-1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match='prefetch_lead_s'):
+            _manager(air, prefetch_lead_s=bad)

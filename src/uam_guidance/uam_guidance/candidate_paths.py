@@ -397,10 +397,11 @@ class CandidateCache:
     """Candidate paths per (origin node, destination node), valid for one status_version.
 
     Pairs are computed when first asked for (``lookup``: all missing pairs of a plan at once,
-    in chunks on ``threads`` threads; the kernels release the GIL) and kept until the status
-    changes. When more than ``max_pairs`` are held, the pairs not asked for by the latest
-    ``lookup`` are dropped (memory stays bounded over long runs, whose replans keep asking for
-    new pairs from the aircraft's current regions).
+    in chunks on ``threads`` threads; the kernels release the GIL) or ahead of time
+    (``prefetch``), and kept until the status changes. When more than ``max_pairs`` are held,
+    the pairs neither asked for by the latest ``lookup`` nor prefetched since the latest
+    ``prefetch(..., release_earlier=True)`` are dropped (memory stays bounded over long runs,
+    whose replans keep asking for new pairs from the aircraft's current regions).
 
     Args:
         airspace: the airspace (its status_version is checked at every call).
@@ -429,9 +430,11 @@ class CandidateCache:
         self.max_pairs = int(max_pairs)
         self._graph: RoutingGraph | None = None
         self.store = CandidateStore()
+        self._pinned: set[int] = set()   # prefetched pair keys, kept when the store is pruned
         self._lookups = 0
         self.hits = 0
         self.misses = 0
+        self.prefetched = 0
 
     @property
     def graph(self) -> RoutingGraph:
@@ -439,6 +442,7 @@ class CandidateCache:
         if self._graph is None or self._graph.version != self.airspace.status_version:
             self._graph = RoutingGraph(self.airspace)
             self.store = CandidateStore()
+            self._pinned = set()
         return self._graph
 
     def _compute(self, graph: RoutingGraph, origins: np.ndarray, destinations: np.ndarray
@@ -479,14 +483,57 @@ class CandidateCache:
         if missing.size:
             new_keys = unique[missing]
             if self.store.n_pairs + missing.size > self.max_pairs:
-                keep = rows[rows >= 0]
-                self.store = self.store.subset(keep, unique[rows >= 0])
-                rows[rows >= 0] = np.arange(keep.size)
+                self._prune(unique[rows >= 0])
+                rows[rows >= 0] = np.arange(int(np.count_nonzero(rows >= 0)))
             first = self.store.n_pairs
             self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
                                                       new_keys % n_nodes))
             rows[missing] = first + np.arange(missing.size)
         return rows[inverse.reshape(-1)]
+
+    def prefetch(self, origin_nodes: np.ndarray, destination_nodes: np.ndarray,
+                 release_earlier: bool = False) -> int:
+        """Compute the missing pairs now, for a later ``lookup`` (which counts them as hits).
+
+        Prefetched pairs are kept when the store is pruned, until a prefetch with
+        ``release_earlier`` (a new round of guesses) or a status change.
+
+        Args:
+            origin_nodes, destination_nodes: (P,) routing nodes.
+            release_earlier: forget the earlier prefetches' protection from pruning first.
+
+        Returns:
+            How many pairs were computed (the others were held already).
+        """
+        graph = self.graph
+        n_nodes = graph.node_position.shape[0]
+        keys = np.unique(np.asarray(origin_nodes, dtype=np.int64) * n_nodes
+                         + np.asarray(destination_nodes, dtype=np.int64))
+        if release_earlier:
+            self._pinned = set()
+        key_list = keys.tolist()
+        self._pinned.update(key_list)
+        index = self.store.index
+        new_keys = keys[np.array([k not in index for k in key_list], dtype=bool)]
+        if new_keys.size:
+            if self.store.n_pairs + new_keys.size > self.max_pairs:
+                self._prune(np.zeros(0, dtype=np.int64))
+            self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
+                                                      new_keys % n_nodes))
+        self.prefetched += int(new_keys.size)
+        return int(new_keys.size)
+
+    def _prune(self, asked_keys: np.ndarray) -> None:
+        """Keep only ``asked_keys`` (held, sorted; they come first, in that order) and the
+        pinned pairs.
+        """
+        index = self.store.index
+        asked = set(asked_keys.tolist())
+        pinned = np.array(sorted(k for k in self._pinned if k in index and k not in asked),
+                          dtype=np.int64)
+        keep_keys = np.concatenate([asked_keys.astype(np.int64), pinned])
+        keep_rows = np.array([index[k] for k in keep_keys.tolist()], dtype=np.int64)
+        self.store = self.store.subset(keep_rows, keep_keys)
 
     def get(self, origin_node: int, destination_node: int) -> list[CandidatePath]:
         """Cached ``candidate_paths`` for a node pair."""

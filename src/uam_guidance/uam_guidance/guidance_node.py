@@ -95,6 +95,8 @@ PARAMETERS = specs_of({
                                 None, None, True),
     'keep_tube_commitments': (True, "aircraft out of their destination's layer keep their "
                                     'paths at replans (tube decisions stick)'),
+    'prefetch_lead_s': (10.0, 'compute the candidate paths of each periodic replan this long '
+                              'before it, from guessed positions [s]; 0 = off', 0.0, 3600.0),
     'asynchronous_replans': (False, 'plan in a worker thread and publish when ready (real '
                                     'time); false plans within the traffic callback (lock-step)'),
     'aircraft_max_speed_mps': (-1.0, 'v_max of the aircraft, for the plausibility checks of the '
@@ -123,7 +125,8 @@ class GuidanceNode(Node):
             replan_scope=str(values['replan_scope']),
             affected_by_new_flights=bool(values['affected_by_new_flights']),
             asynchronous=bool(values['asynchronous_replans']),
-            keep_tube_commitments=bool(values['keep_tube_commitments']))
+            keep_tube_commitments=bool(values['keep_tube_commitments']),
+            prefetch_lead_s=float(values['prefetch_lead_s']))
         self.warm_up(self.method, config, planner_params)
         v_max = float(values['aircraft_max_speed_mps'])
         self.limits = validation.Limits.from_airspace(

@@ -42,6 +42,17 @@ meanwhile start the next one. The worker is a daemon thread: stopping the proces
 for a running replan. The synchronous default plans within ``update`` (lock-step runs
 and the batch runner: deterministic).
 
+Prefetching (``prefetch_lead_s``, default 10 s; 0 = off): the periodic replan plans every
+aircraft from the region it is in by then, so it meets about one new OD pair per aircraft
+(Alg. 1 for each: at city scale most of its cost). In the last ``prefetch_lead_s`` before it,
+each ``update`` computes the candidates of a share of the aircraft (all of them by the last
+step) from a guess of where each will be at the replan: its position moved on at its
+velocity of the latest step (estimated from the positions of the previous ``update``). The
+replan then finds most of its pairs cached and computes only the misses. The results do not
+depend on it (a pair's candidates are the same whenever they are computed); only where the
+time goes does: synchronous, within those ``update`` calls; asynchronous, in the worker after
+that step's replan, if any.
+
 Closures: a ``Closure`` is active for ``start_s <= t < end_s``. The manager closes what an active
 closure covers and reopens it when no active closure covers it any more; it never reopens a region
 or sub-cell that was already closed by someone else when the closure started.
@@ -283,6 +294,8 @@ class GuidanceManager:
         asynchronous: plan in a worker thread, never blocking ``update`` (module docstring).
         keep_tube_commitments: aircraft out of their destination's layer keep their paths
             (module docstring).
+        prefetch_lead_s: how long before each periodic replan to start computing its
+            candidates from guessed positions [s]; 0 = never (module docstring).
 
     Attributes:
         revision: bumped at every replan that produced at least one path.
@@ -292,15 +305,19 @@ class GuidanceManager:
             whose positions the latest started replan used.
         replan_reasons: the triggers of the latest replan.
         replanned_aircraft: how many aircraft the latest replan planned.
+        prefetched_pairs: OD pairs computed ahead of the periodic replans so far.
     """
 
     def __init__(self, airspace: Airspace, planner: Planner, replan_period_s: float = 60.0,
                  replan_on_new_flights: bool = True, closures: Iterable[Closure] = (),
                  replan_scope: str = 'all',
                  affected_by_new_flights: bool = False, asynchronous: bool = False,
-                 keep_tube_commitments: bool = True):
+                 keep_tube_commitments: bool = True, prefetch_lead_s: float = 10.0):
         if not replan_period_s > 0:
             raise ValueError(f'replan_period_s must be > 0, got {replan_period_s!r}')
+        if not (math.isfinite(prefetch_lead_s) and prefetch_lead_s >= 0):
+            raise ValueError(f'prefetch_lead_s must be a finite number >= 0, got '
+                             f'{prefetch_lead_s!r}')
         if replan_scope not in REPLAN_SCOPES:
             raise ValueError(f'replan_scope must be one of {", ".join(REPLAN_SCOPES)}, got '
                              f'{replan_scope!r}')
@@ -315,6 +332,8 @@ class GuidanceManager:
         self.affected_by_new_flights = bool(affected_by_new_flights)
         self.asynchronous = bool(asynchronous)
         self.keep_tube_commitments = bool(keep_tube_commitments)
+        self.prefetch_lead_s = float(prefetch_lead_s)
+        self.prefetched_pairs = 0
         self.committed_aircraft = 0
         self.closures = list(closures)
         for k, closure in enumerate(self.closures):
@@ -342,6 +361,11 @@ class GuidanceManager:
         self._known = _IdFlags()       # ids with a flight plan (the keys of _destinations)
         self._pass_by = _PassByTable()
         self._job: _Job | None = None
+        self._worker: Future | None = None     # the worker thread's whole run (asynchronous)
+        self._previous: tuple | None = None    # (time, ids, positions) of the latest update
+        self._prefetch_round: float | None = None   # the full replan the guesses follow
+        self._prefetched = _IdFlags()         # aircraft guessed in this round
+        self._release_pins = False
         self._closed = False
         if self.asynchronous and getattr(planner, 'supports_background', False):
             # Load the kernels now: loading them later, in the worker, would hold numba's
@@ -434,25 +458,42 @@ class GuidanceManager:
         finished = None
         if self._job is not None and self._job.future is not None and self._job.future.done():
             finished = self._finish(self._job)
-        if self._job is not None:
-            return finished                  # a replan is still running: triggers wait
+        if self._worker is not None and self._worker.done():
+            worker, self._worker = self._worker, None
+            worker.result()                  # a prefetch's error, raised in the main thread
+        previous, self._previous = self._previous, (float(time_s), ids, pos.copy())
+        if self._job is not None or self._worker is not None:
+            return finished                  # the worker is still busy: triggers wait
         reasons = self._reasons(time_s, ids)
-        if not reasons or ids.size == 0:
-            return finished
-        job = self._start(time_s, reasons, ids, pos)
-        if job is None:
-            return finished                  # incremental, and nobody to plan
+        job = self._start(time_s, reasons, ids, pos) if reasons and ids.size else None
+        guesses = self._guesses(time_s, ids, pos, previous)
+        if job is None and guesses is None:
+            return finished                  # nothing due (or incremental, nobody to plan)
         if not self.asynchronous:
-            job.result = self._run(job)
-            return self._finish(job)
-        self._job = job
-        job.future = Future()
+            if job is not None:
+                job.result = self._run(job)
+                finished = self._finish(job)
+            if guesses is not None:
+                self._prefetch(guesses)
+            return finished
+        self._worker = Future()
+        if job is not None:
+            self._job = job
+            job.future = Future()
 
-        def work(future: Future = job.future) -> None:
+        def work(worker: Future = self._worker) -> None:
             try:
-                future.set_result(self._run(job))
-            except BaseException as error:      # handed to the main thread by _finish
-                future.set_exception(error)
+                if job is not None:
+                    try:
+                        assert job.future is not None
+                        job.future.set_result(self._run(job))
+                    except BaseException as error:      # handed to the main thread by _finish
+                        job.future.set_exception(error)
+                if guesses is not None:
+                    self._prefetch(guesses)
+                worker.set_result(None)
+            except BaseException as error:
+                worker.set_exception(error)
 
         # A daemon thread: a replan still running when the node is stopped must not hold the
         # process up (its result would be thrown away anyway).
@@ -460,31 +501,35 @@ class GuidanceManager:
         return finished
 
     def busy(self) -> bool:
-        """True while an asynchronous replan is running (or waits to be applied)."""
-        return self._job is not None
+        """True while an asynchronous replan (or prefetch) is running, or a replan waits to be
+        applied.
+        """
+        return self._job is not None or (self._worker is not None and not self._worker.done())
 
     def wait(self, timeout_s: float | None = None) -> bool:
-        """Wait for the running asynchronous replan to be ready (applied at the next update).
+        """Wait for the running asynchronous replan to be ready (applied at the next update)
+        and the worker to be idle.
 
         Returns:
-            True when no replan is running any more.
+            True when nothing runs any more.
         """
-        job = self._job
-        if job is None or job.future is None:
-            return True
-        try:
-            job.future.result(timeout=timeout_s)
-        except FutureTimeout:
-            return False
+        for future in (self._job.future if self._job is not None else None, self._worker):
+            if future is None:
+                continue
+            try:
+                future.result(timeout=timeout_s)
+            except FutureTimeout:
+                return False
         return True
 
     def close(self, timeout_s: float | None = 0.0) -> None:
         """Drop the running asynchronous replan (waiting at most ``timeout_s`` for it; the
         thread is a daemon, so a process may exit while it runs).
         """
-        if self._job is not None and self._job.future is not None:
+        if self._job is not None or self._worker is not None:
             self.wait(timeout_s)
         self._job = None
+        self._worker = None
         self._closed = True
 
     def _reasons(self, time_s: float, ids: np.ndarray) -> list[str]:
@@ -626,6 +671,54 @@ class GuidanceManager:
         """
         self.planner.use_airspace(self.airspace.snapshot() if self.asynchronous
                                   else self.airspace)
+
+    def _guesses(self, time_s: float, ids: np.ndarray, pos: np.ndarray,
+                 previous: tuple | None) -> tuple | None:
+        """This step's share of the prefetch before the next periodic replan (module
+        docstring): (guessed origins, destinations, release earlier pins), or None.
+        """
+        lead = self.prefetch_lead_s
+        if lead <= 0 or not math.isfinite(self.replan_period_s) or self._last_full_s is None \
+                or ids.size == 0 or not hasattr(self.planner, 'prefetch'):
+            return None
+        remaining_s = self._last_full_s + self.replan_period_s - float(time_s)
+        if not 0 < remaining_s <= lead:
+            return None
+        if self._prefetch_round != self._last_full_s:
+            self._prefetch_round = self._last_full_s
+            self._prefetched = _IdFlags()
+            self._release_pins = True
+        known = self._known.contains(ids)
+        rows = np.flatnonzero(known & ~self._prefetched.contains(ids)
+                              & ~self._committed(ids, pos, known))
+        if rows.size == 0:
+            return None
+        velocity = np.zeros((rows.size, 3))
+        step_s = remaining_s
+        if previous is not None and previous[0] < time_s and previous[1].size:
+            step_s = float(time_s) - previous[0]
+            prev_ids, prev_pos = previous[1], previous[2]
+            order = np.argsort(prev_ids, kind='stable')
+            at = np.minimum(np.searchsorted(prev_ids, ids[rows], sorter=order), prev_ids.size - 1)
+            match = prev_ids[order[at]] == ids[rows]
+            velocity[match] = (pos[rows[match]] - prev_pos[order[at[match]]]) / step_s
+        # An even share per remaining step, so that the last step before the replan guesses
+        # the rest from the nearest (most accurate) positions.
+        steps_left = max(1, math.ceil(remaining_s / step_s - 1e-9))
+        take = rows[:math.ceil(rows.size / steps_left)]
+        velocity = velocity[:take.size]
+        self._prefetched.add(ids[take])
+        guess = pos[take] + velocity * remaining_s
+        dest = np.array([self._destinations[i] for i in ids[take].tolist()]).reshape(-1, 3)
+        release, self._release_pins = self._release_pins, False
+        return guess, dest, release
+
+    def _prefetch(self, guesses: tuple) -> None:
+        """Compute a share's candidates (in the worker thread when asynchronous)."""
+        self._use_airspace()
+        origins, destinations, release = guesses
+        self.prefetched_pairs += int(self.planner.prefetch(origins, destinations,
+                                                           release_earlier=release))
 
     def _run(self, job: _Job) -> PlanResult:
         """The plan itself (in the worker thread when asynchronous)."""

@@ -106,6 +106,10 @@ class Planner(Protocol):
     def warm_up(self) -> None:
         """Load the kernels before the first real plan."""
 
+    def prefetch(self, origins: np.ndarray, destinations: np.ndarray,
+                 release_earlier: bool = False) -> int:
+        """Compute ahead the candidates a later plan from these points would need."""
+
 
 def _fmt(point: npt.ArrayLike) -> str:
     return '(' + ', '.join(f'{v:.1f}' for v in np.asarray(point, dtype=float)) + ')'
@@ -426,6 +430,35 @@ class _BasePlanner:
                       background=(np.zeros((1, self.airspace.n_regions), dtype=np.int64),
                                   np.zeros((1, self.airspace.n_regions))))
         self.cache.store, self.cache.hits, self.cache.misses = saved
+
+    def prefetch(self, origins: npt.ArrayLike, destinations: npt.ArrayLike,
+                 release_earlier: bool = False) -> int:
+        """Compute now the candidate paths that a later plan from ``origins`` would look up
+        (the periodic replan's pairs, from guessed positions), so that it finds them cached.
+        The plans' results do not depend on it: a pair's candidates are the same whenever they
+        are computed.
+
+        Args:
+            origins, destinations: (P, 3) guessed origins and their destinations [m]; points
+                that could not be planned (outside the airspace, closed) are skipped.
+            release_earlier: a new round of guesses: the earlier ones may be pruned from the
+                cache (``CandidateCache.prefetch``).
+
+        Returns:
+            How many OD pairs were computed.
+        """
+        o = np.asarray(origins, dtype=float).reshape(-1, 3)
+        d = np.asarray(destinations, dtype=float).reshape(-1, 3)
+        if o.shape != d.shape:
+            raise ValueError(f'prefetch: origins {o.shape} and destinations {d.shape} differ')
+        ok, regions, subcells = self._locate(np.arange(o.shape[0]), o, d, {})
+        rows = np.flatnonzero(ok)
+        graph = self.cache.graph
+        origin_nodes = graph.node_of(regions['origin'][rows], subcells['origin'][rows])
+        destination_nodes = graph.node_of(regions['destination'][rows],
+                                          subcells['destination'][rows])
+        return self.cache.prefetch(origin_nodes, destination_nodes,
+                                   release_earlier=release_earlier)
 
     def use_airspace(self, airspace: Airspace) -> None:
         """Plan on another Airspace of the same geometry from now on (e.g. a ``snapshot()`` of
@@ -761,6 +794,11 @@ class DirectPlanner(_BasePlanner):
     """
 
     name = 'direct'
+
+    def prefetch(self, origins: npt.ArrayLike, destinations: npt.ArrayLike,
+                 release_earlier: bool = False) -> int:
+        """Nothing to compute ahead: 'direct' uses no candidate paths."""
+        return 0
 
     def plan(self, aircraft_ids: npt.ArrayLike, origins: npt.ArrayLike,
              destinations: npt.ArrayLike, time_s: float = 0.0,

@@ -49,6 +49,7 @@ Schema (units in the key names; defaults in brackets):
       planner: [fast]  replan_period_s: [60]  replan_on_new_flights: [true]
       replan_scope: [all] | incremental   affected_by_new_flights: [false]   (manager.py)
       keep_tube_commitments: [true] # aircraft out of their destination's layer keep their paths
+      prefetch_lead_s: [10]         # compute the periodic replan's candidates this early; 0 = off
       planner_params: {}            # passed to make_planner(method, airspace, **params)
     closures: [{regions: [ids], start_s, end_s, subcells: [0..5] | null}]
     measurement: {centre_m: [x, y] (default [0, 0]), radius_m: [400]}
@@ -187,6 +188,8 @@ class GuidanceParams:
     affected_by_new_flights: bool = False
     keep_tube_commitments: bool = True       # aircraft out of their destination's layer keep
                                              # their paths (manager.py)
+    prefetch_lead_s: float = 10.0            # periodic replan's candidates computed this early
+                                             # [s]; 0 = off (manager.py)
 
     def planner_kwargs(self) -> dict:
         return dict(self.planner_params)
@@ -728,12 +731,14 @@ def _guidance(node: _Node, strategy: str) -> GuidanceParams:
     scope = node.get('replan_scope', 'str', 'all', choices=REPLAN_SCOPES)
     affected = node.get('affected_by_new_flights', 'bool', False)
     commitments = node.get('keep_tube_commitments', 'bool', True)
+    prefetch_lead = node.get('prefetch_lead_s', 'float', 10.0, minimum=0.0, maximum=3600.0)
     if scope == 'incremental' and planner != 'fast':
         node.fail('replan_scope', "'all' with a planner other than 'fast'", scope)
     node.finish()
     return GuidanceParams(planner=planner, replan_period_s=period, replan_on_new_flights=on_new,
                           planner_params=tuple(sorted(params.items())), replan_scope=scope,
-                          affected_by_new_flights=affected, keep_tube_commitments=commitments)
+                          affected_by_new_flights=affected, keep_tube_commitments=commitments,
+                          prefetch_lead_s=prefetch_lead)
 
 
 def _closures(nodes: list[_Node], airspace: Airspace) -> tuple[Closure, ...]:

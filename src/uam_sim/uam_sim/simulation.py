@@ -464,7 +464,8 @@ class InProcessController:
                 replan_scope=(scenario.guidance.replan_scope if method == 'fast' else 'all'),
                 affected_by_new_flights=scenario.guidance.affected_by_new_flights,
                 closures=list(scenario.closures), asynchronous=asynchronous_guidance,
-                keep_tube_commitments=scenario.guidance.keep_tube_commitments)
+                keep_tube_commitments=scenario.guidance.keep_tube_commitments,
+                prefetch_lead_s=scenario.guidance.prefetch_lead_s)
 
     def close(self) -> None:
         """Stop the guidance worker thread (asynchronous guidance)."""

@@ -59,6 +59,7 @@ def node_parameters(scenario, args, run_dir, scenario_path):
                 'replan_scope': scenario.replan_scope,
                 'affected_by_new_flights': bool(scenario.guidance.affected_by_new_flights),
                 'keep_tube_commitments': bool(scenario.guidance.keep_tube_commitments),
+                'prefetch_lead_s': float(scenario.guidance.prefetch_lead_s),
                 'asynchronous_replans': args.mode == 'realtime',
                 'planner_params': yaml.safe_dump(scenario.guidance.planner_kwargs(),
                                                  default_flow_style=True).strip(),
