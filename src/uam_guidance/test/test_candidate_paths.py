@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from uam_common.airspace import Airspace, AirspaceConfig
-from uam_guidance.candidate_paths import CandidateCache, candidate_paths, RoutingGraph
+from uam_guidance.candidate_paths import candidate_paths, CandidateCache, RoutingGraph
 from uam_guidance.planner import make_planner
 
 R = 250.0

@@ -1,5 +1,8 @@
 """Metrics against hand-computed values on tiny scripted runs (aircraft on straight lines)."""
 
+import subprocess
+import sys
+
 from hypothesis import given, HealthCheck, settings
 from hypothesis import strategies as st
 import numpy as np
@@ -221,3 +224,33 @@ def test_nearest_neighbour_equals_a_kd_tree(seed, n, layout):
         pos[: n // 2] = [50_000.0, 0.0, 300.0] + rng.normal(0.0, 5.0, (n // 2, 3))
     want = cKDTree(pos).query(pos, k=2)[0][:, 1]
     np.testing.assert_array_equal(nearest_neighbour_m(pos), want)
+
+
+def test_warm_up_loads_every_kernel_a_city_step_of_the_metrics_needs():
+    # In a fresh process (nothing loaded yet): after warm_up, the nearest neighbours of a city
+    # fleet load no further kernel specialisation, so a real-time first step spends nothing
+    # on it.
+    code = """
+import numpy as np
+from numba.core.registry import CPUDispatcher
+from uam_avoidance import neighbours
+from uam_sim import metrics
+
+def loaded():
+    return {name: len(f.signatures) for name, f in vars(neighbours).items()
+            if isinstance(f, CPUDispatcher)}
+
+before = loaded()
+metrics.warm_up()
+warm = loaded()
+rng = np.random.default_rng(0)
+fleet = np.column_stack([rng.uniform(-9e3, 9e3, (10000, 2)), rng.uniform(390, 410, 10000)])
+metrics.nearest_neighbour_m(fleet)
+print(sum(before.values()), sum(warm.values()), warm == loaded())
+"""
+    done = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    before, warm, unchanged = done.stdout.split()
+    assert int(before) == 0 and int(warm) > 0
+    assert unchanged == 'True'

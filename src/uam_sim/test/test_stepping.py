@@ -156,6 +156,10 @@ def test_realtime_paces_the_steps_by_the_wall_clock():
     [second] = scheduler.tick(101.0)                           # still due at 100 + 2 x 0.5
     np.testing.assert_array_equal(second.missing, [1, 2])
     assert scheduler.resends == 0
+    # Its commands after the end of the step are late, not a conflict with what was taken.
+    with pytest.raises(Rejected, match=STALE_STEP) as late:
+        scheduler.commands(1, np.array([1, 2]), velocities(2), np.array([]), 101.1)
+    assert 'after it was integrated' in str(late.value)
 
 
 def test_bad_settings_are_refused():

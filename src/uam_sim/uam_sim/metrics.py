@@ -62,6 +62,15 @@ def nearest_neighbour_m(positions: np.ndarray) -> np.ndarray:
     return distance
 
 
+def warm_up() -> None:
+    """Load the kernels of the per-step metrics (numba's, from its disk cache) now.
+
+    The first call of ``nearest_neighbour_m`` in a process loads them: about 0.4 s, which a
+    real-time simulator must not spend inside its first step.
+    """
+    nearest_neighbour_m(np.array([[0.0, 0.0, 0.0], [1.0, 2.0, 3.0], [50.0, 0.0, 0.0]]))
+
+
 def closest_pair_m(positions: np.ndarray) -> float:
     """The smallest distance between two of the points (N, 3) [m]; inf below two points."""
     return float(nearest_neighbour_m(positions).min()) if len(positions) >= 2 else float('inf')

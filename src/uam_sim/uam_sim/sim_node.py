@@ -64,6 +64,7 @@ from uam_common.rejections import RejectionReporter
 from uam_common.shutdown import report_if_stuck
 from uam_interfaces.msg import Participant
 from uam_interfaces.srv import SetRegionClosed
+from uam_sim import metrics
 from uam_sim.metrics import closest_pair_m
 from uam_sim.scenario import load_scenario
 from uam_sim.simulation import ACTIVE, ARRIVED, SCHEDULED, Simulation
@@ -152,6 +153,7 @@ class SimNode(Node):
         self.sim = Simulation(scenario, seed=None if self.p['seed'] < 0 else self.p['seed'],
                               strategy=self.p['strategy'] or None)
         self.scenario = self.sim.scenario
+        metrics.warm_up()        # before the start: real time has no 0.4 s in its first step
         self.scheduler = StepScheduler(
             self.p['mode'], command_deadline_s=float(self.p['command_deadline_s']),
             resend_period_s=float(self.p['resend_period_s']),

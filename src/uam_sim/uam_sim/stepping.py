@@ -295,7 +295,11 @@ class StepScheduler:
         if (rows < 0).any():
             raise Rejected(UNKNOWN_ID, f'commands for aircraft {ids[rows < 0][:5].tolist()} not '
                                        f'active in step {step}')
-        if not (have[rows].all() and np.array_equal(taken[rows], velocities)):
+        if not have[rows].all():
+            # Real time (or a lock-step deadline): the step was integrated without them.
+            raise Rejected(STALE_STEP, f'commands for step {step} came after it was integrated '
+                                       f'without them (aircraft {ids[~have[rows]][:5].tolist()})')
+        if not np.array_equal(taken[rows], velocities):
             raise Rejected(CONFLICT, f'commands for step {step} (integrated) differ from those '
                                      'taken')
         self.duplicates += 1
