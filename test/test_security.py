@@ -15,7 +15,7 @@ import xml.etree.ElementTree as ET
 import numpy as np
 import pytest
 
-from uam_tools import security
+from uam_tools import dds_profile, security
 from uam_tools.executables import executable_path
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -132,7 +132,9 @@ def test_each_process_gets_a_tls_only_profile_and_dials_the_earlier_ones(tmp_pat
                     reason='needs xmllint and the Fast DDS profile schema')
 def test_template_and_generated_profiles_are_valid_against_the_fastdds_schema(tmp_path):
     secure = security.prepare_secure_run(tmp_path, ['a', 'b'], backend=TLS_BACKEND)
-    files = [security.find_config(security.PROFILE_TEMPLATE)] + [
+    files = [security.find_config(security.PROFILE_TEMPLATE),
+             security.find_config(dds_profile.TEMPLATE),
+             dds_profile.write_profile(tmp_path / 'shm.xml', 10_000)] + [
         p.profile for p in secure.participants.values()]
     done = subprocess.run(['xmllint', '--noout', '--schema', str(fastdds_xsd()),
                            *map(str, files)], capture_output=True, text=True, timeout=60)

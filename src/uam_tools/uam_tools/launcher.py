@@ -18,6 +18,7 @@ exclusively (a suffix ``-2``, ``-3``, ... when two runs start in the same second
 import argparse
 import datetime
 import json
+import math
 import os
 import pathlib
 import shlex
@@ -27,6 +28,7 @@ import time
 
 import yaml
 
+from uam_tools import dds_profile
 from uam_tools.domains import DomainReservation, NoFreeDomain
 from uam_tools.executables import executable_path, ExecutableNotFound
 from uam_tools.processes import describe_exit, ProcessGroup, ProcessSpec
@@ -358,6 +360,9 @@ def _run(args, scenario, scenario_file, estimate, policies, prefixes, external, 
     if domain_source == 'reserved' and not os.environ.get('ROS_AUTOMATIC_DISCOVERY_RANGE'):
         # A domain found free on this machine says nothing about the rest of the subnet.
         env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    # Shared memory sized for the run's messages (config/dds/shm_participant.xml says why); a
+    # secure run replaces it with its TLS profile, a user's own profile file is kept.
+    env.update(dds_profile.environment(run_dir, math.ceil(estimate.flights), os.environ))
 
     def spec(name, argv, **kwargs):
         argv = prefixes.get(name, []) + argv
