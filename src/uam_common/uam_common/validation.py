@@ -601,11 +601,13 @@ class TrafficSequence:
             if step == self.step + 1 and not self.partial:
                 arrived = (traffic.arrived_ids if traffic.arrived_ids is not None
                            else np.zeros(0, dtype=np.int64))
-                missing = np.setdiff1d(np.setdiff1d(self.ids, traffic.ids), arrived)
+                # Every id list here is unique (check_traffic): no sorting to find it out.
+                missing = np.setdiff1d(np.setdiff1d(self.ids, traffic.ids, assume_unique=True),
+                                       arrived, assume_unique=True)
                 if len(missing):
                     raise Rejected(MISSING_IDS, f'step {step} leaves out aircraft '
                                                 f'{missing[:5].tolist()} that did not arrive')
-                phantom = np.setdiff1d(arrived, self.ids)
+                phantom = np.setdiff1d(arrived, self.ids, assume_unique=True)
                 if len(phantom):
                     raise Rejected(UNKNOWN_ID, f'step {step} reports arrivals of aircraft '
                                                f'{phantom[:5].tolist()} that were not active')

@@ -359,6 +359,8 @@ class GuidanceManager:
         self._owned: set = set()       # cells the schedule closed (and may reopen)
         self._seen = _IdFlags()        # ids included in a plan (planned or failed)
         self._known = _IdFlags()       # ids with a flight plan (the keys of _destinations)
+        # ids by their destination's layer (the tube commitments ask every step)
+        self._destination_layer = [_IdFlags() for _ in range(airspace.n_layers)]
         self._pass_by = _PassByTable()
         self._job: _Job | None = None
         self._worker: Future | None = None     # the worker thread's whole run (asynchronous)
@@ -386,6 +388,10 @@ class GuidanceManager:
             self._destinations[fid] = d[k].copy()
             self._origins[fid] = o[k].copy()
         self._known.add(ids)
+        layers = self.airspace.layer_of(d[:, 2])
+        for layer, flags in enumerate(self._destination_layer):
+            flags.discard(ids)
+            flags.add(ids[layers == layer])
         if ids.size:
             self._new_flights = True
 
@@ -398,6 +404,8 @@ class GuidanceManager:
             self.paths.pop(fid, None)
         self._seen.discard(ids)
         self._known.discard(ids)
+        for flags in self._destination_layer:
+            flags.discard(ids)
         self._pass_by.clear(ids)
 
     def destination_of(self, aircraft_id: int) -> np.ndarray | None:
@@ -632,9 +640,10 @@ class GuidanceManager:
         rows = np.flatnonzero(known & self._pass_by.tracked(ids))
         if rows.size == 0:
             return out
-        dest = np.array([self._destinations[i] for i in ids[rows].tolist()]).reshape(-1, 3)
         here = self.airspace.layer_of(pos[rows, 2])
-        there = self.airspace.layer_of(dest[:, 2])
+        there = np.full(rows.size, -1, dtype=np.int64)
+        for layer, flags in enumerate(self._destination_layer):
+            there[flags.contains(ids[rows])] = layer
         out[rows] = (here < 0) | (here != there)
         return out
 

@@ -557,6 +557,9 @@ class SimNode(Node):
         self.traffic = None
         self.after_step(traffic)
         self.begin()
+        # The markers after the next traffic: in lock-step the hosts compute meanwhile (at
+        # 10 000 aircraft they took about 50 ms of each step's critical path before it).
+        self.publish_markers(traffic)
 
     # -- outputs ---------------------------------------------------------------------------------
     def publish_plans(self):
@@ -579,13 +582,6 @@ class SimNode(Node):
         dt = self.sim.dt_s
         if self._due(self.p['metrics_period_s']):
             self.metrics_pub.publish(self.metrics_msg(traffic))
-        if self.p['markers_period_s'] > 0 and self._due(self.p['markers_period_s']) and \
-                len(traffic.ids):
-            closed = self.closed_regions.tobytes()
-            with_regions = closed != self._regions_closed_sent or \
-                self._due(max(self.p['region_markers_period_s'], self.p['markers_period_s']))
-            self._regions_closed_sent = closed
-            self.markers_pub.publish(self.markers_msg(traffic, with_regions))
         now = time.monotonic()
         if now - self.last_progress >= self.p['progress_period_s']:
             self.last_progress = now
@@ -595,6 +591,18 @@ class SimNode(Node):
                 f'{len(traffic.ids)} active, {self.sim.n_arrived} arrived, '
                 f'{self.sim.step_index / max(elapsed, 1e-9):.1f} steps/s, '
                 f'{self.sim.command_misses} deadline misses')
+
+    def publish_markers(self, traffic):
+        """The markers of an integrated step, when due (the step index is already the next
+        step's: the one after ``traffic``).
+        """
+        if self.p['markers_period_s'] > 0 and self._due(self.p['markers_period_s']) and \
+                len(traffic.ids):
+            closed = self.closed_regions.tobytes()
+            with_regions = closed != self._regions_closed_sent or \
+                self._due(max(self.p['region_markers_period_s'], self.p['markers_period_s']))
+            self._regions_closed_sent = closed
+            self.markers_pub.publish(self.markers_msg(traffic, with_regions))
 
     def _due(self, period_s):
         return is_due(self.sim.step_index, period_s, self.sim.dt_s)
