@@ -73,6 +73,7 @@ from uam_sim.stepping import (
     ClosureSchedule,
     Integrate,
     is_due,
+    LOCKSTEP,
     MODES,
     Readiness,
     Resend,
@@ -166,7 +167,11 @@ class SimNode(Node):
             self.sim.airspace, self.scenario.aircraft.orca.max_speed_mps, dt_s=self.sim.dt_s)
         self.reporter = RejectionReporter(self)
         self.others_rejected = validation.ReportedRejections()   # from /diagnostics
-        self._region_points = None      # the regions' outlines for /uam/markers (static)
+        # The regions' outlines for /uam/markers (static), built before the start: at city
+        # scale building them took a real-time first step's time.
+        airspace = self.sim.airspace
+        self._region_points = outline_points(
+            airspace.hexagon_vertices(r) for r in range(airspace.n_regions))
         self._regions_closed_sent = None   # closed regions of the outlines last sent
         self.unverified = {}            # node -> (announcement, wall time first seen)
 
@@ -556,10 +561,16 @@ class SimNode(Node):
                                               excluded_count=action.excluded_count)
         self.traffic = None
         self.after_step(traffic)
+        # Lock-step: the markers after the next traffic, so that the hosts compute meanwhile
+        # (at 10 000 aircraft they were about 50 ms of each step's critical path). Real time:
+        # before it, so that the simulator is free to take the commands as they come (the
+        # step's end is fixed; a busy simulator only delays them).
+        lockstep = self.scheduler.mode == LOCKSTEP
+        if not lockstep:
+            self.publish_markers(traffic)
         self.begin()
-        # The markers after the next traffic: in lock-step the hosts compute meanwhile (at
-        # 10 000 aircraft they took about 50 ms of each step's critical path before it).
-        self.publish_markers(traffic)
+        if lockstep:
+            self.publish_markers(traffic)
 
     # -- outputs ---------------------------------------------------------------------------------
     def publish_plans(self):
@@ -634,9 +645,6 @@ class SimNode(Node):
                                    2 * self.p['markers_period_s'])]
         if with_regions:
             airspace = self.sim.airspace
-            if self._region_points is None:
-                self._region_points = outline_points(
-                    airspace.hexagon_vertices(r) for r in range(airspace.n_regions))
             valid = traffic.region_ids[traffic.region_ids >= 0]
             accumulation = np.bincount(valid, minlength=airspace.n_regions)
             loads = accumulation / (2.0 * np.maximum(airspace.critical_accumulation, 1e-9))
