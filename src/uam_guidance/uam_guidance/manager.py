@@ -485,18 +485,18 @@ class GuidanceManager:
                 self._prefetch(guesses)
             return finished
         self._worker = Future()
+        planned: Future | None = None
         if job is not None:
             self._job = job
-            job.future = Future()
+            job.future = planned = Future()
 
         def work(worker: Future = self._worker) -> None:
             try:
-                if job is not None:
+                if job is not None and planned is not None:
                     try:
-                        assert job.future is not None
-                        job.future.set_result(self._run(job))
+                        planned.set_result(self._run(job))
                     except BaseException as error:      # handed to the main thread by _finish
-                        job.future.set_exception(error)
+                        planned.set_exception(error)
                 if guesses is not None:
                     self._prefetch(guesses)
                 worker.set_result(None)
