@@ -470,10 +470,8 @@ class CandidateCache:
             (P,) int64 rows into ``self.store`` (valid until the next ``lookup``).
         """
         graph = self.graph
-        n_nodes = graph.node_position.shape[0]
-        keys = (np.asarray(origin_nodes, dtype=np.int64) * n_nodes
-                + np.asarray(destination_nodes, dtype=np.int64))
-        unique, inverse = np.unique(keys, return_inverse=True)
+        unique, inverse = np.unique(self._keys(graph, origin_nodes, destination_nodes),
+                                    return_inverse=True)
         index = self.store.index
         rows = np.array([index.get(k, -1) for k in unique.tolist()], dtype=np.int64)
         missing = np.flatnonzero(rows < 0)
@@ -481,14 +479,10 @@ class CandidateCache:
         self.misses += int(missing.size)
         self._lookups += 1
         if missing.size:
-            new_keys = unique[missing]
-            if self.store.n_pairs + missing.size > self.max_pairs:
-                self._prune(unique[rows >= 0])
-                rows[rows >= 0] = np.arange(int(np.count_nonzero(rows >= 0)))
-            first = self.store.n_pairs
-            self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
-                                                      new_keys % n_nodes))
-            rows[missing] = first + np.arange(missing.size)
+            held = rows >= 0
+            if self._add(graph, unique[missing], unique[held]):
+                rows[held] = np.arange(int(np.count_nonzero(held)))
+            rows[missing] = self.store.n_pairs - missing.size + np.arange(missing.size)
         return rows[inverse.reshape(-1)]
 
     def prefetch(self, origin_nodes: np.ndarray, destination_nodes: np.ndarray,
@@ -506,9 +500,7 @@ class CandidateCache:
             How many pairs were computed (the others were held already).
         """
         graph = self.graph
-        n_nodes = graph.node_position.shape[0]
-        keys = np.unique(np.asarray(origin_nodes, dtype=np.int64) * n_nodes
-                         + np.asarray(destination_nodes, dtype=np.int64))
+        keys = np.unique(self._keys(graph, origin_nodes, destination_nodes))
         if release_earlier:
             self._pinned = set()
         key_list = keys.tolist()
@@ -516,12 +508,31 @@ class CandidateCache:
         index = self.store.index
         new_keys = keys[np.array([k not in index for k in key_list], dtype=bool)]
         if new_keys.size:
-            if self.store.n_pairs + new_keys.size > self.max_pairs:
-                self._prune(np.zeros(0, dtype=np.int64))
-            self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
-                                                      new_keys % n_nodes))
+            self._add(graph, new_keys, np.zeros(0, dtype=np.int64))
         self.prefetched += int(new_keys.size)
         return int(new_keys.size)
+
+    @staticmethod
+    def _keys(graph: RoutingGraph, origin_nodes: np.ndarray, destination_nodes: np.ndarray
+              ) -> np.ndarray:
+        """Pair keys (origin node x node count + destination node)."""
+        return (np.asarray(origin_nodes, dtype=np.int64) * graph.node_position.shape[0]
+                + np.asarray(destination_nodes, dtype=np.int64))
+
+    def _add(self, graph: RoutingGraph, new_keys: np.ndarray, asked_keys: np.ndarray) -> bool:
+        """Compute the pairs ``new_keys`` and append them (rows n_pairs - len .. n_pairs - 1),
+        pruning first (to ``asked_keys`` and the pinned pairs) if they would not fit.
+
+        Returns:
+            Whether the store was pruned (the asked pairs' rows are then 0, 1, ...).
+        """
+        pruned = self.store.n_pairs + new_keys.size > self.max_pairs
+        if pruned:
+            self._prune(asked_keys)
+        n_nodes = graph.node_position.shape[0]
+        self.store.append(new_keys, self._compute(graph, new_keys // n_nodes,
+                                                  new_keys % n_nodes))
+        return pruned
 
     def _prune(self, asked_keys: np.ndarray) -> None:
         """Keep only ``asked_keys`` (held, sorted; they come first, in that order) and the
