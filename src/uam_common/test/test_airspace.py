@@ -73,6 +73,23 @@ def test_region_of_centres_and_interior(air):
         np.testing.assert_array_equal(air.region_of(pts), rid)
 
 
+def test_points_within_deep_inside_m_of_a_centre_are_in_that_region(two):
+    """The disc that demand sampling accepts without a lookup: every point in it, its rim
+    included, is its region's and contains_point agrees.
+    """
+    rng = np.random.default_rng(3)
+    regions = rng.integers(two.n_regions, size=4000)
+    radius = two.deep_inside_m * np.sqrt(rng.random(4000))
+    radius[:500] = two.deep_inside_m                       # on the rim
+    angle = 2 * np.pi * rng.random(4000)
+    points = two.centres[regions].copy()
+    points[:, 0] += radius * np.cos(angle)
+    points[:, 1] += radius * np.sin(angle)
+    assert np.array_equal(two.region_of(points), regions)
+    assert all(two.contains_point(*p) for p in points.tolist())
+    assert two.deep_inside_m == pytest.approx(two.apothem_m - 1e-3)
+
+
 def test_region_of_edges_and_vertices_go_to_lowest_id(air):
     for a in range(19):
         verts = air.hexagon_vertices(a)

@@ -263,6 +263,9 @@ class Airspace:
         regions_per_layer: regions in one layer.
         region_radius_m: hexagon circumradius R [m].
         apothem_m: centre-to-edge distance sqrt(3)/2 R [m].
+        deep_inside_m: apothem_m less 1 mm [m]: a point closer than this to a centre along all
+            three edge normals (any point within this distance of it) is in that region and no
+            other is within BOUNDARY_TOL_M of being nearer, so it needs no tie rule.
         neighbour_distance_m: distance of adjacent centres sqrt(3) R [m].
         region_area_m2: hexagon area [m^2].
         centres: (R, 3) region centroids [m]; region id = row index.
@@ -287,6 +290,7 @@ class Airspace:
         self.config = config
         self.region_radius_m = float(config.region_radius_m)
         self.apothem_m = 0.5 * SQRT3 * self.region_radius_m
+        self.deep_inside_m = self.apothem_m - 1e-3
         self.neighbour_distance_m = SQRT3 * self.region_radius_m
         self.region_area_m2 = hexagon_area_m2(self.region_radius_m)
         self.n_layers = len(config.layers)
@@ -329,14 +333,13 @@ class Airspace:
                                    dtype=np.int64).reshape(-1, 2)
 
         self.graph = nx.Graph()
-        for rid in range(self.n_regions):
-            self.graph.add_node(rid, layer=int(self.region_layer[rid]),
-                                centre=tuple(self.centres[rid]))
-        for rid in range(self.n_regions):
-            for s in range(6):
-                nb = int(self.neighbour_table[rid, s])
-                if nb > rid:
-                    self.graph.add_edge(rid, nb, weight=d, tube=False)
+        self.graph.add_nodes_from(
+            (rid, {'layer': layer, 'centre': tuple(centre)})
+            for rid, (layer, centre) in enumerate(zip(self.region_layer.tolist(), self.centres)))
+        # Each adjacency once (lower id first), in the order of the rows and directions.
+        rows, sides = np.nonzero(self.neighbour_table > np.arange(self.n_regions)[:, None])
+        self.graph.add_edges_from(zip(rows.tolist(), self.neighbour_table[rows, sides].tolist()),
+                                  weight=d, tube=False)
         for a, b in self.tube_pairs:
             w = float(np.linalg.norm(self.centres[a] - self.centres[b]))
             self.graph.add_edge(int(a), int(b), weight=w, tube=True)
@@ -632,7 +635,7 @@ class Airspace:
         deep = ((np.maximum(np.abs(q), np.maximum(np.abs(r), np.abs(q + r))) <= self.config.rings)
                 & (np.maximum(np.abs(ex), np.maximum(np.abs(half * ex + root * ey),
                                                      np.abs(root * ey - half * ex)))
-                   <= self.apothem_m - 1e-3))
+                   <= self.deep_inside_m))
         margin = self._axial_margin
         fast = np.flatnonzero(deep)
         out[ok[fast]] = (self._axial_index[q[fast].astype(np.int64) + margin,
@@ -689,7 +692,7 @@ class Airspace:
             # Well inside its own hexagon (1 mm from every edge): no other centre is within
             # the tolerance of the nearest one, so region_of finds this hexagon and keeps it.
             ex, ey = x_m - d * (q + 0.5 * r), y_m - 0.5 * SQRT3 * d * r
-            inner = self.apothem_m - 1e-3
+            inner = self.deep_inside_m
             (ax, ay), (bx, by), (cx, cy) = self._edge_normals_list
             if abs(ex * ax + ey * ay) <= inner and abs(ex * bx + ey * by) <= inner \
                     and abs(ex * cx + ey * cy) <= inner:

@@ -1,12 +1,13 @@
 """Demand: reproducible schedules, Poisson counts, spawn separation, places inside."""
 
 import copy
+import dataclasses
 
 import numpy as np
 import pytest
 
 from uam_common.airspace import Airspace
-from uam_sim.demand import cumulative_rate, generate_flights, poisson_departures
+from uam_sim.demand import _EndpointSampler, cumulative_rate, generate_flights, poisson_departures
 from uam_sim.scenario import scenario_from_dict
 
 BASE = {
@@ -61,6 +62,35 @@ def test_schedule_shape_order_and_places():
     uniform = flights.stream == 2
     trips = np.linalg.norm(flights.destinations[uniform] - flights.origins[uniform], axis=1)
     assert np.all(trips >= 800.0)
+
+
+@pytest.mark.parametrize('spread_m', [216.0, 400.0])
+def test_sampled_places_are_those_contains_point_accepts(spread_m, monkeypatch):
+    """Spread within a hexagon's inscribed disc: the points are accepted without a lookup;
+    wider: the lookup rejects the tries that leave the airspace. Either way every point drawn
+    is one the airspace contains.
+    """
+    s = scenario()
+    airspace = Airspace(s.airspace)
+    endpoint = dataclasses.replace(s.demand.inflow[2].origin, spread_m=spread_m)
+    lookups = []
+    real = airspace.contains_point
+
+    def counted(x, y, z):
+        lookups.append(real(x, y, z))
+        return lookups[-1]
+
+    monkeypatch.setattr(airspace, 'contains_point', counted)
+    sampler = _EndpointSampler(endpoint, airspace, s.dim)
+    rng = np.random.default_rng(5)
+    points = np.array([sampler.sample(rng) for _ in range(2000)])
+    monkeypatch.undo()
+    assert airspace.is_inside(points).all()
+    assert np.all((points[:, 2] >= 450) & (points[:, 2] <= 550))
+    if spread_m <= airspace.deep_inside_m:
+        assert lookups == []
+    else:
+        assert lookups.count(False) > 0 and lookups.count(True) > 0
 
 
 def test_simultaneous_departures_are_spread_apart():

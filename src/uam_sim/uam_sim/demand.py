@@ -32,7 +32,7 @@ import math
 
 import numpy as np
 
-from uam_common.airspace import Airspace
+from uam_common.airspace import Airspace, BOUNDARY_TOL_M
 from uam_sim.scenario import Endpoint, expected_departures, Scenario
 
 _TRIES = 100
@@ -89,48 +89,61 @@ class _EndpointSampler:
     """Draws points of one endpoint (module docstring), one at a time.
 
     The random numbers are drawn one by one, in the same order as ever (region index, radius,
-    angle, altitude, per try), so that a seed gives the same schedule whatever the fleet size;
-    the per-point work is scalar (``Airspace.contains_point``) so that 10 000 flights take a
-    fraction of a second.
+    angle, altitude, per try), so that a seed gives the same schedule whatever the fleet size.
+    The rest is scalar float arithmetic on per-region lists, the same operations as numpy's on
+    one point, so that 10 000 flights take a fraction of a second: a point whose offset from
+    its region's centre is within ``Airspace.deep_inside_m`` and whose altitude is in the
+    layer's band is in the airspace without asking ``Airspace.contains_point``.
     """
 
     def __init__(self, endpoint: Endpoint, airspace: Airspace, dim: int):
-        self.endpoint = endpoint
         self.airspace = airspace
         self.fixed = endpoint.point_m is not None
         if self.fixed:
-            self.base = np.asarray(endpoint.point_m, dtype=float)
-            self.fixed_band = airspace.band_of(self.base.reshape(1, 3))[0]
+            base = np.asarray(endpoint.point_m, dtype=float)
+            self.base = tuple(float(v) for v in base)
+            self.fixed_band = tuple(float(v) for v in airspace.band_of(base.reshape(1, 3))[0])
         else:
-            self.regions = endpoint.regions
-            self.n_regions = len(endpoint.regions)
-        self.spread_m = endpoint.spread_m
-        self.z_m = endpoint.z_m
+            regions = np.asarray(endpoint.regions, dtype=np.int64)
+            self.n_regions = len(regions)
+            self.centres = [tuple(row) for row in airspace.centres[regions].astype(float).tolist()]
+            layers = airspace.region_layer[regions]
+            self.bands = list(zip(airspace.layer_z_min_m[layers].tolist(),
+                                  airspace.layer_z_max_m[layers].tolist()))
+        self.spread_m = float(endpoint.spread_m)
+        self.z_m = None if endpoint.z_m is None else float(endpoint.z_m)
         self.draw_z = dim == 3 and not self.fixed
+        # Around a region's own centre only; a fixed point may lie anywhere.
+        self.deep_inside_m = -1.0 if self.fixed else airspace.deep_inside_m
 
-    def sample(self, rng: np.random.Generator) -> np.ndarray:
-        airspace = self.airspace
-        base: np.ndarray = self.base if self.fixed else np.zeros(3)   # drawn in every try
+    def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
+        """One point (x, y, z) [m] in the airspace; after _TRIES misses the last base point."""
+        contains_point = self.airspace.contains_point
+        tol = BOUNDARY_TOL_M
+        deep_inside_m = self.deep_inside_m
+        spread_m, z_m, draw_z = self.spread_m, self.z_m, self.draw_z
+        base = self.base if self.fixed else (0.0, 0.0, 0.0)   # drawn in every try
+        band = self.fixed_band if self.fixed else (0.0, 0.0)
         for _ in range(_TRIES):
-            if self.fixed:
-                band = self.fixed_band
-            else:
-                region = self.regions[int(rng.integers(self.n_regions))]
-                base = airspace.centres[region].astype(float)
-                layer = int(airspace.region_layer[region])
-                band = (airspace.layer_z_min_m[layer], airspace.layer_z_max_m[layer])
-            point = base.copy()
-            if self.spread_m > 0:
-                radius = self.spread_m * np.sqrt(rng.random())
-                angle = 2.0 * np.pi * rng.random()
-                point[0] += radius * np.cos(angle)
-                point[1] += radius * np.sin(angle)
-            if self.z_m is not None:
-                point[2] = self.z_m
-            elif self.draw_z and band[1] > band[0]:
-                point[2] = rng.uniform(band[0], band[1])
-            if airspace.contains_point(float(point[0]), float(point[1]), float(point[2])):
-                return point
+            if not self.fixed:
+                region = int(rng.integers(self.n_regions))
+                base = self.centres[region]
+                band = self.bands[region]
+            x, y, z = base
+            radius = 0.0
+            if spread_m > 0:
+                radius = spread_m * math.sqrt(rng.random())
+                angle = 2.0 * math.pi * rng.random()
+                x += radius * math.cos(angle)
+                y += radius * math.sin(angle)
+            if z_m is not None:
+                z = z_m
+            elif draw_z and band[1] > band[0]:
+                z = rng.uniform(band[0], band[1])
+            if radius <= deep_inside_m and band[0] - tol <= z <= band[1] + tol:
+                return x, y, z
+            if contains_point(x, y, z):
+                return x, y, z
         return base
 
 
@@ -148,21 +161,21 @@ class _RecentOrigins:
     def _key(self, x: float, y: float) -> tuple[int, int]:
         return (math.floor(x / self.cell_m), math.floor(y / self.cell_m))
 
-    def add(self, row: int, point: Sequence[float] | np.ndarray) -> None:
-        x, y, z = (float(v) for v in point)
+    def add(self, row: int, point: tuple[float, float, float]) -> None:
+        x, y, z = point
         self.cells.setdefault(self._key(x, y), []).append((row, x, y, z))
 
-    def remove(self, row: int, point: Sequence[float] | np.ndarray) -> None:
-        key = self._key(float(point[0]), float(point[1]))
+    def remove(self, row: int, point: tuple[float, float, float]) -> None:
+        key = self._key(point[0], point[1])
         bucket = [entry for entry in self.cells[key] if entry[0] != row]
         if bucket:
             self.cells[key] = bucket
         else:
             del self.cells[key]
 
-    def clear_of(self, point: Sequence[float] | np.ndarray) -> bool:
+    def clear_of(self, point: tuple[float, float, float]) -> bool:
         """No hashed origin lies closer than the separation (3D distance) [m]."""
-        x, y, z = (float(v) for v in point)
+        x, y, z = point
         kx, ky = self._key(x, y)
         separation = self.separation_m
         cells = self.cells
@@ -177,7 +190,8 @@ class _RecentOrigins:
 
 
 def _draw_trip(samplers: Sequence, rng: np.random.Generator, recent: '_RecentOrigins',
-               separate: bool, min_trip_m: float) -> tuple[np.ndarray, np.ndarray]:
+               separate: bool, min_trip_m: float
+               ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
     """One flight's (origin, destination) [m]: the origin resampled (up to _TRIES times)
     while closer than the separation to a recent origin (``separate``), the destination while
     closer than min_trip_m to the origin.
@@ -187,9 +201,13 @@ def _draw_trip(samplers: Sequence, rng: np.random.Generator, recent: '_RecentOri
         origin = origin_sampler.sample(rng)
         if not separate or recent.clear_of(origin):
             break
+    min_trip_m = max(min_trip_m, 1e-6)
+    ox, oy, oz = origin
     for _ in range(_TRIES):
         destination = destination_sampler.sample(rng)
-        if np.linalg.norm(destination - origin) >= max(min_trip_m, 1e-6):
+        ex, ey, ez = destination[0] - ox, destination[1] - oy, destination[2] - oz
+        # the arithmetic of np.linalg.norm(destination - origin)
+        if math.sqrt((ex * ex + ey * ey) + ez * ez) >= min_trip_m:
             break
     return origin, destination
 
@@ -229,9 +247,8 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     rows.sort(key=lambda row: (row[0], row[1], row[2]))
 
     n = len(rows)
-    origins = np.zeros((n, 3))
-    destinations = np.zeros((n, 3))
     departures = np.array([row[0] for row in rows], dtype=float)
+    departure_list = departures.tolist()
     streams = np.array([row[1] if row[3] is None else -1 for row in rows], dtype=np.int64)
     rng = np.random.default_rng(place_seed)
     separation = demand.min_spawn_separation_m
@@ -239,24 +256,27 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     samplers = [(_EndpointSampler(stream.origin, airspace, scenario.dim),
                  _EndpointSampler(stream.destination, airspace, scenario.dim))
                 for stream in demand.inflow]
+    origin_list: list[tuple[float, float, float]] = []
+    destination_list: list[tuple[float, float, float]] = []
     # Rows first..i-1 departing at or after t_i - window are the "recent" origins of row i.
     recent = _RecentOrigins(separation)
     first = 0
     for i, (t, index, _, flight) in enumerate(rows):
-        while first < i and departures[first] < t - window_s:
-            recent.remove(first, origins[first])
+        while first < i and departure_list[first] < t - window_s:
+            recent.remove(first, origin_list[first])
             first += 1
         if flight is not None:
-            origins[i] = flight.origin_m
-            destinations[i] = flight.destination_m
-            recent.add(i, origins[i])
-            continue
-        origin, destination = _draw_trip(samplers[index], rng, recent,
-                                         separation > 0 and first < i,
-                                         demand.inflow[index].min_trip_m)
-        origins[i] = origin
-        destinations[i] = destination
+            origin = tuple(float(v) for v in flight.origin_m)
+            destination = tuple(float(v) for v in flight.destination_m)
+        else:
+            origin, destination = _draw_trip(samplers[index], rng, recent,
+                                             separation > 0 and first < i,
+                                             demand.inflow[index].min_trip_m)
+        origin_list.append(origin)
+        destination_list.append(destination)
         recent.add(i, origin)
+    origins = np.array(origin_list, dtype=float).reshape(n, 3)
+    destinations = np.array(destination_list, dtype=float).reshape(n, 3)
     return FlightTable(ids=np.arange(n, dtype=np.int64), origins=origins,
                        destinations=destinations, departure_s=departures, stream=streams,
                        stream_names=tuple(s.name for s in demand.inflow))
