@@ -33,7 +33,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from uam_interfaces.msg import FlightPath, FlightPaths, FlightPlans, GuidanceStatus, Traffic
+from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
 
 LATCHED = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                      reliability=ReliabilityPolicy.RELIABLE,
@@ -84,10 +84,14 @@ class DetourGuidance(Node):
         out = FlightPaths(revision=self.revision, method='example-detour')
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'airspace'
-        out.paths = [FlightPath(aircraft_id=i, revision=self.revision,
-                                region_ids=array.array('i', [-1]),
-                                waypoints=array.array('d', w))
-                     for i, w in sorted(self.paths.items())]
+        # FlightPaths is a struct of arrays too: path i has waypoint_counts[i] waypoints, the
+        # paths' waypoints follow each other in `waypoints`, their intermediate waypoints' region
+        # ids in `region_ids` (-1: the detour stands for no region).
+        ids = sorted(self.paths)
+        out.aircraft_ids = array.array('I', ids)
+        out.waypoint_counts = array.array('I', [3] * len(ids))
+        out.waypoints = array.array('d', [v for i in ids for v in self.paths[i]])
+        out.region_ids = array.array('i', [-1] * len(ids))
         self.publisher.publish(out)
         self.get_logger().info(f'revision {self.revision}: {len(new)} new paths, '
                                f'{len(self.paths)} in all')

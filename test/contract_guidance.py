@@ -22,7 +22,7 @@ from rclpy.qos import (
     ReliabilityPolicy,
 )
 
-from uam_interfaces.msg import FlightPath, FlightPaths, FlightPlans, GuidanceStatus, Traffic
+from uam_interfaces.msg import FlightPaths, FlightPlans, GuidanceStatus, Traffic
 
 RELIABLE = {'reliability': ReliabilityPolicy.RELIABLE, 'history': HistoryPolicy.KEEP_LAST}
 LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, **RELIABLE)
@@ -55,10 +55,12 @@ class ContractGuidance(Node):
         self.revision += 1
         out = FlightPaths(revision=self.revision, method='contract-test')
         out.header.stamp, out.header.frame_id = msg.header.stamp, 'airspace'
-        out.paths = [FlightPath(aircraft_id=i, revision=self.revision,
-                                region_ids=array.array('i', [-1]),
-                                waypoints=array.array('d', w))
-                     for i, w in sorted(self.paths.items())]
+        # struct of arrays: every path has 3 waypoints here, one of them standing for no region
+        ids = sorted(self.paths)
+        out.aircraft_ids = array.array('I', ids)
+        out.waypoint_counts = array.array('I', [3] * len(ids))
+        out.waypoints = array.array('d', [v for i in ids for v in self.paths[i]])
+        out.region_ids = array.array('i', [-1] * len(ids))
         self.paths_pub.publish(out)
 
     def on_traffic(self, msg):

@@ -132,10 +132,11 @@ def plans_far_away(rng, ctx):
                                [[1e7, 0.0, 500.0]], [0.0])
 
 
-def _paths(waypoints, region_ids=()):
+def _paths(waypoints, region_ids=(), count=None):
     msg = paths_to_msg(0.0, 1, 0, 'injected', {0: ([[0.0, 0.0, 500.0], [1.0, 0.0, 500.0]], [])})
-    msg.paths[0].waypoints = array.array('d', waypoints)
-    msg.paths[0].region_ids = array.array('i', region_ids)
+    msg.waypoint_counts = array.array('I', [len(waypoints) // 3 if count is None else count])
+    msg.waypoints = array.array('d', waypoints)
+    msg.region_ids = array.array('i', region_ids)
     return msg
 
 
@@ -148,7 +149,7 @@ def paths_non_finite(rng, ctx):
 
 
 def paths_length(rng, ctx):
-    return _paths([0.0] * rng.choice([4, 5, 7, 8]))
+    return _paths([0.0] * rng.choice([4, 5, 7, 8]), count=2)
 
 
 def status_far_future(rng, ctx):

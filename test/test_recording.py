@@ -57,6 +57,23 @@ def deserialize_step(data):
     return int(deserialize_message(data, contract.message_class(contract.TRAFFIC.type_name)).step)
 
 
+def write_paths_of_two_layouts(path, traffic_steps=()):
+    """A recording whose first /uam/paths message has another layout (a Handover's bytes, like
+    the nested FlightPath[] of FlightPaths before it became flat arrays) and whose second is
+    today's (aircraft 7, method 'fast', log time 20); then traffic of the steps given.
+    """
+    from uam_common.conversions import handover_to_msg, paths_to_msg
+    agents = {a: ([[0.0, 0.0, 500.0], [9.0, 0.0, 500.0]] * 5, 1) for a in range(40)}
+    with Ros2McapWriter(path) as writer:
+        writer.add_topic('/uam/paths', contract.PATHS.type_name, contract.PATHS.qos)
+        writer.add_topic('/uam/traffic', contract.TRAFFIC.type_name, contract.TRAFFIC.qos)
+        writer.write('/uam/paths', serialize_message(handover_to_msg(3, 3.0, 0, 2, agents)), 10)
+        writer.write('/uam/paths', serialize_message(paths_to_msg(
+            4.0, 2, 4, 'fast', {7: ([[0.0, 0.0, 500.0], [1.0, 0.0, 500.0]], [])})), 20)
+        for step in traffic_steps:
+            writer.write('/uam/traffic', serialize_message(expected_traffic(step, 2)), 30 + step)
+
+
 # ---------------------------------------------------------------- layout, without processes
 
 def test_traffic_definition_has_every_nested_type_once():
@@ -140,6 +157,21 @@ def test_read_messages_is_in_log_time_order_and_filters_topics(tmp_path):
         ('/uam/traffic', 10, 0), ('/uam/traffic', 11, 1), ('/uam/traffic', 12, 2)]
     times = [t for _, _, t, _ in recording.read_messages(path)]
     assert times == sorted(times) and len(times) == 6
+
+
+def test_a_message_of_another_layout_is_named_or_skipped_never_misread(tmp_path):
+    """A /uam/paths message recorded with another definition of FlightPaths (here the bytes of
+    a Handover, whose nested FlightPath[] the old layout had): read_decoded names it, or skips
+    it through on_undecodable and goes on to the messages after it.
+    """
+    path = tmp_path / 'layouts.mcap'
+    write_paths_of_two_layouts(path)
+    with pytest.raises(recording.RecordingError, match=r'/uam/paths .*another version'):
+        list(recording.read_decoded(path))
+    skipped = []
+    read = list(recording.read_decoded(path, on_undecodable=lambda *what: skipped.append(what)))
+    assert skipped == [('/uam/paths', contract.PATHS.type_name)]
+    assert [(t, msg.method, list(msg.aircraft_ids)) for _, t, msg in read] == [(20, 'fast', [7])]
 
 
 def test_topic_registered_twice_with_another_type_is_refused(tmp_path):
@@ -417,6 +449,23 @@ def test_replay_republishes_the_recorded_traffic_byte_for_byte(ros_env, tmp_path
                 (line.split()[1:] for line in lines.rest() if line.startswith('step '))]
     assert listener_status == 0, '\n'.join(lines.lines)
     assert received == recorded
+
+
+@pytest.mark.system
+def test_replay_skips_messages_of_another_layout_and_says_so(ros_env, tmp_path):
+    """A recording made with another definition of FlightPaths (here a Handover's bytes, the
+    old nested layout): the replay publishes the rest and skips those, since no subscriber
+    could decode them.
+    """
+    path = tmp_path / 'old.mcap'
+    write_paths_of_two_layouts(path, traffic_steps=(0, 1))
+    done = subprocess.run([executable_path('uam_tools', 'replay'), str(path),
+                           '--wait-subscribers', '0'], env=ros_env, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert 'published 3 of 4 messages' in done.stdout, done.stdout
+    assert 'skipped 1 on /uam/paths' in done.stdout
+    assert done.stderr.count('/uam/paths: a message does not decode') == 1, done.stderr
 
 
 @pytest.mark.system

@@ -130,7 +130,7 @@ def test_guidance_changes_the_trajectories(lockstep_runs):
     assert len(base[0]) != len(guided[0]) or not np.allclose(base[2], guided[2])
     paths = recorded(lockstep_runs['guidance'][0], '/uam/paths')
     assert paths and paths[-1].method == 'fast'
-    assert any(len(p.region_ids) > 0 for msg in paths for p in msg.paths)
+    assert any(len(msg.region_ids) > 0 for msg in paths)
 
 
 def test_recording_is_read_by_rosbags_with_the_published_counts(lockstep_runs):

@@ -23,7 +23,7 @@ from uam_common.conversions import (
     paths_to_msg,
     traffic_to_msg,
 )
-from uam_interfaces.msg import FlightPath, FlightPlan, GuidanceStatus, Participant
+from uam_interfaces.msg import FlightPlan, GuidanceStatus, Participant
 from uam_interfaces.srv import SetRegionCapacity, SetRegionClosed, SubmitFlight
 
 AIRSPACE = Airspace(AirspaceConfig())
@@ -239,28 +239,49 @@ def paths(draw):
     return paths_to_msg(5.0, draw(st.integers(1, 50)), 5, 'fast', paths, {7: 'no route'})
 
 
-def _first_path(msg, **fields):
-    path = msg.paths[0]
-    for name, (values, code) in fields.items():
-        setattr(path, name, array.array(code, values))
+_CODES = {'aircraft_ids': 'I', 'waypoint_counts': 'I', 'waypoints': 'd', 'region_ids': 'i'}
+
+
+def _with(msg, **fields):
+    for name, values in fields.items():
+        setattr(msg, name, array.array(_CODES[name], values))
     return msg
 
 
+def _counts_with_first(msg, count):
+    return _with(msg, waypoint_counts=[count] + list(msg.waypoint_counts)[1:])
+
+
+def _first_again(msg):
+    """The first path appended once more, every length consistent."""
+    first = msg.waypoint_counts[0]
+    return _with(msg, aircraft_ids=list(msg.aircraft_ids) + [msg.aircraft_ids[0]],
+                 waypoint_counts=list(msg.waypoint_counts) + [first],
+                 waypoints=list(msg.waypoints) + list(msg.waypoints)[:3 * first],
+                 region_ids=list(msg.region_ids) + list(msg.region_ids)[:first - 2])
+
+
 PATH_MUTATIONS = {
-    'one waypoint': (lambda m, d: _first_path(m, waypoints=([0.0, 0.0, 500.0], 'd'),
-                                              region_ids=([], 'i')), v.TOO_FEW_WAYPOINTS),
-    'no waypoint': (lambda m, d: _first_path(m, waypoints=([], 'd'), region_ids=([], 'i')),
-                    v.TOO_FEW_WAYPOINTS),
-    'not 3 per point': (lambda m, d: _first_path(m, waypoints=([0.0] * 7, 'd')),
+    'one waypoint': (lambda m, d: _counts_with_first(m, 1), v.TOO_FEW_WAYPOINTS),
+    'no waypoint': (lambda m, d: _counts_with_first(m, 0), v.TOO_FEW_WAYPOINTS),
+    'a count too many': (lambda m, d: _counts_with_first(m, m.waypoint_counts[0] + 1),
+                         v.LENGTH_MISMATCH),
+    'a count missing': (lambda m, d: _with(m, waypoint_counts=list(m.waypoint_counts)[1:]),
                         v.LENGTH_MISMATCH),
-    'nan waypoint': (lambda m, d: _first_path(m, waypoints=(
-        [float('nan')] + list(m.paths[0].waypoints)[1:], 'd')), v.NON_FINITE),
-    'far waypoint': (lambda m, d: _first_path(m, waypoints=(
-        [3e8] + list(m.paths[0].waypoints)[1:], 'd')), v.OUTSIDE_AIRSPACE),
-    'region count': (lambda m, d: _first_path(m, region_ids=(
-        list(m.paths[0].region_ids) + [0], 'i')), v.LENGTH_MISMATCH),
-    'same aircraft twice': (lambda m, d: setattr(m, 'paths', list(m.paths) + [m.paths[0]])
-                            or m, v.DUPLICATE_ID),
+    'not 3 per point': (lambda m, d: _with(m, waypoints=list(m.waypoints) + [0.0]),
+                        v.LENGTH_MISMATCH),
+    'nan waypoint': (lambda m, d: _with(m, waypoints=(
+        [float('nan')] + list(m.waypoints)[1:])), v.NON_FINITE),
+    'far waypoint': (lambda m, d: _with(m, waypoints=(
+        list(m.waypoints)[:-1] + [3e8])), v.OUTSIDE_AIRSPACE),
+    'region count': (lambda m, d: _with(m, region_ids=list(m.region_ids) + [0]),
+                     v.LENGTH_MISMATCH),
+    'unknown region': (lambda m, d: _with(m, aircraft_ids=list(m.aircraft_ids) + [1000],
+                                          waypoint_counts=list(m.waypoint_counts) + [3],
+                                          waypoints=list(m.waypoints) + [0.0, 0.0, 500.0] * 3,
+                                          region_ids=list(m.region_ids) + [AIRSPACE.n_regions]),
+                       v.UNKNOWN_ID),
+    'same aircraft twice': (lambda m, d: _first_again(m), v.DUPLICATE_ID),
     'reasons short': (lambda m, d: setattr(m, 'failure_reasons', []) or m, v.LENGTH_MISMATCH),
     'nan plan time': (lambda m, d: setattr(m, 'plan_ms', float('nan')) or m, v.NON_FINITE),
 }
@@ -269,18 +290,38 @@ PATH_MUTATIONS = {
 @SETTINGS
 @given(paths(), st.sampled_from(sorted(PATH_MUTATIONS)), st.data())
 def test_malformed_paths_are_rejected_with_their_reason(msg, mutation, data):
-    assert len(v.check_paths(msg, LIMITS).paths) == len(msg.paths)
+    checked = v.check_paths(msg, LIMITS).paths
+    assert sorted(checked) == list(msg.aircraft_ids)
+    assert sum(len(w) for w, _r in checked.values()) * 3 == len(msg.waypoints)
     mutate, reason = PATH_MUTATIONS[mutation]
     with pytest.raises(v.Rejected) as caught:
         v.check_paths(mutate(msg, data), LIMITS)
     assert caught.value.reason == reason
 
 
+def test_paths_round_trip_through_the_flat_layout():
+    paths = {9: (np.array([[0.0, 0.0, 500.0], [5.0, 1.0, 500.0]]), np.array([], dtype=int)),
+             2: (np.array([[1.0, 2.0, 500.0], [3.0, 4.0, 500.0], [6.0, 7.0, 500.0],
+                           [8.0, 9.0, 500.0]]), np.array([4, -1])),
+             5: (np.array([[0.0, 1.0, 500.0], [2.0, 3.0, 500.0], [4.0, 5.0, 500.0]]),
+                 np.array([7]))}
+    msg = paths_to_msg(1.0, 3, 2, 'fast', paths)
+    assert list(msg.aircraft_ids) == [2, 5, 9]
+    assert list(msg.waypoint_counts) == [4, 3, 2]
+    back = v.check_paths(msg, LIMITS).paths
+    assert sorted(back) == [2, 5, 9]
+    for aircraft_id, (waypoints, regions) in paths.items():
+        np.testing.assert_array_equal(back[aircraft_id][0], waypoints)
+        np.testing.assert_array_equal(back[aircraft_id][1], regions)
+    empty = v.check_paths(paths_to_msg(1.0, 4, 2, 'fast', {}, {3: 'no route'}), LIMITS)
+    assert empty.paths == {} and empty.revision == 4
+
+
 def test_a_path_of_a_user_guidance_with_a_non_region_waypoint_passes():
-    path = FlightPath(aircraft_id=3, revision=1, region_ids=array.array('i', [-1]),
-                      waypoints=array.array('d', [0, 0, 500, 120, 0, 500, 400, 0, 500]))
     from uam_interfaces.msg import FlightPaths
-    assert 3 in v.check_paths(FlightPaths(revision=1, paths=[path]), LIMITS).paths
+    msg = _with(FlightPaths(revision=1), aircraft_ids=[3], waypoint_counts=[3],
+                waypoints=[0, 0, 500, 120, 0, 500, 400, 0, 500], region_ids=[-1])
+    assert 3 in v.check_paths(msg, LIMITS).paths
 
 
 @SETTINGS

@@ -156,7 +156,8 @@ def flight_plans_from_msg(msg):
 
 def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None, plan_ms=0.0,
                  cost_s=0.0, status_version=0):
-    """FlightPaths from {aircraft_id: (waypoints (m+2, 3), region_ids (m,))} and failures.
+    """FlightPaths from {aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,))} and failures,
+    the paths in the order of their ids.
 
     ``status_version`` is the airspace status the plan saw (an asynchronous replan published
     after a closure may still be planned on the status before it).
@@ -170,25 +171,56 @@ def paths_to_msg(time_s, revision, valid_from_step, method, paths, failures=None
     msg.plan_ms = float(plan_ms)
     msg.cost_s = float(cost_s)
     msg.status_version = int(status_version)
-    out = []
-    for aircraft_id in sorted(paths):
-        waypoints, region_ids = paths[aircraft_id]
-        out.append(FlightPath(aircraft_id=int(aircraft_id), revision=int(revision),
-                              region_ids=_i32(region_ids), waypoints=_f64(waypoints)))
-    msg.paths = out
+    ids = sorted(paths)
+    msg.aircraft_ids = _u32(np.array(ids, dtype=np.int64))
+    if ids:
+        waypoints = [np.asarray(paths[i][0], dtype=np.float64).reshape(-1, 3) for i in ids]
+        msg.waypoint_counts = _u32(np.fromiter((len(w) for w in waypoints), dtype=np.int64,
+                                               count=len(ids)))
+        msg.waypoints = _f64(np.concatenate(waypoints))
+        msg.region_ids = _i32(np.concatenate([np.asarray(paths[i][1], dtype=np.int64).ravel()
+                                              for i in ids]))
     failures = failures or {}
     msg.failed_ids = _u32(np.array(sorted(failures), dtype=np.int64))
     msg.failure_reasons = [failures[i] for i in sorted(failures)]
     return msg
 
 
+def path_arrays_of_msg(msg):
+    """The flat arrays of a FlightPaths: (aircraft ids (n,) int64, waypoint counts (n,) int64,
+    waypoints (sum counts, 3) [m], region ids (sum(counts - 2),) int64), as sent (unchecked:
+    ``validation.check_paths`` checks the lengths before anything splits them).
+    """
+    return (np.frombuffer(msg.aircraft_ids, dtype=np.uint32).astype(np.int64),
+            np.frombuffer(msg.waypoint_counts, dtype=np.uint32).astype(np.int64),
+            np.frombuffer(msg.waypoints, dtype=np.float64).reshape(-1, 3),
+            np.frombuffer(msg.region_ids, dtype=np.int32).astype(np.int64))
+
+
+def split_paths(ids, counts, waypoints, region_ids):
+    """{aircraft_id: (waypoints (m, 3) [m], region_ids (m - 2,))} of the flat arrays of
+    ``path_arrays_of_msg`` (lengths already consistent).
+    """
+    ends = np.cumsum(counts).tolist()
+    region_ends = np.cumsum(counts - 2).tolist()
+    # Slices (views), not np.split: a tenth of its time for 10 000 paths.
+    return {aircraft_id: (waypoints[end - count:end],
+                          region_ids[region_end - count + 2:region_end])
+            for aircraft_id, count, end, region_end
+            in zip(ids.tolist(), counts.tolist(), ends, region_ends)}
+
+
 def paths_from_msg(msg):
-    """Returns {aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,) int64)}."""
-    return paths_from_list(msg.paths)
+    """Returns {aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,) int64)} of a FlightPaths
+    whose lengths are consistent (``validation.check_paths``).
+    """
+    return split_paths(*path_arrays_of_msg(msg))
 
 
 def paths_from_list(path_msgs):
-    """``paths_from_msg`` of a list of FlightPath messages."""
+    """{aircraft_id: (waypoints (m+2, 3) [m], region_ids (m,) int64)} of FlightPath messages
+    (a Handover's agents).
+    """
     out = {}
     for path in path_msgs:
         waypoints = np.frombuffer(path.waypoints, dtype=np.float64).reshape(-1, 3)

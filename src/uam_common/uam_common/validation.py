@@ -49,7 +49,9 @@ from uam_common.conversions import (
     commands_from_msg,
     flight_plans_from_msg,
     FlightPlanArrays,
+    path_arrays_of_msg,
     paths_from_list,
+    split_paths,
     traffic_from_msg,
     TrafficArrays,
 )
@@ -336,13 +338,25 @@ class PathsArrays:
 
 
 def check_paths(msg: Any, limits: Limits) -> PathsArrays:
-    """Check FlightPaths: per path 3 values per waypoint, >= 2 finite waypoints near the
-    airspace, one region id (or -1) per intermediate waypoint; unique aircraft ids; one reason
-    per failed id. A snapshot with any bad path is rejected whole (its sender is broken).
+    """Check FlightPaths: one waypoint count per aircraft id, each >= 2, 3 values per waypoint
+    and one region id (or -1) per intermediate waypoint in all; finite waypoints near the
+    airspace; unique aircraft ids; one reason per failed id. A snapshot with any bad path is
+    rejected whole (its sender is broken).
     """
     _finite_time(msg.header.stamp, 'header.stamp')
     _length('failure_reasons', msg.failure_reasons, len(msg.failed_ids))
-    paths = _checked_paths(msg.paths, limits)
+    _length('waypoint_counts', msg.waypoint_counts, len(msg.aircraft_ids))
+    counts = np.frombuffer(msg.waypoint_counts, dtype=np.uint32).astype(np.int64)
+    short = np.flatnonzero(counts < 2)
+    if short.size:
+        raise Rejected(TOO_FEW_WAYPOINTS, f'path of aircraft {msg.aircraft_ids[short[0]]}: '
+                                          f'{counts[short[0]]} waypoint(s), at least 2 needed')
+    # The flat arrays' lengths hold before anything is split along the counts.
+    _length('waypoints', msg.waypoints, 3 * int(counts.sum()))
+    _length('region_ids', msg.region_ids, int((counts - 2).sum()))
+    ids, counts, waypoints, regions = path_arrays_of_msg(msg)
+    _unique(ids, 'aircraft_ids')
+    paths = _checked_path_values(ids, counts, waypoints, regions, limits)
     for name in ('plan_ms', 'cost_s'):
         if not math.isfinite(float(getattr(msg, name))):
             raise Rejected(NON_FINITE, f'{name} = {getattr(msg, name)!r}')
@@ -350,13 +364,38 @@ def check_paths(msg: Any, limits: Limits) -> PathsArrays:
                        paths=paths)
 
 
-def _checked_paths(path_msgs: 'Sequence[Any]', limits: Limits
-                   ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-    """{aircraft_id: (waypoints (m, 3), region_ids)} of FlightPath messages, checked as
-    ``check_paths`` says.
+def _checked_path_values(ids: np.ndarray, counts: np.ndarray, waypoints: np.ndarray,
+                         regions: np.ndarray, limits: Limits
+                         ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """{aircraft_id: (waypoints (m, 3), region_ids)} of paths whose lengths are consistent,
+    once every waypoint is plausible and every region id known (all at once; the path at fault
+    is looked for only when the whole is).
+    """
+    paths = split_paths(ids, counts, waypoints, regions)
+    if not paths:
+        return paths
+    try:
+        limits.check_positions(waypoints, 'waypoints')
+    except Rejected:
+        for aircraft_id, (rows, _regions) in paths.items():
+            limits.check_positions(rows, f'waypoints of aircraft {aircraft_id}')
+        raise
+    if ((regions < -1) | (regions >= limits.n_regions)).any():
+        for aircraft_id, (_rows, known) in paths.items():
+            if ((known < -1) | (known >= limits.n_regions)).any():
+                raise Rejected(UNKNOWN_ID, f'path of aircraft {aircraft_id}: region ids '
+                                           f'{known.tolist()[:8]} outside '
+                                           f'-1..{limits.n_regions - 1}')
+    return paths
+
+
+def _checked_path_list(path_msgs: 'Sequence[Any]', limits: Limits
+                       ) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+    """``_checked_path_values`` of FlightPath messages (a Handover's agents), each first checked
+    for 3 values per waypoint, >= 2 waypoints and one region id per intermediate one.
     """
     ids = np.fromiter((p.aircraft_id for p in path_msgs), dtype=np.int64, count=len(path_msgs))
-    _unique(ids, 'paths[].aircraft_id')
+    _unique(ids, 'agents[].aircraft_id')
     for aircraft_id, path in zip(ids.tolist(), path_msgs):
         what = f'path of aircraft {aircraft_id}'
         if len(path.waypoints) % 3:
@@ -367,23 +406,12 @@ def _checked_paths(path_msgs: 'Sequence[Any]', limits: Limits
             raise Rejected(TOO_FEW_WAYPOINTS, f'{what}: {count} waypoint(s), at least 2 needed')
         _length(f'{what}: region_ids', path.region_ids, count - 2)
     paths = paths_from_list(path_msgs)
-    if paths:
-        # Every waypoint and region id at once (a replan of 10 000 aircraft took 0.2 s per
-        # receiver path by path); the path at fault is looked for only when the whole is.
-        try:
-            limits.check_positions(np.concatenate([w for w, _r in paths.values()]), 'waypoints')
-        except Rejected:
-            for aircraft_id, (waypoints, _regions) in paths.items():
-                limits.check_positions(waypoints, f'waypoints of aircraft {aircraft_id}')
-            raise
-        every = np.concatenate([r for _w, r in paths.values()])
-        if ((every < -1) | (every >= limits.n_regions)).any():
-            for aircraft_id, (_waypoints, regions) in paths.items():
-                if ((regions < -1) | (regions >= limits.n_regions)).any():
-                    raise Rejected(UNKNOWN_ID, f'path of aircraft {aircraft_id}: region ids '
-                                               f'{regions.tolist()[:8]} outside '
-                                               f'-1..{limits.n_regions - 1}')
-    return paths
+    if not paths:
+        return paths
+    rows = [w for w, _r in paths.values()]
+    return _checked_path_values(
+        ids, np.fromiter((len(w) for w in rows), dtype=np.int64, count=len(rows)),
+        np.concatenate(rows), np.concatenate([r for _w, r in paths.values()]), limits)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -405,7 +433,7 @@ def check_handover(msg: Any, limits: Limits, host_count: int) -> HandoverArrays:
     if int(msg.host_count) != int(host_count) or not 0 <= int(msg.host_index) < host_count:
         raise Rejected(BAD_VALUE, f'host {msg.host_index} of {msg.host_count}; this run has '
                                   f'{host_count} hosts')
-    paths = _checked_paths(msg.agents, limits)
+    paths = _checked_path_list(msg.agents, limits)
     revisions = {int(p.aircraft_id): int(p.revision) for p in msg.agents}
     return HandoverArrays(step=int(msg.step), host_index=int(msg.host_index),
                           agents={a: (w, revisions[a]) for a, (w, _r) in paths.items()})

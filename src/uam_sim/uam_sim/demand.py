@@ -37,6 +37,12 @@ from uam_sim.scenario import Endpoint, expected_departures, Scenario
 
 _TRIES = 100
 
+Point = tuple[float, float, float]      # (x, y, z) [m]
+
+
+def _point(values: Sequence[float] | np.ndarray) -> Point:
+    return (float(values[0]), float(values[1]), float(values[2]))
+
 
 @dataclass(frozen=True)
 class FlightTable:
@@ -101,12 +107,12 @@ class _EndpointSampler:
         self.fixed = endpoint.point_m is not None
         if self.fixed:
             base = np.asarray(endpoint.point_m, dtype=float)
-            self.base = tuple(float(v) for v in base)
+            self.base = _point(base)
             self.fixed_band = tuple(float(v) for v in airspace.band_of(base.reshape(1, 3))[0])
         else:
             regions = np.asarray(endpoint.regions, dtype=np.int64)
             self.n_regions = len(regions)
-            self.centres = [tuple(row) for row in airspace.centres[regions].astype(float).tolist()]
+            self.centres = [_point(row) for row in airspace.centres[regions].tolist()]
             layers = airspace.region_layer[regions]
             self.bands = list(zip(airspace.layer_z_min_m[layers].tolist(),
                                   airspace.layer_z_max_m[layers].tolist()))
@@ -116,7 +122,7 @@ class _EndpointSampler:
         # Around a region's own centre only; a fixed point may lie anywhere.
         self.deep_inside_m = -1.0 if self.fixed else airspace.deep_inside_m
 
-    def sample(self, rng: np.random.Generator) -> tuple[float, float, float]:
+    def sample(self, rng: np.random.Generator) -> Point:
         """One point (x, y, z) [m] in the airspace; after _TRIES misses the last base point."""
         contains_point = self.airspace.contains_point
         tol = BOUNDARY_TOL_M
@@ -161,11 +167,11 @@ class _RecentOrigins:
     def _key(self, x: float, y: float) -> tuple[int, int]:
         return (math.floor(x / self.cell_m), math.floor(y / self.cell_m))
 
-    def add(self, row: int, point: tuple[float, float, float]) -> None:
+    def add(self, row: int, point: Point) -> None:
         x, y, z = point
         self.cells.setdefault(self._key(x, y), []).append((row, x, y, z))
 
-    def remove(self, row: int, point: tuple[float, float, float]) -> None:
+    def remove(self, row: int, point: Point) -> None:
         key = self._key(point[0], point[1])
         bucket = [entry for entry in self.cells[key] if entry[0] != row]
         if bucket:
@@ -173,7 +179,7 @@ class _RecentOrigins:
         else:
             del self.cells[key]
 
-    def clear_of(self, point: tuple[float, float, float]) -> bool:
+    def clear_of(self, point: Point) -> bool:
         """No hashed origin lies closer than the separation (3D distance) [m]."""
         x, y, z = point
         kx, ky = self._key(x, y)
@@ -191,7 +197,7 @@ class _RecentOrigins:
 
 def _draw_trip(samplers: Sequence, rng: np.random.Generator, recent: '_RecentOrigins',
                separate: bool, min_trip_m: float
-               ) -> tuple[tuple[float, float, float], tuple[float, float, float]]:
+               ) -> tuple[Point, Point]:
     """One flight's (origin, destination) [m]: the origin resampled (up to _TRIES times)
     while closer than the separation to a recent origin (``separate``), the destination while
     closer than min_trip_m to the origin.
@@ -256,8 +262,8 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
     samplers = [(_EndpointSampler(stream.origin, airspace, scenario.dim),
                  _EndpointSampler(stream.destination, airspace, scenario.dim))
                 for stream in demand.inflow]
-    origin_list: list[tuple[float, float, float]] = []
-    destination_list: list[tuple[float, float, float]] = []
+    origin_list: list[Point] = []
+    destination_list: list[Point] = []
     # Rows first..i-1 departing at or after t_i - window are the "recent" origins of row i.
     recent = _RecentOrigins(separation)
     first = 0
@@ -266,8 +272,8 @@ def generate_flights(scenario: Scenario, seed: int | None = None,
             recent.remove(first, origin_list[first])
             first += 1
         if flight is not None:
-            origin = tuple(float(v) for v in flight.origin_m)
-            destination = tuple(float(v) for v in flight.destination_m)
+            origin = _point(flight.origin_m)
+            destination = _point(flight.destination_m)
         else:
             origin, destination = _draw_trip(samplers[index], rng, recent,
                                              separation > 0 and first < i,

@@ -105,9 +105,9 @@ def _node_class():
     from rclpy.node import Node
     import yaml
 
-    from uam_common import contract
+    from uam_common import contract, validation
     from uam_common.airspace import Airspace
-    from uam_common.conversions import apply_airspace_status, paths_from_msg, traffic_from_msg
+    from uam_common.conversions import apply_airspace_status, traffic_from_msg
     from uam_tools import live_scene
 
     class LiveView(Node):
@@ -141,6 +141,8 @@ def _node_class():
             self.metrics_channel = foxglove.Channel(METRICS_CHANNEL, schema=METRICS_SCHEMA)
             self.airspace = None
             self.separation_m = None
+            self.limits = None
+            self.pending_paths = None
             self.paths = {}
             self.traffic = None
             self.traffic_new = False
@@ -179,6 +181,11 @@ def _node_class():
             scenario = self.scenario_from_dict(yaml.safe_load(msg.data), source='/uam/scenario')
             self.airspace = Airspace(scenario.airspace)
             self.separation_m = 2.0 * float(scenario.aircraft.orca.safety_radius_m)
+            self.limits = validation.Limits.from_airspace(
+                self.airspace, scenario.aircraft.orca.max_speed_mps, scenario.dt_s)
+            if self.pending_paths is not None:
+                pending, self.pending_paths = self.pending_paths, None
+                self._guarded(contract.PATHS.name, self.on_paths)(pending)
 
         def on_airspace(self, msg):
             if self.airspace is not None:
@@ -196,12 +203,16 @@ def _node_class():
             self.traffic_new = True
 
         def on_paths(self, msg):
-            paths = {}
-            for aircraft_id, (waypoints, _regions) in paths_from_msg(msg).items():
-                waypoints = np.asarray(waypoints, dtype=float).reshape(-1, 3)
-                if np.isfinite(waypoints).all():
-                    paths[int(aircraft_id)] = waypoints
-            self.paths.update(paths)
+            if self.limits is None:
+                self.pending_paths = msg        # checked once the scenario says what is plausible
+                return
+            try:
+                checked = validation.check_paths(msg, self.limits)
+            except validation.Rejected as rejection:
+                self.reject(contract.PATHS.name, rejection.reason, rejection.detail)
+                return
+            self.paths.update({aircraft_id: waypoints
+                               for aircraft_id, (waypoints, _regions) in checked.paths.items()})
 
         def on_metrics(self, msg):
             self.metrics_channel.log(metrics_record(msg))

@@ -409,10 +409,14 @@ def read_messages(path, topics=None, allow_incomplete=False):
         yield from _file_messages(file.path, wanted)
 
 
-def read_decoded(path, topics=None, allow_incomplete=False):
+def read_decoded(path, topics=None, allow_incomplete=False, on_undecodable=None):
     """Messages of a recording, deserialized with rclpy.
 
-    Args: as ``read_messages``.
+    Args: as ``read_messages``, and
+        on_undecodable: called as ``on_undecodable(topic, type_name)`` for a message that does
+            not decode with the installed definition of its type (a recording made with another
+            version of uam_interfaces), which is then skipped; None: such a message raises
+            RecordingError.
 
     Yields:
         ``(topic, log_time_ns, message)``; the message classes come from
@@ -426,4 +430,15 @@ def read_decoded(path, topics=None, allow_incomplete=False):
     for topic, type_name, log_time_ns, data in read_messages(path, topics, allow_incomplete):
         if type_name not in classes:
             classes[type_name] = contract.message_class(type_name)
-        yield topic, log_time_ns, deserialize_message(data, classes[type_name])
+        try:
+            message = deserialize_message(data, classes[type_name])
+        except Exception as error:      # rclpy raises its RMWError for bytes of another layout
+            if on_undecodable is None:
+                raise RecordingError(
+                    f'recording {path}: a {topic} message ({type_name}, log time '
+                    f'{log_time_ns} ns) does not decode with the installed definition of its '
+                    f'type ({error}); was it recorded with another version of uam_interfaces? '
+                    'Its schema is in the recording (other tools read it from there)') from error
+            on_undecodable(topic, type_name)
+            continue
+        yield topic, log_time_ns, message

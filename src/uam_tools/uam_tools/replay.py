@@ -195,6 +195,7 @@ def _replay(args, info, topics, classes, ros_args):
     import rclpy
     from rclpy.duration import Duration
     from rclpy.executors import ExternalShutdownException
+    from rclpy.serialization import deserialize_message
 
     rclpy.init(args=['replay'] + ros_args)
     node = rclpy.create_node('replay')
@@ -204,6 +205,7 @@ def _replay(args, info, topics, classes, ros_args):
         for topic in topics}
     total = sum(info.topics[t].message_count for t in topics)
     counts = dict.fromkeys(topics, 0)
+    undecodable = {}        # topic -> messages skipped: they would not decode in a subscriber
     status = 0
     started = time.monotonic()
     try:
@@ -234,6 +236,16 @@ def _replay(args, info, topics, classes, ros_args):
                 time.sleep(min(remaining, 0.05))
             if not rclpy.ok():
                 raise ExternalShutdownException()
+            try:
+                deserialize_message(data, classes[topic])
+            except Exception as error:      # rclpy's RMWError: another layout of the type
+                if topic not in undecodable:
+                    print(f'replay: WARNING {topic}: a message does not decode with the '
+                          f'installed {info.topics[topic].type_name} ({error}); recorded with '
+                          'another version of uam_interfaces? Such messages are skipped',
+                          file=sys.stderr, flush=True)
+                undecodable[topic] = undecodable.get(topic, 0) + 1
+                continue
             publishers[topic].publish(data)
             counts[topic] += 1
             if args.progress_period > 0 and time.monotonic() >= next_progress:
@@ -258,8 +270,10 @@ def _replay(args, info, topics, classes, ros_args):
     finally:
         published = sum(counts.values())
         summary = ', '.join(f'{t}: {n}' for t, n in counts.items() if n) or 'none'
+        skipped = ''.join(f', skipped {n} on {t} that do not decode'
+                          for t, n in undecodable.items())
         print(f'replay: published {published} of {total} messages from {args.path} in '
-              f'{time.monotonic() - started:.1f} s ({summary})', flush=True)
+              f'{time.monotonic() - started:.1f} s ({summary}){skipped}', flush=True)
         node.destroy_node()
         rclpy.try_shutdown()
     return status

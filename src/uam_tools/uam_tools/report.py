@@ -83,9 +83,19 @@ def metrics_from_recording(path):
     path_methods = []
     answered = set()
     first_wall = last_wall = None
+    undecodable = {}
+
+    def skip_old_paths(topic, type_name):
+        # Paths give only the planner's method here; recordings made before FlightPaths
+        # became flat arrays still report everything else.
+        if topic != '/uam/paths':
+            raise ReportError(f'{path}: a {topic} message ({type_name}) does not decode with '
+                              'the installed uam_interfaces: recorded by another version?')
+        undecodable[topic] = undecodable.get(topic, 0) + 1
+
     for topic, log_time_ns, msg in read_decoded(
             path, topics=['/uam/scenario', '/uam/traffic', '/uam/commands', '/uam/paths'],
-            allow_incomplete=True):
+            allow_incomplete=True, on_undecodable=skip_old_paths):
         if topic == '/uam/scenario' and scenario is None:
             scenario = scenario_from_dict(yaml.safe_load(msg.data), source=f'{path}:/uam/scenario')
         elif topic == '/uam/paths':
@@ -142,6 +152,7 @@ def metrics_from_recording(path):
                     'traffic_messages': len(traffic), 'step_gaps': gaps,
                     'recording_complete': info.complete, 'recording_damage': info.damage,
                     'recorder_starts': info.recorder_starts, 'recording_files': len(info.files),
+                    'paths_not_decoded': undecodable.get('/uam/paths', 0),
                     'guidance_label': guidance_label(scenario.strategy, info.custom_data,
                                                      path_methods)})
     return summary, recorder.timeseries(), scenario
