@@ -1,8 +1,9 @@
 """The live metrics and marker messages built from arrays: fields, colours, serialisation."""
 
 import numpy as np
+import pytest
 from rclpy.serialization import deserialize_message, serialize_message
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 from uam_common.airspace import Airspace, AirspaceConfig
 from uam_common.contract import FRAME_ID
@@ -11,6 +12,7 @@ from uam_common.conversions import (
     metrics_to_msg,
     outline_points,
     region_outlines_marker,
+    serialized_aircraft_markers,
 )
 from uam_interfaces.msg import Metrics
 
@@ -40,6 +42,23 @@ def test_aircraft_marker_has_one_sphere_per_aircraft_at_its_position():
     assert back.type == Marker.SPHERE_LIST and back.header.frame_id == FRAME_ID
     assert [(p.x, p.y, p.z) for p in back.points] == [tuple(p) for p in positions]
     assert back.scale.x == 20.0 and back.lifetime.sec == 1       # at least a second
+
+
+@pytest.mark.parametrize('n_aircraft', [1, 2, 3, 7, 2000])
+def test_serialized_aircraft_markers_decode_as_rclpy_serialises_them(n_aircraft):
+    """The bytes spliced around a one-point template decode to exactly what rclpy's own
+    serialisation of the MarkerArray decodes to (float32 colours rounded alike), at every
+    fleet size (the points' 24 bytes each keep what follows aligned).
+    """
+    positions = np.random.default_rng(n_aircraft).uniform(-6000.0, 6000.0, (n_aircraft, 3))
+    want = MarkerArray(markers=[aircraft_marker(17.25, positions, 100.0, 2.0)])
+    data = serialized_aircraft_markers(17.25, positions, 100.0, 2.0)
+    assert len(data) == len(serialize_message(want))
+    back = deserialize_message(data, MarkerArray)
+    assert back == deserialize_message(serialize_message(want), MarkerArray)
+    assert np.array_equal([(p.x, p.y, p.z) for p in back.markers[0].points], positions)
+    with pytest.raises(ValueError, match='at least one'):
+        serialized_aircraft_markers(0.0, np.zeros((0, 3)), 100.0, 2.0)
 
 
 def test_region_outlines_close_each_hexagon_and_colour_it_by_load_and_closure():

@@ -7,12 +7,14 @@ velocities are (N, 3) float64 arrays in the ENU frame ``airspace`` [m, m/s].
 
 import array
 import dataclasses
+import struct
 
 from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point
 import numpy as np
+from rclpy.serialization import serialize_message
 from std_msgs.msg import ColorRGBA
-from visualization_msgs.msg import Marker
+from visualization_msgs.msg import Marker, MarkerArray
 
 from uam_common.contract import FRAME_ID
 from uam_interfaces.msg import (
@@ -405,6 +407,40 @@ def aircraft_marker(time_s, positions, diameter_m, lifetime_s):
     marker.points = [Point(x=x, y=y, z=z)
                      for x, y, z in np.asarray(positions, dtype=np.float64).tolist()]
     return marker
+
+
+# Three doubles of an ASCII pattern, a point no aircraft has: where it lies in a one-point
+# serialisation is where the points go.
+_SENTINEL_POINT = struct.unpack('<3d', b'uam-atm:aircraft-spheres')
+
+
+def serialized_aircraft_markers(time_s, positions, diameter_m, lifetime_s):
+    """The CDR bytes of ``MarkerArray(markers=[aircraft_marker(...)])``, equal byte for byte to
+    rclpy's serialisation of it, for ``Publisher.publish`` (which takes serialised bytes).
+
+    A Marker's points are a sequence of nested ``geometry_msgs/Point``: building and
+    serialising 10 000 of them in rclpy costs 50-90 ms per step. Here rclpy serialises the
+    marker with one sentinel point and the points are written in its place: the sequence's
+    length, then 24 bytes per point (x, y, z little-endian float64, as CDR lays them out on
+    this little-endian encapsulation), so what follows keeps its 8-byte alignment.
+
+    Args:
+        time_s, diameter_m, lifetime_s: as ``aircraft_marker``.
+        positions: (N, 3) with N >= 1 [m].
+    """
+    points = np.ascontiguousarray(positions, dtype='<f8').reshape(-1, 3)
+    if len(points) == 0:
+        raise ValueError('serialized_aircraft_markers needs at least one aircraft')
+    template = aircraft_marker(time_s, np.array([_SENTINEL_POINT]), diameter_m, lifetime_s)
+    data = serialize_message(MarkerArray(markers=[template]))
+    at = data.find(struct.pack('<3d', *_SENTINEL_POINT))
+    one = struct.pack('<I', 1)
+    count_at = at - 4 if data[at - 4:at] == one else at - 8     # 4 bytes of padding or none
+    if at < 8 or data[count_at:count_at + 4] != one:
+        raise RuntimeError('serialized_aircraft_markers: the one-point template has another '
+                           'layout than expected')
+    return b''.join((data[:count_at], struct.pack('<I', len(points)), data[count_at + 4:at],
+                     points.tobytes(), data[at + 24:]))
 
 
 def outline_points(polygons):

@@ -56,6 +56,7 @@ from uam_common.conversions import (
     outline_points,
     region_outlines_marker,
     rejections_from_diagnostics,
+    serialized_aircraft_markers,
     time_msg,
     traffic_to_msg,
 )
@@ -613,7 +614,13 @@ class SimNode(Node):
             with_regions = closed != self._regions_closed_sent or \
                 self._due(max(self.p['region_markers_period_s'], self.p['markers_period_s']))
             self._regions_closed_sent = closed
-            self.markers_pub.publish(self.markers_msg(traffic, with_regions))
+            if with_regions:
+                self.markers_pub.publish(self.markers_msg(traffic, with_regions))
+            else:
+                # The same message, serialised without 10 000 nested Points in Python.
+                self.markers_pub.publish(serialized_aircraft_markers(
+                    traffic.time_s, traffic.positions, self._aircraft_diameter_m(),
+                    2 * self.p['markers_period_s']))
 
     def _due(self, period_s):
         return is_due(self.sim.step_index, period_s, self.sim.dt_s)
@@ -634,6 +641,9 @@ class SimNode(Node):
             self.sim.command_misses, closest_pair_m(traffic.positions),
             self.scheduler.resends, self.rejections())
 
+    def _aircraft_diameter_m(self):
+        return 2.0 * self.scenario.aircraft.orca.safety_radius_m
+
     def markers_msg(self, traffic, with_regions=True):
         """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red
         (``with_regions``: at 10 000 aircraft over 3 000 regions the outlines, 36 000 coloured
@@ -641,8 +651,7 @@ class SimNode(Node):
         until the next).
         """
         markers = [aircraft_marker(traffic.time_s, traffic.positions,
-                                   2.0 * self.scenario.aircraft.orca.safety_radius_m,
-                                   2 * self.p['markers_period_s'])]
+                                   self._aircraft_diameter_m(), 2 * self.p['markers_period_s'])]
         if with_regions:
             airspace = self.sim.airspace
             valid = traffic.region_ids[traffic.region_ids >= 0]
