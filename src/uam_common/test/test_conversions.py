@@ -11,8 +11,9 @@ from uam_common.conversions import (
     aircraft_marker,
     metrics_to_msg,
     outline_points,
+    outline_vertices_m,
     region_outlines_marker,
-    serialized_aircraft_markers,
+    serialized_markers,
 )
 from uam_interfaces.msg import Metrics
 
@@ -45,20 +46,32 @@ def test_aircraft_marker_has_one_sphere_per_aircraft_at_its_position():
 
 
 @pytest.mark.parametrize('n_aircraft', [1, 2, 3, 7, 2000])
-def test_serialized_aircraft_markers_decode_as_rclpy_serialises_them(n_aircraft):
-    """The bytes spliced around a one-point template decode to exactly what rclpy's own
-    serialisation of the MarkerArray decodes to (float32 colours rounded alike), at every
-    fleet size (the points' 24 bytes each keep what follows aligned).
+def test_serialized_markers_decode_as_rclpy_serialises_the_messages(n_aircraft):
+    """The bytes spliced around one-sentinel templates decode to exactly what rclpy's own
+    serialisation of the same MarkerArray decodes to (float32 colours rounded alike), with and
+    without the region outlines, at every fleet size.
     """
-    positions = np.random.default_rng(n_aircraft).uniform(-6000.0, 6000.0, (n_aircraft, 3))
-    want = MarkerArray(markers=[aircraft_marker(17.25, positions, 100.0, 2.0)])
-    data = serialized_aircraft_markers(17.25, positions, 100.0, 2.0)
-    assert len(data) == len(serialize_message(want))
-    back = deserialize_message(data, MarkerArray)
-    assert back == deserialize_message(serialize_message(want), MarkerArray)
-    assert np.array_equal([(p.x, p.y, p.z) for p in back.markers[0].points], positions)
+    rng = np.random.default_rng(n_aircraft)
+    positions = rng.uniform(-6000.0, 6000.0, (n_aircraft, 3))
+    airspace = Airspace(AirspaceConfig(rings=3))
+    outline = outline_vertices_m(airspace.hexagon_vertices(r) for r in range(airspace.n_regions))
+    loads = rng.uniform(0.0, 1.5, airspace.n_regions)
+    closed = rng.random(airspace.n_regions) < 0.2
+    aircraft = aircraft_marker(17.25, positions, 100.0, 2.0)
+    for regions, markers in (
+            (None, [aircraft]),
+            ((outline, loads, closed, 20.0),
+             [aircraft, region_outlines_marker(17.25, outline_points(
+                 airspace.hexagon_vertices(r) for r in range(airspace.n_regions)),
+                 loads, closed, 20.0)])):
+        want = MarkerArray(markers=markers)
+        data = serialized_markers(17.25, positions, 100.0, 2.0, regions)
+        assert len(data) == len(serialize_message(want))
+        back = deserialize_message(data, MarkerArray)
+        assert back == deserialize_message(serialize_message(want), MarkerArray)
+        assert np.array_equal([(p.x, p.y, p.z) for p in back.markers[0].points], positions)
     with pytest.raises(ValueError, match='at least one'):
-        serialized_aircraft_markers(0.0, np.zeros((0, 3)), 100.0, 2.0)
+        serialized_markers(0.0, np.zeros((0, 3)), 100.0, 2.0)
 
 
 def test_region_outlines_close_each_hexagon_and_colour_it_by_load_and_closure():

@@ -409,49 +409,115 @@ def aircraft_marker(time_s, positions, diameter_m, lifetime_s):
     return marker
 
 
-# Three doubles of an ASCII pattern, a point no aircraft has: where it lies in a one-point
-# serialisation is where the points go.
-_SENTINEL_POINT = struct.unpack('<3d', b'uam-atm:aircraft-spheres')
+# Elements no message of ours holds (ASCII patterns read as float64 x, y, z and float32 r, g,
+# b, a): where they lie in a serialisation with one of each is where the real elements go.
+_POINT_SENTINEL = struct.pack('<3d', *struct.unpack('<3d', b'uam-atm:aircraft-spheres'))
+_COLOUR_SENTINEL = struct.pack('<4f', *struct.unpack('<4f', b'uam-atm:colours!'))
+_COUNT_GAPS: dict[str, list[int]] = {}   # template name -> count-to-data bytes per sequence
 
 
-def serialized_aircraft_markers(time_s, positions, diameter_m, lifetime_s):
-    """The CDR bytes of ``MarkerArray(markers=[aircraft_marker(...)])``, equal byte for byte to
-    rclpy's serialisation of it, for ``Publisher.publish`` (which takes serialised bytes).
+def _count_gaps(name, build, sentinels):
+    """Per spliced sequence of ``build(k)`` (each holding k sentinels), the distance from its
+    count to its first element: 4, or 8 when CDR pads the count to align float64 data. Found
+    once per template by serialising it with one and with two of each (the padding bytes are
+    whatever the buffer held, so only the counts 1 and 2 tell where the count is).
+    """
+    if name not in _COUNT_GAPS:
+        one, two = serialize_message(build(1)), serialize_message(build(2))
+        gaps, at_one, at_two = [], 0, 0
+        for sentinel in sentinels:
+            at_one, at_two = one.find(sentinel, at_one), two.find(sentinel, at_two)
+            fits = [gap for gap in (4, 8)
+                    if min(at_one, at_two) >= gap
+                    and one[at_one - gap:at_one - gap + 4] == struct.pack('<I', 1)
+                    and two[at_two - gap:at_two - gap + 4] == struct.pack('<I', 2)]
+            if len(fits) != 1:
+                raise RuntimeError(f'{name}: the layout of a spliced sequence is not what it '
+                                   f'should be (count gaps {fits})')
+            gaps.append(fits[0])
+            at_one, at_two = at_one + len(sentinel), at_two + 2 * len(sentinel)
+        _COUNT_GAPS[name] = gaps
+    return _COUNT_GAPS[name]
 
-    A Marker's points are a sequence of nested ``geometry_msgs/Point``: building and
-    serialising 10 000 of them in rclpy costs 50-90 ms per step. Here rclpy serialises the
-    marker with one sentinel point and the points are written in its place: the sequence's
-    length, then 24 bytes per point (x, y, z little-endian float64, as CDR lays them out on
-    this little-endian encapsulation), so what follows keeps its 8-byte alignment.
+
+def _splice(name, build, sequences):
+    """The CDR bytes of the message ``build`` describes with its one-sentinel sequences
+    replaced by ``sequences``: [(sentinel, element count, element bytes)], in message order.
+    Every element's size is a multiple of 8 bytes, so what follows keeps its alignment.
+    """
+    gaps = _count_gaps(name, build, [sentinel for sentinel, _, _ in sequences])
+    data = serialize_message(build(1))
+    pieces, at = [], 0
+    for (sentinel, count, elements), gap in zip(sequences, gaps):
+        found = data.find(sentinel, at)
+        pieces += [data[at:found - gap], struct.pack('<I', count),
+                   data[found - gap + 4:found], elements]
+        at = found + len(sentinel)
+    pieces.append(data[at:])
+    return b''.join(pieces)
+
+
+def serialized_markers(time_s, positions, diameter_m, lifetime_s, regions=None):
+    """The CDR bytes of the simulator's ``/uam/markers``, for ``Publisher.publish`` (which
+    takes serialised bytes): ``MarkerArray(markers=[aircraft_marker(...)])``, with
+    ``region_outlines_marker(...)`` after it when ``regions`` is given. They decode to exactly
+    what rclpy's serialisation of those messages decodes to.
+
+    A Marker's points and colours are sequences of nested messages: building and serialising
+    10 000 aircraft points and 36 000 outline points and colours in rclpy costs tens to
+    hundreds of ms. Here rclpy serialises the markers with one sentinel element per sequence
+    and the elements are written in its place from numpy (24 bytes per point, x, y, z
+    float64; 16 per colour, r, g, b, a float32; little-endian, as the encapsulation says).
 
     Args:
         time_s, diameter_m, lifetime_s: as ``aircraft_marker``.
-        positions: (N, 3) with N >= 1 [m].
+        positions: (N, 3) aircraft positions, N >= 1 [m].
+        regions: None, or (outline points (P, 3) [m] in ``outline_points`` order, loads (R,),
+            closed (R,) bool, lifetime [s]) as ``region_outlines_marker`` takes them.
     """
-    points = np.ascontiguousarray(positions, dtype='<f8').reshape(-1, 3)
-    if len(points) == 0:
-        raise ValueError('serialized_aircraft_markers needs at least one aircraft')
-    template = aircraft_marker(time_s, np.array([_SENTINEL_POINT]), diameter_m, lifetime_s)
-    data = serialize_message(MarkerArray(markers=[template]))
-    at = data.find(struct.pack('<3d', *_SENTINEL_POINT))
-    one = struct.pack('<I', 1)
-    count_at = at - 4 if data[at - 4:at] == one else at - 8     # 4 bytes of padding or none
-    if at < 8 or data[count_at:count_at + 4] != one:
-        raise RuntimeError('serialized_aircraft_markers: the one-point template has another '
-                           'layout than expected')
-    return b''.join((data[:count_at], struct.pack('<I', len(points)), data[count_at + 4:at],
-                     points.tobytes(), data[at + 24:]))
+    aircraft = np.ascontiguousarray(positions, dtype='<f8').reshape(-1, 3)
+    if len(aircraft) == 0:
+        raise ValueError('serialized_markers needs at least one aircraft')
+    sentinel_point = [struct.unpack('<3d', _POINT_SENTINEL)]
+    sequences = [(_POINT_SENTINEL, len(aircraft), aircraft.tobytes())]
+    if regions is None:
+        def build(k):
+            return MarkerArray(markers=[aircraft_marker(time_s, np.array(sentinel_point * k),
+                                                        diameter_m, lifetime_s)])
+        return _splice('aircraft', build, sequences)
+    outline, loads, closed, regions_lifetime_s = regions
+    outline = np.ascontiguousarray(outline, dtype='<f8').reshape(-1, 3)
+    loads = np.clip(np.asarray(loads, dtype=np.float64), 0.0, 1.0)
+    colours = np.stack([loads, 1.0 - 0.6 * loads, np.full_like(loads, 0.2),
+                        np.full_like(loads, 0.8)], axis=1)
+    colours[np.asarray(closed, dtype=bool)] = (1.0, 0.0, 0.0, 1.0)
+    per_region = len(outline) // max(1, len(loads))
+    colours = np.repeat(colours, per_region, axis=0).astype('<f4')
+    colour = ColorRGBA(**dict(zip('rgba', struct.unpack('<4f', _COLOUR_SENTINEL))))
+
+    def build(k):
+        outlines = region_outlines_marker(time_s, [point(sentinel_point[0])] * k, [0.0],
+                                          [False], regions_lifetime_s)
+        outlines.colors = [colour] * k
+        return MarkerArray(markers=[aircraft_marker(time_s, np.array(sentinel_point * k),
+                                                    diameter_m, lifetime_s), outlines])
+    sequences += [(_POINT_SENTINEL, len(outline), outline.tobytes()),
+                  (_COLOUR_SENTINEL, len(colours), colours.tobytes())]
+    return _splice('aircraft+regions', build, sequences)
+
+
+def outline_vertices_m(polygons):
+    """LINE_LIST points of closed polygons as a (P, 3) array [m]: for each (V, 3) vertex array,
+    its V edges as point pairs. Made once per airspace: the geometry never changes.
+    """
+    pairs = [np.stack([vertices, np.roll(vertices, -1, axis=0)], axis=1).reshape(-1, 3)
+             for vertices in (np.asarray(v, dtype=float) for v in polygons)]
+    return np.concatenate(pairs) if pairs else np.zeros((0, 3))
 
 
 def outline_points(polygons):
-    """LINE_LIST points of closed polygons: for each (V, 3) vertex array [m], its V edges as
-    point pairs. Made once per airspace: the geometry never changes.
-    """
-    points = []
-    for vertices in polygons:
-        for a, b in zip(vertices, np.roll(vertices, -1, axis=0)):
-            points += [point(a), point(b)]
-    return points
+    """``outline_vertices_m`` as geometry_msgs/Point messages."""
+    return [point(v) for v in outline_vertices_m(polygons)]
 
 
 def region_outlines_marker(time_s, points, loads, closed, lifetime_s):

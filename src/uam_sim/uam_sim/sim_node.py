@@ -45,18 +45,15 @@ from rclpy.node import Node
 from rclpy.task import Future
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import String
-from visualization_msgs.msg import MarkerArray
 import yaml
 
 from uam_common import contract, sectors, validation
 from uam_common.conversions import (
-    aircraft_marker,
     flight_plans_to_msg,
     metrics_to_msg,
-    outline_points,
-    region_outlines_marker,
+    outline_vertices_m,
     rejections_from_diagnostics,
-    serialized_aircraft_markers,
+    serialized_markers,
     time_msg,
     traffic_to_msg,
 )
@@ -171,7 +168,7 @@ class SimNode(Node):
         # The regions' outlines for /uam/markers (static), built before the start: at city
         # scale building them took a real-time first step's time.
         airspace = self.sim.airspace
-        self._region_points = outline_points(
+        self._region_outline_m = outline_vertices_m(
             airspace.hexagon_vertices(r) for r in range(airspace.n_regions))
         self._regions_closed_sent = None   # closed regions of the outlines last sent
         self.unverified = {}            # node -> (announcement, wall time first seen)
@@ -614,13 +611,20 @@ class SimNode(Node):
             with_regions = closed != self._regions_closed_sent or \
                 self._due(max(self.p['region_markers_period_s'], self.p['markers_period_s']))
             self._regions_closed_sent = closed
+            regions = None
             if with_regions:
-                self.markers_pub.publish(self.markers_msg(traffic, with_regions))
-            else:
-                # The same message, serialised without 10 000 nested Points in Python.
-                self.markers_pub.publish(serialized_aircraft_markers(
-                    traffic.time_s, traffic.positions, self._aircraft_diameter_m(),
-                    2 * self.p['markers_period_s']))
+                airspace = self.sim.airspace
+                valid = traffic.region_ids[traffic.region_ids >= 0]
+                accumulation = np.bincount(valid, minlength=airspace.n_regions)
+                loads = accumulation / (2.0 * np.maximum(airspace.critical_accumulation, 1e-9))
+                regions = (self._region_outline_m, loads, self.closed_regions,
+                           2 * max(self.p['region_markers_period_s'], self.p['markers_period_s']))
+            # Serialised from the arrays: as messages, 10 000 aircraft points and 36 000
+            # outline points and colours took rclpy tens to hundreds of ms per step.
+            self.markers_pub.publish(serialized_markers(
+                traffic.time_s, traffic.positions,
+                2.0 * self.scenario.aircraft.orca.safety_radius_m,
+                2 * self.p['markers_period_s'], regions))
 
     def _due(self, period_s):
         return is_due(self.sim.step_index, period_s, self.sim.dt_s)
@@ -640,27 +644,6 @@ class SimNode(Node):
             self.sim.summary(wall_s=time.monotonic() - self.wall_started),
             self.sim.command_misses, closest_pair_m(traffic.positions),
             self.scheduler.resends, self.rejections())
-
-    def _aircraft_diameter_m(self):
-        return 2.0 * self.scenario.aircraft.orca.safety_radius_m
-
-    def markers_msg(self, traffic, with_regions=True):
-        """Aircraft as a sphere list; region outlines coloured by accumulation, closed in red
-        (``with_regions``: at 10 000 aircraft over 3 000 regions the outlines, 36 000 coloured
-        points, cost 15 times the aircraft to serialise, so they go out less often and last
-        until the next).
-        """
-        markers = [aircraft_marker(traffic.time_s, traffic.positions,
-                                   self._aircraft_diameter_m(), 2 * self.p['markers_period_s'])]
-        if with_regions:
-            airspace = self.sim.airspace
-            valid = traffic.region_ids[traffic.region_ids >= 0]
-            accumulation = np.bincount(valid, minlength=airspace.n_regions)
-            loads = accumulation / (2.0 * np.maximum(airspace.critical_accumulation, 1e-9))
-            markers.append(region_outlines_marker(
-                traffic.time_s, self._region_points, loads, self.closed_regions,
-                2 * max(self.p['region_markers_period_s'], self.p['markers_period_s'])))
-        return MarkerArray(markers=markers)
 
     def complete(self):
         """The last step is integrated: publish the final state, then drain and summarise."""
