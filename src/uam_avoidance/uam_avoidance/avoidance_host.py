@@ -432,11 +432,11 @@ class AgentGroup(Node):
                 self.plans.pop(aircraft_id, None)
                 self.done.add(aircraft_id)
         self.flying = present
-        for aircraft_id in own_ids:
-            aircraft_id = int(aircraft_id)
-            if not self.agents.has(aircraft_id):     # no guidance path yet: its direct route
-                origin, destination = self.plans[aircraft_id]
-                self.agents.set_path(aircraft_id, np.vstack([origin, destination]), 0)
+        # No guidance path yet: their direct routes, in one batch (one by one, a host's first
+        # traffic of 2 500 aircraft took 0.6 s and missed its deadline).
+        new = [int(a) for a in own_ids if not self.agents.has(int(a))]
+        if new:
+            self.agents.set_paths(new, [np.vstack(self.plans[a]) for a in new], 0)
         if len(own_ids):
             velocities, excluded = self.agents.commands(own_ids, traffic.ids, traffic.positions,
                                                         traffic.velocities)
