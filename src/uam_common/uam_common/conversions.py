@@ -487,12 +487,8 @@ def serialized_markers(time_s, positions, diameter_m, lifetime_s, regions=None):
         return _splice('aircraft', build, sequences)
     outline, loads, closed, regions_lifetime_s = regions
     outline = np.ascontiguousarray(outline, dtype='<f8').reshape(-1, 3)
-    loads = np.clip(np.asarray(loads, dtype=np.float64), 0.0, 1.0)
-    colours = np.stack([loads, 1.0 - 0.6 * loads, np.full_like(loads, 0.2),
-                        np.full_like(loads, 0.8)], axis=1)
-    colours[np.asarray(closed, dtype=bool)] = (1.0, 0.0, 0.0, 1.0)
     per_region = len(outline) // max(1, len(loads))
-    colours = np.repeat(colours, per_region, axis=0).astype('<f4')
+    colours = np.repeat(region_colours(loads, closed), per_region, axis=0).astype('<f4')
     colour = ColorRGBA(**dict(zip('rgba', struct.unpack('<4f', _COLOUR_SENTINEL))))
 
     def build(k):
@@ -531,10 +527,18 @@ def region_outlines_marker(time_s, points, loads, closed, lifetime_s):
     marker.pose.orientation.w = 1.0
     marker.lifetime = _lifetime(lifetime_s)
     marker.points = points
-    loads = np.clip(np.asarray(loads, dtype=np.float64), 0.0, 1.0)
-    colours = [ColorRGBA(r=1.0, g=0.0, b=0.0, a=1.0) if is_closed
-               else ColorRGBA(r=load, g=1.0 - 0.6 * load, b=0.2, a=0.8)
-               for load, is_closed in zip(loads.tolist(), np.asarray(closed).tolist())]
+    colours = [ColorRGBA(r=r, g=g, b=b, a=a) for r, g, b, a in region_colours(loads, closed).tolist()]
     per_region = len(points) // max(1, len(colours))
     marker.colors = [c for c in colours for _ in range(per_region)]
     return marker
+
+
+def region_colours(loads, closed):
+    """(R, 4) float64 r, g, b, a of the region outlines: green to red by ``loads`` (R,) clipped
+    to [0, 1], red where ``closed`` (R,) bool.
+    """
+    loads = np.clip(np.asarray(loads, dtype=np.float64), 0.0, 1.0)
+    colours = np.stack([loads, 1.0 - 0.6 * loads, np.full_like(loads, 0.2),
+                        np.full_like(loads, 0.8)], axis=1)
+    colours[np.asarray(closed, dtype=bool)] = (1.0, 0.0, 0.0, 1.0)
+    return colours
