@@ -527,7 +527,8 @@ def region_outlines_marker(time_s, points, loads, closed, lifetime_s):
     marker.pose.orientation.w = 1.0
     marker.lifetime = _lifetime(lifetime_s)
     marker.points = points
-    colours = [ColorRGBA(r=r, g=g, b=b, a=a) for r, g, b, a in region_colours(loads, closed).tolist()]
+    colours = [ColorRGBA(r=r, g=g, b=b, a=a)
+               for r, g, b, a in region_colours(loads, closed).tolist()]
     per_region = len(points) // max(1, len(colours))
     marker.colors = [c for c in colours for _ in range(per_region)]
     return marker
